@@ -1,0 +1,69 @@
+"""The `oar` command line: parse options, build the stage's config, call ``pipelines.<stage>.run(cfg)``.
+
+Heavy imports (torch, zarr, numpy) happen inside the commands so ``oar --help`` answers instantly.
+"""
+from __future__ import annotations
+
+import sys
+
+import click
+
+__version__ = "0.1.0"
+
+
+def _fail(e: Exception) -> None:
+    raise click.ClickException(str(e)) from e
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="oar")
+def main() -> None:
+    """OAR: observer-aware 3D scene graph generation on 3RScan / 3DSSG."""
+
+
+@main.command("preprocess")
+@click.option("--rscan", required=True, type=click.Path(file_okay=False), help="3RScan folder (with 3RScan.json).")
+@click.option("--ssg", required=True, type=click.Path(file_okay=False), help="3DSSG_subset folder.")
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Shard folder to write (resumable).")
+@click.option("--split", type=click.Choice(["train", "validation", "all"]), default="all", show_default=True)
+@click.option("--points", default=128, show_default=True, help="Points sampled per object.")
+@click.option("--jobs", default=1, show_default=True, help="Parallel processes (joblib).")
+@click.option("--seed", default=0, show_default=True)
+@click.option("--shard-size-mb", default=64.0, show_default=True)
+@click.option("--compressor", type=click.Choice(["zstd", "lz4", "none"]), default="zstd", show_default=True)
+@click.option("--tolerate-failures", is_flag=True, help="Exit 0 even if some scans failed (they are still recorded).")
+def preprocess(rscan, ssg, out, split, points, jobs, seed, shard_size_mb, compressor, tolerate_failures):
+    """Convert 3RScan + 3DSSG into zarr shards (points, OAGE descriptors for 0/90/180/270°, labels)."""
+    from oar_data.errors import OARDataError
+    from pipelines.inspect_shards import render, summary
+    from pipelines.preprocess import PreprocessConfig, run
+
+    cfg = PreprocessConfig(rscan=rscan, ssg=ssg, out=out, split=split, points=points, jobs=jobs, seed=seed,
+                           shard_size_mb=shard_size_mb, compressor=compressor, tolerate_failures=tolerate_failures)
+    try:
+        m = run(cfg)
+    except (OARDataError, ValueError) as e:
+        _fail(e)
+    click.echo(render(summary(m)))
+    click.echo(f"shards written to {out} (manifest.json)")
+    if m["failed"] and not tolerate_failures:
+        click.echo(f"{len(m['failed'])} scan(s) failed (see above); rerun with --tolerate-failures to accept", err=True)
+        sys.exit(1)
+
+
+@main.command("inspect")
+@click.argument("shards", type=click.Path(exists=True, file_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="One JSON object instead of tables.")
+def inspect_cmd(shards, as_json):
+    """Counts, predicate histogram, label consistency per frame, Π_θ, size, failed scans."""
+    from oar_data.errors import OARDataError
+    from pipelines.inspect_shards import InspectConfig, run
+
+    try:
+        click.echo(run(InspectConfig(shards=shards, as_json=as_json)))
+    except OARDataError as e:
+        _fail(e)
+
+
+if __name__ == "__main__":
+    main()

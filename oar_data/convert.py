@@ -1,0 +1,93 @@
+"""One scan -> the arrays of its sub-graphs (points sampled once per object, descriptors for every frame)."""
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from oar_data.descriptors import all_pairs, pair_descriptors
+from oar_data.frames import CARDINAL, rotate_points
+from oar_data.sampling import faces_by_object, object_rng, sample_object
+from oar_data.scan import load_scan
+from oar_data.types import SubGraph, Vocabulary
+
+
+@dataclass(frozen=True)
+class ScanJob:
+    """A scan and its sub-graphs (already filtered to the 160 classes), each tagged with its split (0/1)."""
+
+    scan_id: str
+    subgraphs: tuple[SubGraph, ...]
+    splits: tuple[int, ...]
+
+
+@dataclass
+class ScanResult:
+    scan_id: str
+    subgraphs: list[dict] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    timing: dict = field(default_factory=lambda: {"parse": 0.0, "sample": 0.0, "descriptors": 0.0})
+    error: str | None = None
+
+
+def sample_scan_objects(scan, scan_id: str, ids: list[int], points: int, seed: int) -> dict[int, np.ndarray]:
+    """objectId -> (points, 3) for every requested id that has vertices."""
+    order = np.argsort(scan.object_ids, kind="stable")
+    sorted_ids = scan.object_ids[order]
+    faces = faces_by_object(scan.object_ids, scan.faces)
+    out = {}
+    for oid in ids:
+        lo, hi = np.searchsorted(sorted_ids, [oid, oid + 1])
+        if hi > lo:
+            out[oid] = sample_object(scan.vertices, order[lo:hi], faces.get(oid), points, object_rng(seed, scan_id, oid))
+    return out
+
+
+def subgraph_arrays(sg: SubGraph, split: int, pts: dict[int, np.ndarray], vocab: Vocabulary) -> dict:
+    """Arrays of one sub-graph from its objects' sampled points (objects in JSON order)."""
+    ids = [i for i in sg.objects if i in pts]
+    local = {oid: k for k, oid in enumerate(ids)}
+    points0 = np.stack([pts[i] for i in ids])
+    edges = all_pairs(len(ids))
+    labels = np.zeros((len(edges), 26), np.uint8)
+    row_of = {(s, o): r for r, (s, o) in enumerate(edges.tolist())}
+    for s, o, idx, _ in sg.relationships:
+        if s in local and o in local and s != o:
+            labels[row_of[(local[s], local[o])], idx - 1] = 1
+    per_frame = [pair_descriptors(rotate_points(points0, th), edges) for th in CARDINAL]
+    return {"sg_split": split, "sg_number": sg.split,
+            "obj_class": np.array([vocab.classes.index(sg.objects[i]) for i in ids], np.int16),
+            "obj_instance": np.array(ids, np.int32), "obj_points": points0,
+            "obj_eta": per_frame[0]["eta"], "edge_pairs": edges.astype(np.int16), "edge_labels": labels,
+            "d_ind": per_frame[0]["d_ind"],
+            "d_dep": np.stack([f["d_dep"] for f in per_frame], axis=1),
+            "d_uni": np.stack([f["d_uni"] for f in per_frame], axis=1)}
+
+
+def convert_scan(rscan_dir: str | os.PathLike, job: ScanJob, vocab: Vocabulary, transforms: dict,
+                 points: int, seed: int) -> ScanResult:
+    """Never raises for bad data: the reason goes into ``error`` so one scan cannot stop a run."""
+    res = ScanResult(job.scan_id)
+    try:
+        t0 = time.perf_counter()
+        scan = load_scan(rscan_dir, job.scan_id, transforms)
+        t1 = time.perf_counter()
+        wanted = sorted({i for sg in job.subgraphs for i in sg.objects})
+        pts = sample_scan_objects(scan, job.scan_id, wanted, points, seed)
+        t2 = time.perf_counter()
+        for sg, split in zip(job.subgraphs, job.splits):
+            missing = [i for i in sg.objects if i not in pts]
+            res.skipped += [f"scan {sg.scan} split {sg.split}: object {i} ({sg.objects[i]}) has no vertices"
+                            for i in missing]
+            if len(sg.objects) - len(missing) < 2:
+                res.skipped.append(f"scan {sg.scan} split {sg.split}: fewer than 2 objects with vertices, sub-graph skipped")
+                continue
+            res.subgraphs.append(subgraph_arrays(sg, split, pts, vocab))
+        t3 = time.perf_counter()
+        res.timing = {"parse": t1 - t0, "sample": t2 - t1, "descriptors": t3 - t2}
+    except Exception as e:  # recorded per scan; the run goes on
+        res.error = f"{type(e).__name__}: {e}"
+        res.subgraphs = []
+    return res

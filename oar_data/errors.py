@@ -1,0 +1,50 @@
+"""Errors raised at the data boundary. Every message names the file, the item and what was expected."""
+from __future__ import annotations
+
+import os
+
+
+class OARDataError(Exception):
+    """Base class: ``path`` is the offending file, ``item`` what inside it is wrong."""
+
+    def __init__(self, path: str | os.PathLike, item: str, expected: str):
+        self.path = os.fspath(path)
+        self.item = item
+        self.expected = expected
+        super().__init__(f"{self.path}: {item}: expected {expected}")
+
+
+class MissingFileError(OARDataError, FileNotFoundError):
+    """A file the dataset layout requires is not there."""
+
+
+class PLYFormatError(OARDataError):
+    """PLY header or property layout is not one we can read."""
+
+
+class PLYTruncatedError(PLYFormatError):
+    """PLY vertex or face data ends before the header's counts."""
+
+
+class NonFiniteError(OARDataError):
+    """NaN or infinite coordinates."""
+
+
+class JSONFormatError(OARDataError):
+    """Malformed JSON, or JSON that does not follow the dataset schema."""
+
+
+class UnknownObjectError(OARDataError):
+    """A relationship names an object id that is not among the sub-graph's objects."""
+
+
+class RelIndexError(OARDataError):
+    """A ``rel_idx`` outside 1..26 or disagreeing with its predicate name."""
+
+
+class VocabularyError(OARDataError):
+    """classes.txt / relationships.txt do not have the expected entries."""
+
+
+class ShardError(OARDataError):
+    """A zarr shard is missing, corrupted (checksum) or of an unknown schema version."""

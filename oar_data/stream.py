@@ -1,0 +1,157 @@
+"""Streaming reader over the shards: sub-graph items in any frame, batched, shuffled by (seed, epoch), per rank."""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from oar_data.descriptors import pair_descriptors
+from oar_data.frames import CARDINAL, column_permutation, rotate_points
+from oar_data.manifest import read_manifest
+from oar_data.schema import SPLITS
+
+
+class ShardSet:
+    """The sub-graphs of one split in a shard folder. Shards load lazily, are checksum-verified on first load,
+    and only the most recent one stays in memory (memory flat in the dataset size)."""
+
+    def __init__(self, root: str | os.PathLike, split: str = "train", verify: bool = True):
+        import zarr
+
+        self.root, self.split, self.verify = Path(root), split, verify
+        self.manifest = read_manifest(root)
+        if split not in SPLITS:
+            raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+        self.predicates = tuple(self.manifest["relationships"][1:])
+        self.shards = self.manifest["shards"]
+        self.index: list[tuple[int, int]] = []
+        code = SPLITS.index(split)
+        for s, sh in enumerate(self.shards):
+            if sh["split_counts"].get(split, 0):
+                tags = zarr.open_group(self.root / sh["name"], mode="r")["sg_split"][...]
+                self.index += [(s, int(i)) for i in np.flatnonzero(tags == code)]
+        self._cache: tuple[int, dict] | None = None
+        self._verified: set[int] = set()
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def arrays(self, s: int) -> dict[str, np.ndarray]:
+        from oar_data.shard_io import read_shard
+
+        if self._cache is None or self._cache[0] != s:
+            expect = self.shards[s]["checksum"] if self.verify and s not in self._verified else None
+            self._cache = (s, read_shard(self.root / self.shards[s]["name"], expect))
+            self._verified.add(s)
+        return self._cache[1]
+
+    def item(self, i: int, theta: float = 0) -> dict:
+        """Sub-graph i of the split in frame θ: cardinal θ from the stored frame, any other θ recomputed."""
+        s, j = self.index[i]
+        a = self.arrays(s)
+        k0, k1 = a["obj_ptr"][j], a["obj_ptr"][j + 1]
+        e0, e1 = a["edge_ptr"][j], a["edge_ptr"][j + 1]
+        points = rotate_points(a["obj_points"][k0:k1], theta)
+        edges = a["edge_pairs"][e0:e1].astype(np.int64)
+        card = float(theta).is_integer() and int(theta) % 360 in CARDINAL
+        if card:
+            f = CARDINAL.index(int(theta) % 360)
+            d = {"d_ind": a["d_ind"][e0:e1], "d_dep": a["d_dep"][e0:e1, f], "d_uni": a["d_uni"][e0:e1, f]}
+            labels = np.zeros_like(a["edge_labels"][e0:e1])
+            labels[:, column_permutation(int(theta) % 360, self.predicates)] = a["edge_labels"][e0:e1]
+        else:
+            d = pair_descriptors(points, edges)
+            labels = a["edge_labels"][e0:e1].copy()  # directional columns are undefined off the cardinal frames
+        sh = self.shards[s]
+        return {"points": points, "edges": edges, "d_ind": d["d_ind"], "d_dep": d["d_dep"], "d_uni": d["d_uni"],
+                "obj_labels": a["obj_class"][k0:k1].astype(np.int64), "object_ids": a["obj_instance"][k0:k1],
+                "rel_labels": labels, "theta": theta, "cardinal": card,
+                "scan": sh["scans"][a["sg_scan"][j]], "sg_number": int(a["sg_number"][j]), "split": self.split}
+
+
+def collate(items: list[dict]):
+    """Items -> the model's batch: objects and edges concatenated, edge indices made global."""
+    import torch
+
+    offsets = np.cumsum([0] + [len(it["obj_labels"]) for it in items])
+    cat = lambda key: torch.from_numpy(np.concatenate([it[key] for it in items]))  # noqa: E731
+    edge_index = np.concatenate([it["edges"] + offsets[b] for b, it in enumerate(items)]).T
+    return {"points": cat("points").float(), "d_ind": cat("d_ind").float(), "d_dep": cat("d_dep").float(),
+            "d_uni": cat("d_uni").float(), "obj_labels": cat("obj_labels").long(),
+            "rel_labels": cat("rel_labels").float(), "edge_index": torch.from_numpy(np.ascontiguousarray(edge_index)),
+            "obj_batch": torch.from_numpy(np.repeat(np.arange(len(items)), np.diff(offsets))),
+            "edge_batch": torch.from_numpy(np.repeat(np.arange(len(items)), [len(it["edges"]) for it in items]))}
+
+
+@dataclass(frozen=True)
+class StreamConfig:
+    root: str
+    split: str = "train"
+    batch_size: int = 8
+    seed: int = 0
+    shuffle: bool = True
+    frame: int | str = 0          # a fixed θ, or "random": a random cardinal frame per item (augmentation)
+    rank: int = 0
+    world_size: int = 1
+
+
+def epoch_order(set_: ShardSet, cfg: StreamConfig, epoch: int) -> list[int]:
+    """This rank's items: shards in a (seed, epoch) order, items shuffled within each shard, equal counts per rank."""
+    by_shard: dict[int, list[int]] = {}
+    for i, (s, _) in enumerate(set_.index):
+        by_shard.setdefault(s, []).append(i)
+    rng = np.random.default_rng([cfg.seed, epoch])
+    shards = sorted(by_shard)
+    if cfg.shuffle:
+        shards = [shards[k] for k in rng.permutation(len(shards))]
+    order = [i for s in shards for i in (rng.permutation(by_shard[s]).tolist() if cfg.shuffle else by_shard[s])]
+    per_rank = math.ceil(len(order) / cfg.world_size)
+    padded = order + order[: per_rank * cfg.world_size - len(order)]  # wrap around, as DistributedSampler does
+    return padded[cfg.rank::cfg.world_size]
+
+
+def frame_for(cfg: StreamConfig, epoch: int, item: int) -> int:
+    if cfg.frame == "random":
+        return int(CARDINAL[np.random.default_rng([cfg.seed, epoch, item, 7]).integers(4)])
+    return int(cfg.frame)
+
+
+def _torch_dataset_base():
+    import torch
+
+    return torch.utils.data.IterableDataset
+
+
+class SubgraphStream(_torch_dataset_base()):
+    """Yields collated batches (use ``DataLoader(stream, batch_size=None)``); resumable mid-epoch."""
+
+    def __init__(self, cfg: StreamConfig):
+        self.cfg = cfg
+        self.set = ShardSet(cfg.root, cfg.split)
+        self.epoch, self.start_batch = 0, 0
+
+    def batches(self, epoch: int) -> list[list[int]]:
+        order = epoch_order(self.set, self.cfg, epoch)
+        b = self.cfg.batch_size
+        return [order[k:k + b] for k in range(0, len(order), b)]
+
+    def __len__(self) -> int:
+        return math.ceil(math.ceil(len(self.set) / self.cfg.world_size) / self.cfg.batch_size)
+
+    def set_epoch(self, epoch: int, start_batch: int = 0) -> None:
+        self.epoch, self.start_batch = epoch, start_batch
+
+    def state_dict(self, batches_done: int) -> dict:
+        return {"epoch": self.epoch, "batch": batches_done}
+
+    def __iter__(self):
+        import torch
+
+        info = torch.utils.data.get_worker_info()
+        w, nw = (info.id, info.num_workers) if info else (0, 1)
+        # The remaining batches are dealt to workers round-robin, as the DataLoader collects them.
+        for batch in self.batches(self.epoch)[self.start_batch:][w::nw]:
+            yield collate([self.set.item(i, frame_for(self.cfg, self.epoch, i)) for i in batch])

@@ -1,0 +1,50 @@
+"""The 3DSSG subset vocabularies: classes.txt (160) and relationships.txt (27, line 0 = none)."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from oar_data.errors import MissingFileError, VocabularyError
+from oar_data.types import Vocabulary
+
+N_CLASSES = 160
+N_RELATIONSHIPS = 27  # including `none` at line 0
+DIRECTIONAL = ("left", "right", "front", "behind")
+BUNDLED = Path(__file__).parent / "vocab"
+
+
+def read_names(path: str | os.PathLike, expected: int) -> tuple[str, ...]:
+    """One name per line, ``expected`` lines; the line index is the id."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingFileError(path, "file", "a vocabulary file with one name per line")
+    names = tuple(line.strip() for line in path.read_text(encoding="utf-8").splitlines() if line.strip())
+    if len(names) != expected:
+        raise VocabularyError(path, f"{len(names)} names", f"{expected} names, one per line")
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise VocabularyError(path, f"duplicate names {dup}", "unique names")
+    return names
+
+
+def read_vocabulary(ssg_dir: str | os.PathLike) -> Vocabulary:
+    """Read ``classes.txt`` and ``relationships.txt`` from a 3DSSG_subset folder."""
+    ssg_dir = Path(ssg_dir)
+    classes = read_names(ssg_dir / "classes.txt", N_CLASSES)
+    rels = read_names(ssg_dir / "relationships.txt", N_RELATIONSHIPS)
+    if rels[0] != "none":
+        raise VocabularyError(ssg_dir / "relationships.txt", f"line 0 is {rels[0]!r}", "'none' on line 0")
+    missing = [d for d in DIRECTIONAL if d not in rels]
+    if missing:
+        raise VocabularyError(ssg_dir / "relationships.txt", f"missing {missing}", "the directional predicates")
+    return Vocabulary(classes=classes, relationships=rels)
+
+
+def bundled_vocabulary() -> Vocabulary:
+    """The real vocabularies shipped with the package (copied from the 3DSSG subset)."""
+    return read_vocabulary(BUNDLED)
+
+
+def directional_columns(vocab: Vocabulary) -> tuple[int, ...]:
+    """Multi-hot columns (0..25) of left, right, front, behind."""
+    return tuple(vocab.predicates.index(d) for d in DIRECTIONAL)

@@ -1,0 +1,51 @@
+"""`oar inspect SHARDS`: what a shard folder holds, from its manifest (no array reads)."""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+from oar_data.manifest import read_manifest
+
+
+@dataclass(frozen=True)
+class InspectConfig:
+    shards: str
+    as_json: bool = False
+
+
+def summary(m: dict) -> dict:
+    return {"n_subgraphs": m["n_subgraphs"], "n_objects": m["n_objects"], "n_edges": m["n_edges"],
+            "predicate_counts": m["predicate_counts"],
+            "label_consistency": m["label_consistency"]["0"] | {"per_frame": m["label_consistency"]},
+            "permutation": m["permutation"], "permutation_from_data": m["permutation_from_data"],
+            "bytes": sum(s["bytes"] for s in m["shards"]), "n_shards": len(m["shards"]),
+            "split_counts": {k: sum(s["split_counts"].get(k, 0) for s in m["shards"]) for k in m["splits"]},
+            "config_hash": m["config_hash"], "failed": m["failed"], "skipped_objects": len(m["skipped_objects"])}
+
+
+def _fmt(v) -> str:
+    return "n/a" if v is None else f"{v:.2f}"
+
+
+def render(s: dict) -> str:
+    lines = [f"sub-graphs {s['n_subgraphs']} ({', '.join(f'{k} {v}' for k, v in s['split_counts'].items())}), "
+             f"objects {s['n_objects']}, edges {s['n_edges']}, "
+             f"{s['n_shards']} shards, {s['bytes'] / 2**20:.1f} MiB, config {s['config_hash']}", "predicates:"]
+    for name, n in sorted(s["predicate_counts"].items(), key=lambda kv: -kv[1]):
+        lines.append(f"  {name:<18}{n:>8}")
+    lines.append("label consistency (% of directional labels whose sign agrees with the centroid displacement):")
+    for theta, per in s["label_consistency"]["per_frame"].items():
+        lines.append(f"  {theta:>3}°  overall {_fmt(per['overall'])}  " +
+                     "  ".join(f"{k} {_fmt(v)}" for k, v in per.items() if k != "overall"))
+    lines.append("Π_θ (convention; from data: " + ("agrees" if s["permutation_from_data"] == s["permutation"]
+                                                   else f"{s['permutation_from_data']}") + "):")
+    for theta, perm in s["permutation"].items():
+        lines.append(f"  {theta:>3}°  " + ", ".join(f"{a}→{b}" for a, b in perm.items()))
+    lines.append(f"failed scans: {len(s['failed'])}" + "".join(f"\n  {f['scan']}: {f['reason']}" for f in s["failed"]))
+    lines.append(f"objects skipped (no vertices): {s['skipped_objects']}")
+    return "\n".join(lines)
+
+
+def run(cfg: InspectConfig) -> str:
+    s = summary(read_manifest(cfg.shards))
+    return json.dumps(s, indent=1) if cfg.as_json else render(s)
