@@ -65,5 +65,45 @@ def inspect_cmd(shards, as_json):
         _fail(e)
 
 
+@main.command("train")
+@click.option("--shards", required=True, type=click.Path(exists=True, file_okay=False), help="Folder from `oar preprocess`.")
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Run folder: *.pt, log.jsonl, curves.png.")
+@click.option("--epochs", default=100, show_default=True)
+@click.option("--seed", default=0, show_default=True)
+@click.option("--batch-size", default=8, show_default=True, help="Sub-graphs per batch (per rank).")
+@click.option("--lr", default=1e-4, show_default=True)
+@click.option("--warmup-epochs", default=5.0, show_default=True)
+@click.option("--augment", type=click.Choice(["none", "cardinal"]), default="none", show_default=True,
+              help="cardinal: a random cardinal frame per item (the paper's '(aug)' baselines).")
+@click.option("--encoder", type=click.Choice(["fsoe", "pointnet"]), default="fsoe", show_default=True)
+@click.option("--specialize/--no-specialize", default=True, show_default=True,
+              help="Two relation GNNs with L_orth and L_aux, or one.")
+@click.option("--oage/--no-oage", default=True, show_default=True,
+              help="OAGE descriptors d_ind/d_dep, or the anchors' unified 11-d descriptor.")
+@click.option("--val-every", default=1, show_default=True, help="Validate every N epochs (reference frame).")
+@click.option("--resume", is_flag=True, help="Continue from RUN/last.pt.")
+@click.option("--threads", default=0, show_default=True, help="torch threads (0: cores / ranks).")
+@click.option("--max-steps-per-epoch", default=0, show_default=True, help="Cap steps per epoch (smoke runs).")
+def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, encoder, specialize, oage, val_every,
+          resume, threads, max_steps_per_epoch):
+    """Train OAR (or an ablation / baseline via the switches) on the CPU, streaming the shards."""
+    from oar_data.errors import OARDataError
+    from oar_data.manifest import read_manifest
+    from oar_model import ModelConfig
+    from pipelines.train import TrainConfig, run
+
+    try:
+        points = read_manifest(shards)["config"]["points"]
+        model_cfg = ModelConfig(encoder=encoder, specialize=specialize, oage=oage, n_points=points)
+        cfg = TrainConfig(shards=shards, out=out, epochs=epochs, seed=seed, batch_size=batch_size, lr=lr,
+                          warmup_epochs=warmup_epochs, augment=augment, val_every=val_every, resume=resume,
+                          threads=threads, max_steps_per_epoch=max_steps_per_epoch)
+        res = run(cfg, model_cfg)
+    except (OARDataError, ValueError) as e:
+        _fail(e)
+    click.echo(f"best validation SGCls mR@50 {res['best_sgcls_mR@50']:.2f}; checkpoints, log.jsonl and "
+               f"curves.png in {res['out']}")
+
+
 if __name__ == "__main__":
     main()
