@@ -11,7 +11,7 @@ from oar_data.shard_io import read_shard
 from pipelines.inspect_shards import InspectConfig
 from pipelines.inspect_shards import run as inspect_run
 
-from conftest import OBJECTS, REF, RESCAN
+from tiny_dataset import OBJECTS, REF, RESCAN
 
 
 def cfg(rscan, ssg, out, **kw):

@@ -1,0 +1,398 @@
+"""Read and write 3RScan v2 ``labels.instances*.v2.ply`` (``ascii 1.0`` and ``binary_little_endian 1.0``).
+
+The vertex layout is fixed (formats.md): x y z float, red green blue uchar, objectId globalId ushort,
+NYU40 Eigen13 RIO27 uchar; faces are optional triangles (``property list uchar uint|int vertex_indices``).
+ASCII is parsed with pandas' C reader (measured ~9x faster than trimesh, bench/bench_ply.py), with
+``np.fromstring`` as the general-whitespace fallback and a per-row pass only to word an error.
+"""
+from __future__ import annotations
+
+import io
+import os
+import uuid
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from oar_data.errors import MissingFileError, NonFiniteError, PLYFormatError, PLYTruncatedError
+from oar_data.types import PlyScan
+
+VERTEX_LAYOUT = (
+    ("float", "x"), ("float", "y"), ("float", "z"),
+    ("uchar", "red"), ("uchar", "green"), ("uchar", "blue"),
+    ("ushort", "objectId"), ("ushort", "globalId"),
+    ("uchar", "NYU40"), ("uchar", "Eigen13"), ("uchar", "RIO27"),
+)
+_LAYOUT_TEXT = ", ".join(f"{t} {n}" for t, n in VERTEX_LAYOUT)
+_LABEL_NAMES = tuple(n for _, n in VERTEX_LAYOUT[3:])
+_LABEL_MAX = (255, 255, 255, 65535, 65535, 255, 255, 255)
+_LABEL_DTYPES = (np.uint8,) * 3 + (np.uint16,) * 2 + (np.uint8,) * 3
+# PLY allows both the classic and the sized type names; community tools write either.
+_TYPE_ALIASES = {"float32": "float", "uint8": "uchar", "uint16": "ushort", "uint32": "uint", "int32": "int"}
+_NUMPY_TYPES = {"float": "<f4", "uchar": "u1", "ushort": "<u2", "uint": "<u4", "int": "<i4"}
+_VERTEX_DTYPE = np.dtype([(n, _NUMPY_TYPES[t]) for t, n in VERTEX_LAYOUT])
+_FORMATS = ("ascii", "binary_little_endian")
+_FACE_TEXT = "'property list uchar uint vertex_indices' (or 'uchar int')"
+_VERTEX_FMT = "%.9g %.9g %.9g %d %d %d %d %d %d %d %d\n"  # 9 significant digits round-trip float32
+
+
+@dataclass(frozen=True)
+class _Header:
+    """What the header says: ``fmt`` in _FORMATS, ``face_index`` 'uint' or 'int', ``data_start`` byte offset."""
+
+    fmt: str
+    n_vertices: int
+    n_faces: int
+    face_index: str
+    data_start: int
+
+
+def read_ply(path: str | os.PathLike) -> PlyScan:
+    """Read one ``labels.instances[.align].annotated.v2.ply``; faces: (M, 3) int64, M may be 0."""
+    path = os.fspath(path)
+    data = _read_bytes(path)
+    header = _parse_header(path, data)
+    if header.fmt == "ascii":
+        xyz, labels, faces = _read_ascii(path, data, header)
+    else:
+        xyz, labels, faces = _read_binary(path, data, header)
+    with np.errstate(over="ignore"):  # beyond float32 range becomes inf, reported just below
+        vertices = np.ascontiguousarray(xyz, dtype=np.float32)
+    _check_finite(path, vertices)
+    _check_faces(path, faces, header.n_vertices)
+    return PlyScan(path, vertices, np.stack(labels[:3], axis=1), *labels[3:], faces)
+
+
+def _read_bytes(path: str) -> bytes:
+    try:
+        with open(path, "rb") as fh:
+            return fh.read()
+    except (FileNotFoundError, IsADirectoryError, NotADirectoryError):
+        raise MissingFileError(path, "file", "a PLY file at this path") from None
+
+
+# ---------------------------------------------------------------- header
+
+
+def _parse_header(path: str, data: bytes) -> _Header:
+    """Walk the header lines up to ``end_header``; checks the magic, format and both element layouts."""
+    lines, data_start = _header_lines(path, data)
+    fmt, elements = None, []  # elements: [name, count, [property tuples]]
+    for line in lines[1:]:
+        words = line.split()
+        if not words or words[0] in ("comment", "obj_info"):
+            continue
+        if words[0] == "format":
+            fmt = _parse_format(path, line, words, fmt, elements)
+        elif words[0] == "element":
+            elements.append(_parse_element(path, line, words, fmt))
+        elif words[0] == "property" and elements:
+            elements[-1][2].append(tuple(_TYPE_ALIASES.get(w, w) for w in words[1:]))
+        else:
+            raise PLYFormatError(path, f"header line {line!r}", "comment, obj_info, format, element or property")
+    names = [e[0] for e in elements]
+    if names not in (["vertex"], ["vertex", "face"]):
+        raise PLYFormatError(path, f"elements {names}", "element vertex, then optionally element face")
+    _check_vertex_layout(path, elements[0][2])
+    face_index = _face_index_type(path, elements[1][2]) if len(elements) == 2 else "uint"
+    n_faces = elements[1][1] if len(elements) == 2 else 0
+    return _Header(fmt, elements[0][1], n_faces, face_index, data_start)
+
+
+def _header_lines(path: str, data: bytes) -> tuple[list[str], int]:
+    """Header lines (\\r stripped) and the offset of the first byte after ``end_header``."""
+    if not data.startswith(b"ply") or data[3:4] not in (b"\n", b"\r"):
+        raise PLYFormatError(path, f"first bytes {data[:16]!r}", "a PLY file starting with the line 'ply'")
+    lines, pos = [], 0
+    while True:
+        end = data.find(b"\n", pos)
+        if end < 0:
+            raise PLYFormatError(path, "header", "a line 'end_header'")
+        line = data[pos:end].rstrip(b"\r").decode("ascii", errors="replace")
+        pos = end + 1
+        if line.strip() == "end_header":
+            return lines, pos
+        lines.append(line)
+
+
+def _parse_format(path: str, line: str, words: list[str], fmt: str | None, elements: list) -> str:
+    if fmt is not None or elements or len(words) != 3 or words[1] not in _FORMATS or words[2] != "1.0":
+        raise PLYFormatError(path, f"header line {line!r}", "one 'format ascii 1.0' or "
+                             "'format binary_little_endian 1.0' line before the elements")
+    return words[1]
+
+
+def _parse_element(path: str, line: str, words: list[str], fmt: str | None) -> list:
+    if fmt is None:
+        raise PLYFormatError(path, f"header line {line!r}", "a 'format' line before the first element")
+    if len(words) != 3 or not words[2].isdigit():
+        raise PLYFormatError(path, f"header line {line!r}", "'element <name> <count>'")
+    return [words[1], int(words[2]), []]
+
+
+def _check_vertex_layout(path: str, props: list[tuple[str, ...]]) -> None:
+    """The 3RScan v2 vertex properties, exactly and in order."""
+    for k in range(max(len(props), len(VERTEX_LAYOUT))):
+        found = " ".join(props[k]) if k < len(props) else "nothing"
+        want = " ".join(VERTEX_LAYOUT[k]) if k < len(VERTEX_LAYOUT) else "no more properties"
+        if found != want:
+            raise PLYFormatError(path, f"vertex property {k}: found {found!r}",
+                                 f"{want!r} (3RScan v2 layout: {_LAYOUT_TEXT})")
+
+
+def _face_index_type(path: str, props: list[tuple[str, ...]]) -> str:
+    """'uint' or 'int' from ``property list uchar uint|int vertex_indices``."""
+    ok = (len(props) == 1 and len(props[0]) == 4 and props[0][:2] == ("list", "uchar")
+          and props[0][2] in ("uint", "int") and props[0][3] in ("vertex_indices", "vertex_index"))
+    if not ok:
+        found = "; ".join(" ".join(p) for p in props) or "nothing"
+        raise PLYFormatError(path, f"face properties: found {found!r}", _FACE_TEXT)
+    return props[0][2]
+
+
+# ---------------------------------------------------------------- ascii
+
+
+def _read_ascii(path: str, data: bytes, h: _Header) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
+    """xyz (N, 3) float, the 8 label columns typed, faces (M, 3) int64."""
+    body = data[h.data_start:]
+    if body and not body.endswith(b"\n"):
+        body += b"\n"  # a missing final newline must not hide the last row
+    newlines = np.flatnonzero(np.frombuffer(body, dtype=np.uint8) == ord("\n"))
+    if len(newlines) < h.n_vertices:
+        raise PLYTruncatedError(path, f"vertex rows: found {len(newlines)}",
+                                f"{h.n_vertices} (element vertex {h.n_vertices})")
+    split = int(newlines[h.n_vertices - 1]) + 1 if h.n_vertices else 0
+    xyz, labels = _ascii_vertices(path, body[:split], h.n_vertices, at_end=split == len(body))
+    faces = _ascii_faces(path, body[split:], h.n_faces)
+    return xyz, _typed_labels(path, labels), faces
+
+
+def _ascii_vertices(path: str, text: bytes, n: int, at_end: bool) -> tuple[np.ndarray, np.ndarray]:
+    """xyz (n, 3), labels (n, 8) as parsed numbers (not yet range-checked)."""
+    if n == 0:
+        return np.zeros((0, 3)), np.zeros((0, 8))
+    fast = _vertices_pandas(text, n)
+    if fast is not None:
+        return fast
+    values = _fromstring(text, np.float64)  # any whitespace, nan/inf spelled out
+    if values is None or values.size != 11 * n:
+        _explain_rows(path, text, "vertex", n, 11, at_end)
+    values = values.reshape(n, 11)
+    return values[:, :3], values[:, 3:]
+
+
+def _vertices_pandas(text: bytes, n: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """The fast path for single-space-separated rows; None when the rows need the general parser."""
+    try:
+        df = pd.read_csv(io.BytesIO(text), sep=" ", header=None, engine="c", na_filter=False,
+                         low_memory=False)  # one chunk: no mixed-dtype columns, no DtypeWarning
+    except (ValueError, pd.errors.EmptyDataError):
+        return None
+    kinds = [dt.kind for dt in df.dtypes]
+    # A short row, a stray space or a 'nan' token turns a column into floats or strings: let fromstring decide.
+    if df.shape != (n, 11) or any(k not in "fi" for k in kinds[:3]) or any(k != "i" for k in kinds[3:]):
+        return None
+    return df.iloc[:, :3].to_numpy(np.float64), df.iloc[:, 3:].to_numpy(np.int64)
+
+
+def _ascii_faces(path: str, text: bytes, m: int) -> np.ndarray:
+    """Faces (m, 3) int64 from rows '3 i j k'; the text is everything after the vertex rows."""
+    values = _fromstring(text, np.int64)
+    if values is not None and values.size == 4 * m and (m == 0 or (values[::4] == 3).all()):
+        return values.reshape(m, 4)[:, 1:].copy()
+    _explain_rows(path, text, "face", m, 4, at_end=True)
+
+
+def _fromstring(text: bytes, dtype: type) -> np.ndarray | None:
+    """Whitespace-separated numbers, or None for unparsable text."""
+    if text.isspace() or not text:
+        return np.zeros(0, dtype)  # np.fromstring returns one bogus element for blank text
+    try:
+        return np.fromstring(text, dtype=dtype, sep=" ")
+    except ValueError:
+        return None
+
+
+def _explain_rows(path: str, text: bytes, element: str, n_rows: int, n_values: int, at_end: bool):
+    """Slow pass over rows that failed the vectorised parse: raise an error naming the first bad row."""
+    rows = text.split(b"\n")[:-1] if text.endswith(b"\n") else text.split(b"\n")
+    parse = int if element == "face" else float
+    for i, row in enumerate(rows[:n_rows]):
+        tokens = row.split()
+        for tok in tokens:
+            if not _parses(tok, parse):
+                raise PLYFormatError(path, f"{element} row {i}: value {tok.decode(errors='replace')!r}",
+                                     "an integer" if parse is int else "a number")
+        if element == "face" and tokens and int(tokens[0]) != 3:
+            raise PLYFormatError(path, f"face {i}: {int(tokens[0])} vertex indices", "3 (triangles only)")
+        if len(tokens) != n_values:
+            cut = at_end and i == len(rows) - 1 and len(tokens) < n_values
+            cls = PLYTruncatedError if cut else PLYFormatError
+            raise cls(path, f"{element} row {i}: found {len(tokens)} values", f"{n_values}")
+    if len(rows) < n_rows:
+        raise PLYTruncatedError(path, f"{element} rows: found {len(rows)}", f"{n_rows} (element {element} {n_rows})")
+    if any(row.strip() for row in rows[n_rows:]):
+        raise PLYFormatError(path, f"data after the {n_rows} {element} rows", "end of file (header counts)")
+    raise PLYFormatError(path, f"{element} rows", f"{n_values} whitespace-separated numbers per row")
+
+
+def _parses(token: bytes, parse: type) -> bool:
+    try:
+        parse(token)
+    except ValueError:
+        return False
+    return b"_" not in token  # Python accepts '1_0'; PLY readers do not
+
+
+def _typed_labels(path: str, labels: np.ndarray) -> list[np.ndarray]:
+    """labels (N, 8) numbers -> 8 typed columns; each value must be an integer in its type's range."""
+    out = []
+    for j, (name, hi, dtype) in enumerate(zip(_LABEL_NAMES, _LABEL_MAX, _LABEL_DTYPES)):
+        col = labels[:, j]
+        bad = ~((col >= 0) & (col <= hi) & (col == np.floor(col)))  # NaN fails every comparison
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise PLYFormatError(path, f"vertex {i} {name} = {col[i]}", f"an integer in 0..{hi}")
+        out.append(col.astype(dtype))
+    return out
+
+
+# ---------------------------------------------------------------- binary
+
+
+def _read_binary(path: str, data: bytes, h: _Header) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
+    """Fixed-size records: 22-byte vertices, 13-byte triangles ('uchar' count + 3 indices)."""
+    size = _VERTEX_DTYPE.itemsize * h.n_vertices
+    have = len(data) - h.data_start
+    if have < size:
+        raise PLYTruncatedError(path, f"vertex data: found {have} bytes",
+                                f"{size} bytes ({h.n_vertices} vertices of {_VERTEX_DTYPE.itemsize} bytes)")
+    rec = np.frombuffer(data, _VERTEX_DTYPE, count=h.n_vertices, offset=h.data_start)
+    xyz = np.stack([rec["x"], rec["y"], rec["z"]], axis=1)
+    labels = [rec[name].copy() for name in _LABEL_NAMES]
+    return xyz, labels, _binary_faces(path, data, h.data_start + size, h)
+
+
+def _binary_faces(path: str, data: bytes, start: int, h: _Header) -> np.ndarray:
+    dtype = np.dtype([("n", "u1"), ("v", _NUMPY_TYPES[h.face_index], (3,))])
+    whole = (len(data) - start) // dtype.itemsize
+    rec = np.frombuffer(data, dtype, count=min(whole, h.n_faces), offset=start)
+    # Records stay aligned up to the first non-triangle, so it is reported at its true index.
+    bad = np.flatnonzero(rec["n"] != 3)
+    if bad.size:
+        raise PLYFormatError(path, f"face {bad[0]}: {rec['n'][bad[0]]} vertex indices", "3 (triangles only)")
+    if whole < h.n_faces:
+        raise PLYTruncatedError(path, f"face data: found {len(data) - start} bytes",
+                                f"{dtype.itemsize * h.n_faces} bytes ({h.n_faces} faces of {dtype.itemsize} bytes)")
+    tail = data[start + dtype.itemsize * h.n_faces:]
+    if tail.strip():
+        raise PLYFormatError(path, f"{len(tail)} bytes after the last face", "end of file (header counts)")
+    return rec["v"].astype(np.int64)
+
+
+# ---------------------------------------------------------------- checks
+
+
+def _check_finite(path: str, vertices: np.ndarray) -> None:
+    bad = ~np.isfinite(vertices).all(axis=1)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise NonFiniteError(path, f"vertex {i} coordinates {vertices[i].tolist()}", "finite x y z")
+
+
+def _check_faces(path: str, faces: np.ndarray, n_vertices: int) -> None:
+    bad = ((faces < 0) | (faces >= n_vertices)).any(axis=1)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise PLYFormatError(path, f"face {i} vertex indices {faces[i].tolist()}",
+                             f"indices in 0..{n_vertices - 1} (element vertex {n_vertices})")
+
+
+# ---------------------------------------------------------------- writing
+
+
+def write_ply(path: str | os.PathLike, vertices: np.ndarray, colors: np.ndarray, object_ids: np.ndarray,
+              global_ids: np.ndarray, nyu40: np.ndarray, eigen13: np.ndarray, rio27: np.ndarray,
+              faces: np.ndarray | None, binary: bool = False) -> None:
+    """Write the formats.md layout atomically (temp file in the same folder, then ``os.replace``).
+
+    vertices: (N, 3) finite; colors: (N, 3) in 0..255; object_ids, global_ids: (N,) in 0..65535;
+    nyu40, eigen13, rio27: (N,) in 0..255; faces: (M, 3) indices in 0..N-1, or None for no faces.
+    ASCII floats use 9 significant digits, which round-trip float32 exactly.
+    """
+    xyz = np.asarray(vertices, dtype=np.float32)
+    n = _check_shape("vertices", xyz, 2)
+    if not np.isfinite(xyz).all():
+        raise ValueError("vertices: expected finite coordinates")
+    rgb = np.asarray(colors)
+    if rgb.shape != (n, 3):
+        raise ValueError(f"colors: expected shape ({n}, 3), got {rgb.shape}")
+    columns = [rgb[:, 0], rgb[:, 1], rgb[:, 2], *map(np.asarray, (object_ids, global_ids, nyu40, eigen13, rio27))]
+    labels = [_checked_label(name, col, n, hi, dtype)
+              for name, col, hi, dtype in zip(_LABEL_NAMES, columns, _LABEL_MAX, _LABEL_DTYPES)]
+    tri = np.zeros((0, 3), np.int64) if faces is None else np.asarray(faces)
+    _check_shape("faces", tri, 2)
+    if tri.size and (tri.dtype.kind not in "iu" or tri.min() < 0 or tri.max() >= n):
+        raise ValueError(f"faces: expected integer vertex indices in 0..{n - 1}")
+    header = _header_text(n, len(tri), "binary_little_endian" if binary else "ascii").encode("ascii")
+    body = _binary_body(xyz, labels, tri) if binary else _ascii_body(xyz, labels, tri)
+    _atomic_write(os.fspath(path), header + body)
+
+
+def _check_shape(name: str, a: np.ndarray, ndim: int) -> int:
+    if a.ndim != ndim or a.shape[-1] != 3:
+        raise ValueError(f"{name}: expected shape (N, 3), got {a.shape}")
+    return a.shape[0]
+
+
+def _checked_label(name: str, col: np.ndarray, n: int, hi: int, dtype: type) -> np.ndarray:
+    if col.shape != (n,) or col.dtype.kind not in "iub":
+        raise ValueError(f"{name}: expected ({n},) integers, got {col.shape} {col.dtype}")
+    if n and (col.min() < 0 or col.max() > hi):
+        raise ValueError(f"{name}: expected values in 0..{hi}")
+    return col.astype(dtype)
+
+
+def _header_text(n: int, m: int, fmt: str) -> str:
+    props = "".join(f"property {t} {name}\n" for t, name in VERTEX_LAYOUT)
+    return (f"ply\nformat {fmt} 1.0\nelement vertex {n}\n{props}"
+            f"element face {m}\nproperty list uchar uint vertex_indices\nend_header\n")
+
+
+def _ascii_body(xyz: np.ndarray, labels: list[np.ndarray], faces: np.ndarray) -> bytes:
+    """One ``%`` over the whole text: ~10x faster than formatting row by row in Python."""
+    rows = np.empty((len(xyz), 11), dtype=object)  # Python floats and ints, so %.9g and %d both apply
+    rows[:, :3] = xyz.astype(np.float64)
+    for j, col in enumerate(labels):
+        rows[:, 3 + j] = col.astype(np.int64)
+    tri = np.empty((len(faces), 4), dtype=np.int64)
+    tri[:, 0], tri[:, 1:] = 3, faces
+    text = (_VERTEX_FMT * len(xyz)) % tuple(rows.ravel().tolist())
+    text += ("%d %d %d %d\n" * len(tri)) % tuple(tri.ravel().tolist())
+    return text.encode("ascii")
+
+
+def _binary_body(xyz: np.ndarray, labels: list[np.ndarray], faces: np.ndarray) -> bytes:
+    rec = np.empty(len(xyz), _VERTEX_DTYPE)
+    rec["x"], rec["y"], rec["z"] = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+    for name, col in zip(_LABEL_NAMES, labels):
+        rec[name] = col
+    tri = np.empty(len(faces), np.dtype([("n", "u1"), ("v", "<u4", (3,))]))
+    tri["n"], tri["v"] = 3, faces
+    return rec.tobytes() + tri.tobytes()
+
+
+def _atomic_write(path: str, payload: bytes) -> None:
+    """Readers never see a half-written file; concurrent writers of one path leave one whole file."""
+    folder = os.path.dirname(os.path.abspath(path))
+    tmp = os.path.join(folder, f".{os.path.basename(path)}.{uuid.uuid4().hex}.tmp")
+    try:
+        with open(tmp, "xb") as fh:  # 'x' honours the umask, unlike mkstemp's 0600
+            fh.write(payload)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise

@@ -1,0 +1,144 @@
+"""Benchmark metrics of 3DSSG as defined in shared/spec/metrics.md (VL-SAT / OCRL lineage, quirks kept).
+
+This facade validates the evaluated sub-graphs ("items") once, stacks them into one ``ItemBatch`` and
+hands that to the two families: scene-level SGCls/PredCls recall (``metrics_scene``) and the per-edge
+Object/Predicate/Triplet recall (``metrics_edge``). Every value returned is a percentage (float).
+
+An item is a dict of numpy arrays, for K objects, E directed edges, C object classes, R predicates:
+    obj_probs: (K, C) softmax probabilities       rel_probs: (E, R) sigmoid probabilities
+    edges:     (E, 2) local (subject, object)     gt_obj:    (K,) class ids in [0, C)
+    gt_rel:    (E, R) {0, 1} multi-hot; an all-zero row is ``none``
+Column c of ``rel_probs``/``gt_rel`` is predicate rel_idx c + 1 of relationships.txt (0 = none is not a column).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from oar_model import metrics_edge, metrics_scene
+
+# Columns of left, right, front, behind (rel_idx 2..5): the predicates an observer rotation permutes.
+OBSERVER_DEPENDENT_COLUMNS = (1, 2, 3, 4)
+OBSERVER_INDEPENDENT_COLUMNS = tuple(c for c in range(26) if c not in OBSERVER_DEPENDENT_COLUMNS)
+
+_KEYS = ("obj_probs", "rel_probs", "edges", "gt_obj", "gt_rel")
+
+
+@dataclass(frozen=True)
+class ItemBatch:
+    """All items stacked; objects and edges of item i are contiguous, edge endpoints are global rows.
+
+    obj_probs: (N, C) float64   gt_obj: (N,) int64
+    rel_probs: (E, R) float64   gt_rel: (E, R) bool
+    subj, obj: (E,) int64 rows of obj_probs   edge_item: (E,) int64   edge_offsets: (I + 1,) int64
+    """
+
+    obj_probs: np.ndarray
+    gt_obj: np.ndarray
+    rel_probs: np.ndarray
+    gt_rel: np.ndarray
+    subj: np.ndarray
+    obj: np.ndarray
+    edge_item: np.ndarray
+    edge_offsets: np.ndarray
+
+    @property
+    def n_items(self) -> int:
+        return len(self.edge_offsets) - 1
+
+
+def _fail(i: int, key: str, expected: str, got: object) -> None:
+    raise ValueError(f"items[{i}]['{key}']: expected {expected}, got {got}")
+
+
+def _check_item(i: int, item: Mapping[str, np.ndarray], n_cls: int, n_pred: int) -> None:
+    """Raise ValueError naming the item, the array and what was expected."""
+    for key in _KEYS:
+        if key not in item:
+            _fail(i, key, "a numpy array", "no such key")
+    op, rp, ed, go, gr = (np.asarray(item[k]) for k in _KEYS)
+    k, e = (op.shape[0] if op.ndim else -1), (rp.shape[0] if rp.ndim else -1)
+    if op.shape != (k, n_cls) or not np.isfinite(op).all():
+        _fail(i, "obj_probs", f"finite (K, {n_cls}) probabilities", op.shape)
+    if rp.shape != (e, n_pred) or not np.isfinite(rp).all():
+        _fail(i, "rel_probs", f"finite (E, {n_pred}) probabilities", rp.shape)
+    if ed.shape != (e, 2) or not np.issubdtype(ed.dtype, np.integer) or (e and (ed.min() < 0 or ed.max() >= k)):
+        _fail(i, "edges", f"({e}, 2) integer local indices in [0, {k})", f"{ed.dtype} {ed.shape}")
+    if go.shape != (k,) or not np.issubdtype(go.dtype, np.integer) or (k and (go.min() < 0 or go.max() >= n_cls)):
+        _fail(i, "gt_obj", f"({k},) integer class ids in [0, {n_cls})", f"{go.dtype} {go.shape}")
+    if gr.shape != (e, n_pred) or not np.isin(gr, (0, 1)).all():
+        _fail(i, "gt_rel", f"({e}, {n_pred}) multi-hot of 0/1", gr.shape)
+
+
+def stack_items(items: Sequence[Mapping[str, np.ndarray]]) -> ItemBatch:
+    """Validate and concatenate items (class and predicate counts are taken from the first item)."""
+    if len(items) == 0:
+        raise ValueError("items: expected at least one evaluated sub-graph, got an empty list")
+    first = items[0]
+    n_cls = np.asarray(first["obj_probs"]).shape[-1] if "obj_probs" in first else 0
+    n_pred = np.asarray(first["rel_probs"]).shape[-1] if "rel_probs" in first else 0
+    for i, item in enumerate(items):
+        _check_item(i, item, n_cls, n_pred)
+    n_obj = np.array([len(it["gt_obj"]) for it in items], dtype=np.int64)
+    n_edge = np.array([len(it["edges"]) for it in items], dtype=np.int64)
+    obj_offsets = np.concatenate([[0], np.cumsum(n_obj)])
+    edges = np.concatenate([np.asarray(it["edges"], np.int64).reshape(-1, 2) for it in items])
+    edges = edges + np.repeat(obj_offsets[:-1], n_edge)[:, None]
+    return ItemBatch(
+        obj_probs=np.concatenate([np.asarray(it["obj_probs"], np.float64) for it in items]).reshape(-1, n_cls),
+        gt_obj=np.concatenate([np.asarray(it["gt_obj"], np.int64) for it in items]),
+        rel_probs=np.concatenate([np.asarray(it["rel_probs"], np.float64) for it in items]).reshape(-1, n_pred),
+        gt_rel=np.concatenate([np.asarray(it["gt_rel"]) for it in items]).reshape(-1, n_pred).astype(bool),
+        subj=edges[:, 0].copy(),
+        obj=edges[:, 1].copy(),
+        edge_item=np.repeat(np.arange(len(items), dtype=np.int64), n_edge),
+        edge_offsets=np.concatenate([[0], np.cumsum(n_edge)]),
+    )
+
+
+def scene_recall(items, mode: str = "predcls", ks=(20, 50, 100), topk_each: int | None = 1) -> dict:
+    """SGCls/PredCls R@K, mR@K and "per_predicate_R@K" (R floats, NaN = never occurs); see metrics_scene."""
+    return metrics_scene.scene_recall(stack_items(items), mode, ks, topk_each)
+
+
+def object_recall(items, ks=(1, 5)) -> dict:
+    """Object R@k, pooled over all objects of all items; see metrics_edge.object_recall."""
+    return metrics_edge.object_recall(stack_items(items), ks)
+
+
+def predicate_recall(items, ks=(1, 3), rank_cap: int | None = None, threshold: float = 0.5) -> dict:
+    """Predicate R@k with the none-edge and sort-and-subtract rules; see metrics_edge.predicate_recall."""
+    return metrics_edge.predicate_recall(stack_items(items), ks, rank_cap, threshold)
+
+
+def triplet_recall(items, ks=(50, 100), rank_cap: int = 102, threshold: float = 0.5) -> dict:
+    """Triplet R@k with ranks capped at 101 + 1; see metrics_edge.triplet_recall."""
+    return metrics_edge.triplet_recall(stack_items(items), ks, rank_cap, threshold)
+
+
+def mean_recall_over(per_predicate: Sequence[float], columns: Sequence[int]) -> float:
+    """Mean of ``per_predicate`` over ``columns``, skipping NaN (never-occurring) classes; NaN if none left.
+
+    Observer-Dependent mR@50 = columns OBSERVER_DEPENDENT_COLUMNS, Observer-Independent = the other 22.
+    """
+    values = np.asarray(per_predicate, dtype=np.float64)[list(columns)]
+    values = values[~np.isnan(values)]
+    return float(values.mean()) if len(values) else float("nan")
+
+
+def evaluate_all(items) -> dict:
+    """Every table metric from one stacking of the items: graph-constrained SGCls/PredCls and the per-edge family.
+
+    Returns {"predcls": scene dict, "sgcls": scene dict, "object": {R@1, R@5}, "predicate": {R@1, R@3},
+    "triplet": {R@50, R@100}}.
+    """
+    batch = stack_items(items)
+    return {
+        "predcls": metrics_scene.scene_recall(batch, "predcls", (20, 50, 100), 1),
+        "sgcls": metrics_scene.scene_recall(batch, "sgcls", (20, 50, 100), 1),
+        "object": metrics_edge.object_recall(batch, (1, 5)),
+        "predicate": metrics_edge.predicate_recall(batch, (1, 3), None, 0.5),
+        "triplet": metrics_edge.triplet_recall(batch, (50, 100), 102, 0.5),
+    }
