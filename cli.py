@@ -105,5 +105,49 @@ def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, enc
                f"curves.png in {res['out']}")
 
 
+@main.command("export-graphs")
+@click.option("--checkpoint", required=True, type=click.Path(exists=True, dir_okay=False))
+@click.option("--shards", required=True, type=click.Path(exists=True, file_okay=False))
+@click.option("--out", required=True, type=click.Path(file_okay=False))
+@click.option("--split", type=click.Choice(["train", "validation"]), default="validation", show_default=True)
+@click.option("--frames", default="0,90,180,270", show_default=True, help="Comma-separated angles in degrees.")
+@click.option("--threshold", default=0.5, show_default=True, help="Write predicates with probability above it.")
+@click.option("--format", "formats", default="json,h5", show_default=True, help="json, h5 or both.")
+@click.option("--pictures", is_flag=True, help="A top-down PNG per sub-graph and frame.")
+def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pictures):
+    """Write predicted scene graphs: 3DSSG-layout JSON per frame, dense HDF5, optional pictures."""
+    from oar_data.errors import OARDataError
+    from pipelines.export_graphs import ExportConfig, run
+
+    try:
+        res = run(ExportConfig(checkpoint=checkpoint, shards=shards, out=out, split=split, frames=frames,
+                               threshold=threshold, formats=formats, pictures=pictures))
+    except (OARDataError, ValueError) as e:
+        _fail(e)
+    for tag, path in res["json"].items():
+        click.echo(f"JSON frame {tag}: {path}")
+    if res["h5"]:
+        click.echo(f"HDF5: {res['h5']}")
+    if res["pictures"]:
+        click.echo(f"{len(res['pictures'])} pictures under {out}/pictures")
+
+
+@main.command("demo")
+@click.option("--out", default="demo-out", show_default=True, type=click.Path(file_okay=False))
+@click.option("--samples", default=None, type=click.Path(file_okay=False), help="Sample set (default: the repo's samples/).")
+@click.option("--epochs", default=8, show_default=True)
+@click.option("--jobs", default=2, show_default=True)
+def demo(out, samples, epochs, jobs):
+    """End to end on the shipped samples: preprocess -> train -> evaluate 4 frames -> export."""
+    from oar_data.errors import OARDataError
+    from pipelines.demo import DemoConfig, run
+
+    kw = {"samples": samples} if samples else {}
+    try:
+        run(DemoConfig(out=out, epochs=epochs, jobs=jobs, **kw))
+    except (OARDataError, ValueError) as e:
+        _fail(e)
+
+
 if __name__ == "__main__":
     main()

@@ -41,9 +41,10 @@ def _parse_entry(path: Path, k: int, entry, vocab: Vocabulary) -> SubGraph:
     rows = []
     for r, row in enumerate(entry["relationships"]):
         item = f"{where} (scan {entry['scan']}, split {entry['split']}) relationships[{r}]"
-        if not (isinstance(row, list) and len(row) == 4):
-            raise JSONFormatError(path, item, "[subject_id, object_id, rel_idx, name]")
-        s, o, idx, name = row
+        # A 5th element is the score of our own predicted-graph export; the 3DSSG files have 4.
+        if not (isinstance(row, list) and len(row) in (4, 5)) or len(row) == 5 and not isinstance(row[4], (int, float)):
+            raise JSONFormatError(path, item, "[subject_id, object_id, rel_idx, name] (optionally a 5th score)")
+        s, o, idx, name = row[:4]
         if not all(isinstance(v, int) for v in (s, o, idx)):
             raise JSONFormatError(path, f"{item} = {row}", "integer subject_id, object_id and rel_idx")
         for oid in (s, o):

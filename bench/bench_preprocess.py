@@ -1,0 +1,97 @@
+"""Preprocess throughput and memory on generated real-size scans.
+
+    python bench/bench_preprocess.py --scans 400 --small 100 --work /tmp/oar-bench
+
+Generates (once) N scans at real density, then runs `oar preprocess` in fresh processes: --jobs 1 and --jobs 2 on all
+N scans, and --jobs 2 on the first `--small` scans, printing scans/s, the time split and peak memory, and the
+projection for the real benchmark's 1,335 scans.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CHILD = """
+import json, resource, sys, time
+sys.path.insert(0, {root!r})
+from pipelines.preprocess import PreprocessConfig, run
+t = time.perf_counter()
+m = run(PreprocessConfig(rscan={rscan!r}, ssg={ssg!r}, out={out!r}, jobs={jobs}, progress=False))
+wall = time.perf_counter() - t
+me = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+print(json.dumps({{"wall": wall, "rss_main_mb": me, "rss_worker_mb": kids, "timing": m["timing_s"],
+                  "scans": sum(len(s["scans"]) for s in m["shards"]), "failed": len(m["failed"]),
+                  "subgraphs": m["n_subgraphs"], "bytes": sum(s["bytes"] for s in m["shards"])}}))
+"""
+
+
+def subset_ssg(ssg: Path, out: Path, n_scans: int) -> Path:
+    """A 3DSSG folder whose relationships keep only the first n scans (in file order) of both splits."""
+    out.mkdir(parents=True, exist_ok=True)
+    for f in ssg.iterdir():
+        if f.suffix == ".txt":
+            shutil.copy(f, out / f.name)
+    keep: list[str] = []
+    for name in ("relationships_train.json", "relationships_validation.json"):
+        for e in json.loads((ssg / name).read_text())["scans"]:
+            if e["scan"] not in keep:
+                keep.append(e["scan"])
+    keep_set = set(keep[:n_scans])
+    for name in ("relationships_train.json", "relationships_validation.json"):
+        d = json.loads((ssg / name).read_text())
+        d["scans"] = [e for e in d["scans"] if e["scan"] in keep_set]
+        (out / name).write_text(json.dumps(d))
+    return out
+
+
+def preprocess(rscan: Path, ssg: Path, out: Path, jobs: int) -> dict:
+    if out.exists():
+        shutil.rmtree(out)
+    code = CHILD.format(root=str(ROOT), rscan=str(rscan), ssg=str(ssg), out=str(out), jobs=jobs)
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--scans", type=int, default=400)
+    ap.add_argument("--small", type=int, default=100)
+    ap.add_argument("--work", default="/tmp/oar-bench")
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args()
+    sys.path.insert(0, str(ROOT))
+    work = Path(a.work)
+    data = work / f"samples-{a.scans}-{a.seed}"
+    if not (data / "3DSSG_subset" / "relationships_validation.json").exists():
+        from oar_data.samplegen import SampleConfig, make_samples
+
+        t = time.perf_counter()
+        make_samples(SampleConfig(out=str(data), scans=a.scans, seed=a.seed, density=1.0))
+        print(f"generated {a.scans} real-size scans in {time.perf_counter() - t:.1f} s")
+    rscan, ssg = data / "3RScan", data / "3DSSG_subset"
+    small = subset_ssg(ssg, work / f"ssg-first-{a.small}", a.small)
+    rows = [("all", 1, preprocess(rscan, ssg, work / "sh-j1", 1)),
+            ("all", 2, preprocess(rscan, ssg, work / "sh-j2", 2)),
+            (f"first {a.small}", 2, preprocess(rscan, small, work / "sh-small", 2))]
+    print(f"{'set':<10}{'jobs':>5}{'scans':>7}{'wall s':>9}{'scans/s':>9}{'parse':>8}{'sample':>8}{'descr':>8}"
+          f"{'write':>8}{'main MB':>9}{'worker MB':>10}")
+    for name, jobs, r in rows:
+        t = r["timing"]
+        print(f"{name:<10}{jobs:>5}{r['scans']:>7}{r['wall']:>9.1f}{r['scans'] / r['wall']:>9.2f}{t['parse']:>8.1f}"
+              f"{t['sample']:>8.1f}{t['descriptors']:>8.1f}{t['write']:>8.1f}{r['rss_main_mb']:>9.0f}"
+              f"{r['rss_worker_mb']:>10.0f}")
+    j2 = rows[1][2]
+    print(f"projected 1,335 real scans at --jobs 2: {1335 / (j2['scans'] / j2['wall']) / 60:.2f} min "
+          f"(goal <= 3 min); shards {j2['bytes'] / 2**20:.1f} MiB for {j2['subgraphs']} sub-graphs")
+    print("(parse/sample/descr are summed over workers: CPU seconds, not wall)")
+
+
+if __name__ == "__main__":
+    main()
