@@ -1,0 +1,55 @@
+"""`oar demo`: the main job end to end on the shipped samples: preprocess -> train -> evaluate 4 frames -> export."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    out: str = "demo-out"
+    samples: str = str(REPO / "samples")
+    epochs: int = 8
+    jobs: int = 2
+    seed: int = 0
+    progress: bool = True
+
+
+def _step(name: str, t0: float) -> None:
+    print(f"[demo] {name} done ({time.perf_counter() - t0:.0f} s so far)", flush=True)
+
+
+def run(cfg: DemoConfig) -> dict:
+    from oar_data.errors import MissingFileError
+    from oar_model import ModelConfig
+    from pipelines import evaluate, export_graphs, preprocess, train
+
+    samples, out = Path(cfg.samples), Path(cfg.out)
+    if not (samples / "3RScan" / "3RScan.json").is_file():
+        raise MissingFileError(samples / "3RScan" / "3RScan.json", "samples",
+                               "the sample scans shipped in the repository's samples/ (or pass --samples DIR)")
+    t0 = time.perf_counter()
+    shards = out / "shards"
+    preprocess.run(preprocess.PreprocessConfig(rscan=str(samples / "3RScan"), ssg=str(samples / "3DSSG_subset"),
+                                               out=str(shards), jobs=cfg.jobs, seed=cfg.seed, progress=cfg.progress))
+    _step("preprocess", t0)
+    run_dir = out / "run"
+    train.run(train.TrainConfig(shards=str(shards), out=str(run_dir), epochs=cfg.epochs, seed=cfg.seed,
+                                warmup_epochs=1, progress=cfg.progress), ModelConfig())
+    _step("train", t0)
+    ckpt = run_dir / "best.pt"
+    evaluate.run(evaluate.EvaluateConfig(checkpoints=(str(ckpt),), shards=str(shards), out=str(out / "eval")))
+    _step("evaluate", t0)
+    export_graphs.run(export_graphs.ExportConfig(checkpoint=str(ckpt), shards=str(shards), out=str(out / "graphs"),
+                                                 pictures=True, progress=cfg.progress))
+    _step("export", t0)
+    where = {"shards": shards, "inspect": f"oar inspect {shards}", "checkpoint": ckpt, "training log": run_dir / "log.jsonl",
+             "training curves": run_dir / "curves.png", "metrics": out / "eval" / "metrics.json",
+             "graphs": out / "graphs"}
+    print(f"[demo] finished in {time.perf_counter() - t0:.0f} s. Results:")
+    for k, v in where.items():
+        print(f"  {k:<16} {v}")
+    return {k: str(v) for k, v in where.items()}
