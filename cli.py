@@ -21,6 +21,25 @@ def main() -> None:
     """OAR: observer-aware 3D scene graph generation on 3RScan / 3DSSG."""
 
 
+@main.command("make-samples")
+@click.argument("out", type=click.Path(file_okay=False))
+@click.option("--scans", default=12, show_default=True, help="Scans in all (references and rescans).")
+@click.option("--seed", default=0, show_default=True)
+@click.option("--density", default=1.0, show_default=True, help="Vertex density: 1.0 real size, e.g. 0.05 light.")
+@click.option("--axis-aligned", is_flag=True, help="Walls along x/y instead of an arbitrary yaw per environment.")
+@click.option("--val-fraction", default=0.25, show_default=True, help="Share of environments in validation.")
+def make_samples(out, scans, seed, density, axis_aligned, val_fraction):
+    """Write synthetic scans in the real 3RScan v2 + 3DSSG layout (for demos, tests and benchmarks)."""
+    from oar_data.samplegen import SampleConfig
+    from pipelines.make_samples import run
+
+    try:
+        run(SampleConfig(out=out, scans=scans, seed=seed, density=density, axis_aligned=axis_aligned,
+                         val_fraction=val_fraction))
+    except ValueError as e:
+        _fail(e)
+
+
 @main.command("preprocess")
 @click.option("--rscan", required=True, type=click.Path(file_okay=False), help="3RScan folder (with 3RScan.json).")
 @click.option("--ssg", required=True, type=click.Path(file_okay=False), help="3DSSG_subset folder.")
@@ -105,6 +124,32 @@ def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, enc
                f"curves.png in {res['out']}")
 
 
+@main.command("evaluate")
+@click.option("--checkpoint", "checkpoints", required=True, multiple=True, type=click.Path(exists=True, dir_okay=False),
+              help="Repeat to compare models side by side; runs differing only by seed are aggregated.")
+@click.option("--shards", required=True, type=click.Path(exists=True, file_okay=False))
+@click.option("--split", type=click.Choice(["train", "validation"]), default="validation", show_default=True)
+@click.option("--frames", default="0,90,180,270", show_default=True, help="Cardinal frames, comma-separated.")
+@click.option("--dense", is_flag=True, help="Also every 30 degrees, the scene rotated on the fly.")
+@click.option("--georule", is_flag=True, help="Add '<model> + GeoRule-Hybrid' rows (the paper's control).")
+@click.option("--out", default=None, type=click.Path(file_okay=False), help="metrics.json, CSV, PNGs.")
+def evaluate(checkpoints, shards, split, frames, dense, georule, out):
+    """The benchmark's metrics (Tables 1-3 of the paper) in each observer frame."""
+    from oar_data.errors import OARDataError
+    from pipelines.evaluate import EvaluateConfig, run
+    from pipelines.evaluate_report import render_tables
+
+    try:
+        res = run(EvaluateConfig(checkpoints=checkpoints, shards=shards, split=split,
+                           frames=tuple(int(f) for f in frames.split(",") if f.strip()), dense=dense,
+                           georule=georule, out=out))
+    except (OARDataError, ValueError) as e:
+        _fail(e)
+    click.echo(render_tables(res))
+    if out:
+        click.echo(f"metrics.json, metrics.csv, tables.txt and PNGs in {out}")
+
+
 @main.command("export-graphs")
 @click.option("--checkpoint", required=True, type=click.Path(exists=True, dir_okay=False))
 @click.option("--shards", required=True, type=click.Path(exists=True, file_okay=False))
@@ -135,16 +180,17 @@ def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pi
 @main.command("demo")
 @click.option("--out", default="demo-out", show_default=True, type=click.Path(file_okay=False))
 @click.option("--samples", default=None, type=click.Path(file_okay=False), help="Sample set (default: the repo's samples/).")
-@click.option("--epochs", default=8, show_default=True)
+@click.option("--epochs", default=12, show_default=True)
+@click.option("--lr", default=1e-3, show_default=True, help="Higher than the paper's 1e-4: the demo run is short.")
 @click.option("--jobs", default=2, show_default=True)
-def demo(out, samples, epochs, jobs):
+def demo(out, samples, epochs, lr, jobs):
     """End to end on the shipped samples: preprocess -> train -> evaluate 4 frames -> export."""
     from oar_data.errors import OARDataError
     from pipelines.demo import DemoConfig, run
 
     kw = {"samples": samples} if samples else {}
     try:
-        run(DemoConfig(out=out, epochs=epochs, jobs=jobs, **kw))
+        run(DemoConfig(out=out, epochs=epochs, lr=lr, jobs=jobs, **kw))
     except (OARDataError, ValueError) as e:
         _fail(e)
 

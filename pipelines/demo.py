@@ -12,7 +12,8 @@ REPO = Path(__file__).resolve().parents[1]
 class DemoConfig:
     out: str = "demo-out"
     samples: str = str(REPO / "samples")
-    epochs: int = 8
+    epochs: int = 12
+    lr: float = 1e-3               # the paper's 1e-4 is for 100 epochs on ~4,000 sub-graphs; the demo is short
     jobs: int = 2
     seed: int = 0
     progress: bool = True
@@ -38,16 +39,21 @@ def run(cfg: DemoConfig) -> dict:
     _step("preprocess", t0)
     run_dir = out / "run"
     train.run(train.TrainConfig(shards=str(shards), out=str(run_dir), epochs=cfg.epochs, seed=cfg.seed,
-                                warmup_epochs=1, progress=cfg.progress), ModelConfig())
+                                lr=cfg.lr, warmup_epochs=1, progress=cfg.progress), ModelConfig())
     _step("train", t0)
     ckpt = run_dir / "best.pt"
-    evaluate.run(evaluate.EvaluateConfig(checkpoints=(str(ckpt),), shards=str(shards), out=str(out / "eval")))
+    from pipelines.evaluate_report import render_tables
+
+    res = evaluate.run(evaluate.EvaluateConfig(checkpoints=(str(ckpt),), shards=str(shards), out=str(out / "eval"),
+                                               progress=cfg.progress))
+    print(render_tables(res))
     _step("evaluate", t0)
     export_graphs.run(export_graphs.ExportConfig(checkpoint=str(ckpt), shards=str(shards), out=str(out / "graphs"),
                                                  pictures=True, progress=cfg.progress))
     _step("export", t0)
     where = {"shards": shards, "inspect": f"oar inspect {shards}", "checkpoint": ckpt, "training log": run_dir / "log.jsonl",
              "training curves": run_dir / "curves.png", "metrics": out / "eval" / "metrics.json",
+             "tables": out / "eval" / "tables.txt",
              "graphs": out / "graphs"}
     print(f"[demo] finished in {time.perf_counter() - t0:.0f} s. Results:")
     for k, v in where.items():

@@ -1,0 +1,320 @@
+"""`oar evaluate`: the benchmark's metrics for one or more checkpoints under the cardinal observer-frame protocol.
+
+Per checkpoint and frame θ: one prediction pass over the split in frame θ (the reader rotates the scene and
+re-indexes the directional labels by Π_θ — the only place Π_θ is applied), then ``evaluate_all``, the
+Observer-Dependent / -Independent mR@50 and Δ against 0°. Options: GeoRule-Hybrid rows (same predictions, the
+four directional probabilities replaced by oar_model.georule), a dense sweep every 30° (see ``dense_metrics``),
+seed groups (mean ± std over checkpoints whose configs differ only by seed). Outputs: see evaluate_report.
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from oar_data.frames import CARDINAL, DIRECTIONS
+from oar_data.schema import SPLITS
+from oar_model.georule import DEFAULT_MARGIN
+
+GEORULE_SUFFIX = " + GeoRule-Hybrid"
+SCENE_KEYS = ("R@20", "R@50", "R@100", "mR@20", "mR@50", "mR@100")
+# Train-config fields that do not change what a run learns (or, for seed, are what a group varies over).
+_NOT_IDENTITY = ("seed", "out", "resume", "threads", "progress", "shards")
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """checkpoints: .pt files of `oar train`; frames: cardinal θ of the Table-3 protocol; dense: also every
+    ``dense_step``° (0..360) with the scene rotated on the fly; georule: add "<model> + GeoRule-Hybrid" rows at
+    ``frames`` (not in the dense sweep: they differ from the model only in C_dep, which the sweep leaves out),
+    the rule's margin in metres is ``georule_margin``;
+    out: folder for metrics.json / metrics.csv / tables.txt / PNGs (None: write nothing); threads: torch threads
+    for the model (0: all cores but one, which computes the metrics meanwhile)."""
+
+    checkpoints: tuple[str, ...]
+    shards: str
+    split: str = "validation"
+    frames: tuple[int, ...] = CARDINAL
+    dense: bool = False
+    dense_step: int = 30
+    georule: bool = False
+    georule_margin: float = DEFAULT_MARGIN
+    out: str | None = None
+    batch_size: int = 32
+    threads: int = 0
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "checkpoints", tuple(str(c) for c in self.checkpoints))
+        object.__setattr__(self, "frames", tuple(sorted(int(f) for f in self.frames)))
+        if not self.checkpoints or len(set(self.checkpoints)) != len(self.checkpoints):
+            raise ValueError(f"checkpoints: expected one or more distinct paths, got {list(self.checkpoints)}")
+        if self.split not in SPLITS:
+            raise ValueError(f"split: expected one of {SPLITS}, got {self.split!r}")
+        bad = [f for f in self.frames if f not in CARDINAL]
+        if not self.frames or bad or len(set(self.frames)) != len(self.frames):
+            raise ValueError(f"frames: expected distinct cardinal angles from {CARDINAL}, got {list(self.frames)} "
+                             "(directional labels are defined only there; use --dense for other angles)")
+        if not 1 <= self.dense_step <= 360 or 360 % self.dense_step:
+            raise ValueError(f"dense_step: expected a divisor of 360, got {self.dense_step}")
+        if self.batch_size < 1 or self.georule_margin < 0:
+            raise ValueError(f"batch_size >= 1 and georule_margin >= 0 expected, got {self.batch_size}, "
+                             f"{self.georule_margin}")
+
+    @property
+    def dense_angles(self) -> tuple[int, ...]:
+        return tuple(range(0, 360, self.dense_step)) if self.dense else ()
+
+
+def _num(v) -> float | None:
+    """JSON-ready number: NaN (a class that never occurs) becomes None."""
+    return None if v is None or not np.isfinite(v) else float(v)
+
+
+def split_columns(predicates: tuple[str, ...]) -> tuple[list[int], list[int]]:
+    """(C_dep columns in the order left, right, front, behind; the other 22 columns, C_ind)."""
+    dep = [predicates.index(d) for d in DIRECTIONS]
+    return dep, [c for c in range(len(predicates)) if c not in dep]
+
+
+def frame_metrics(items: list[dict], predicates: tuple[str, ...]) -> dict:
+    """Every metric of one frame, in percent: the keys of a frame entry of metrics.json."""
+    from oar_model.metrics import evaluate_all, mean_recall_over
+
+    m = evaluate_all(items)
+    dep, ind = split_columns(predicates)
+    per = m["predcls"]["per_predicate_R@50"]
+    return {"predcls": {k: _num(m["predcls"][k]) for k in SCENE_KEYS},
+            "sgcls": {k: _num(m["sgcls"][k]) for k in SCENE_KEYS},
+            "object": {k: _num(m["object"][k]) for k in ("R@1", "R@5")},
+            "predicate": {k: _num(m["predicate"][k]) for k in ("R@1", "R@3")},
+            "triplet": {k: _num(m["triplet"][k]) for k in ("R@50", "R@100")},
+            "dep_mR@50": _num(mean_recall_over(per, dep)), "ind_mR@50": _num(mean_recall_over(per, ind)),
+            "per_predicate_R@50": {name: _num(v) for name, v in zip(predicates, per)}}
+
+
+def ind_restricted_items(items: list[dict], predicates: tuple[str, ...]) -> list[dict]:
+    """Items cut to the 22 C_ind columns in both rel_probs and gt_rel (objects and edges unchanged)."""
+    _, ind = split_columns(predicates)
+    return [dict(it, rel_probs=np.asarray(it["rel_probs"])[:, ind], gt_rel=np.asarray(it["gt_rel"])[:, ind])
+            for it in items]
+
+
+def dense_metrics(items: list[dict], predicates: tuple[str, ...], full: dict | None) -> dict:
+    """Observer-independent metrics defined at any angle, plus the directional ones where θ is cardinal.
+
+    cind_R@50 / cind_mR@50: graph-constrained PredCls on the C_ind restriction — rel_probs and gt_rel keep only
+    the 22 C_ind columns, so each edge's one candidate is its best non-directional predicate, GT pairs are the
+    edges with at least one C_ind predicate, and mR@50 averages the C_ind classes that occur. Directional labels
+    are undefined off the cardinal frames, so nothing directional may enter (not even as the candidate that
+    hides a C_ind one). ``full``: frame_metrics at a cardinal θ -> adds R@50, dep_mR@50, ind_mR@50 (Table 3).
+    """
+    from oar_model.metrics import scene_recall
+
+    r = scene_recall(ind_restricted_items(items, predicates), "predcls", (50,), 1)
+    out = {"cind_R@50": _num(r["R@50"]), "cind_mR@50": _num(r["mR@50"])}
+    if full is not None:
+        out |= {"R@50": full["predcls"]["R@50"], "dep_mR@50": full["dep_mR@50"], "ind_mR@50": full["ind_mR@50"]}
+    return out
+
+
+def georule_items(items: list[dict], predicates: tuple[str, ...], margin: float) -> list[dict]:
+    """GeoRule-Hybrid predictions: each item's directional columns replaced by the rule on its points."""
+    from oar_model.georule import hybrid_rel_probs
+
+    dep, _ = split_columns(predicates)
+    return [dict(it, rel_probs=hybrid_rel_probs(it["rel_probs"], it["points"], it["edges"], dep, margin))
+            for it in items]
+
+
+def deltas(frames: dict) -> dict:
+    """{θ: PredCls R@50, dep_mR@50, ind_mR@50 minus their 0° values} for θ ≠ 0 (empty without frame 0)."""
+    ref = frames.get("0")
+    if ref is None:
+        return {}
+    pick = lambda f: {"R@50": f["predcls"]["R@50"], "dep_mR@50": f["dep_mR@50"], "ind_mR@50": f["ind_mR@50"]}  # noqa: E731
+    base = pick(ref)
+    return {t: {k: (None if v is None or base[k] is None else v - base[k]) for k, v in pick(f).items()}
+            for t, f in frames.items() if t != "0"}
+
+
+def angle_metrics(items: list[dict], theta: int, predicates: tuple[str, ...], cfg: EvaluateConfig) -> dict:
+    """Everything computed from one angle's predictions: {"full", "dense", "georule", "seconds"}."""
+    t0 = time.perf_counter()
+    full = frame_metrics(items, predicates) if theta in CARDINAL else None
+    dense = dense_metrics(items, predicates, full) if cfg.dense else None
+    t1 = time.perf_counter()
+    rule = None
+    if cfg.georule and theta in cfg.frames:
+        rule = frame_metrics(georule_items(items, predicates, cfg.georule_margin), predicates)
+    return {"full": full, "dense": dense, "georule": rule,
+            "seconds": {"metrics": t1 - t0, "georule": time.perf_counter() - t1}}
+
+
+def evaluate_model(model, shardset, cfg: EvaluateConfig, timing: dict, bar=None) -> dict:
+    """One model over ``shardset``: {"frames", "georule" (or None), "dense" (or None)}; adds seconds to timing.
+
+    One prediction pass per angle of frames ∪ dense angles; GeoRule rows reuse that pass's outputs. The metrics
+    of angle k run in a worker thread while angle k + 1 is predicted (numpy and torch both release the GIL),
+    so on 2 cores the model has one and the metrics the other; at most two angles' predictions are held.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    from pipelines.predict import predict_items
+
+    preds = shardset.predicates
+    out = {"frames": {}, "georule": {} if cfg.georule else None, "dense": {} if cfg.dense else None}
+
+    def collect(theta: int, res: dict) -> None:
+        if theta in cfg.frames:
+            out["frames"][str(theta)] = res["full"]
+            if res["georule"] is not None:
+                out["georule"][str(theta)] = res["georule"]
+        if res["dense"] is not None:
+            out["dense"][str(theta)] = res["dense"]
+        for phase, dt in res["seconds"].items():
+            timing[phase] = timing.get(phase, 0.0) + dt
+        if bar is not None:
+            bar.update(1)
+
+    pending = None
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        for theta in sorted(set(cfg.frames) | set(cfg.dense_angles)):
+            t0 = time.perf_counter()
+            items = predict_items(model, shardset, theta, cfg.batch_size, keep_points=cfg.georule)
+            timing["predict"] = timing.get("predict", 0.0) + time.perf_counter() - t0
+            if pending is not None:
+                collect(pending[0], pending[1].result())
+            pending = (theta, pool.submit(angle_metrics, items, theta, preds, cfg))
+        collect(pending[0], pending[1].result())
+    return out
+
+
+def model_label(model_cfg: dict, train_cfg: dict) -> str:
+    """"OAR" for the full model; ablations name their switches; "(aug)" for cardinal-augmented training."""
+    parts = ([] if model_cfg.get("encoder", "fsoe") == "fsoe" else [model_cfg["encoder"]]) \
+        + ([] if model_cfg.get("specialize", True) else ["no-spec"]) + ([] if model_cfg.get("oage", True) else ["no-oage"])
+    label = "OAR" if not parts else f"OAR[{', '.join(parts)}]"
+    return label + (" (aug)" if train_cfg.get("augment", "none") != "none" else "")
+
+
+def identity_key(ck: dict) -> str:
+    """What must be equal for two checkpoints to be seeds of one configuration."""
+    model = {k: v for k, v in ck["model_cfg"].items() if k != "device"}
+    train = {k: v for k, v in ck.get("train_cfg", {}).items() if k not in _NOT_IDENTITY}
+    return json.dumps({"model": model, "train": train, "shards": ck.get("shards_config_hash")}, sort_keys=True)
+
+
+def check_compatible(path: str, ck: dict, shardset) -> None:
+    """The checkpoint's vocabulary and point count must be the shards'."""
+    from oar_data.errors import ShardError, VocabularyError
+
+    rels = list(shardset.manifest["relationships"])
+    if list(ck.get("relationships", [])) != rels:
+        raise VocabularyError(path, "relationships of the checkpoint", f"the shards' {len(rels)} relationships "
+                              f"of {shardset.root / 'manifest.json'}")
+    points = shardset.manifest["config"]["points"]
+    if ck["model_cfg"].get("n_points") != points:
+        raise ShardError(shardset.root / "manifest.json", f"{points} points per object",
+                         f"{ck['model_cfg'].get('n_points')} points, as checkpoint {path} was trained on")
+
+
+def checkpoint_entries(path: str, ck: dict, res: dict) -> dict:
+    """The metrics.json entries of one checkpoint: its own and, with GeoRule, "<path> + GeoRule-Hybrid"."""
+    mc, tc = ck["model_cfg"], ck.get("train_cfg", {})
+    base = {"label": model_label(mc, tc), "model": {"encoder": mc.get("encoder"), "specialize": mc.get("specialize"),
+            "oage": mc.get("oage"), "augment": tc.get("augment", "none")}, "seed": tc.get("seed"), "georule": False}
+    out = {path: base | {"frames": res["frames"], "delta": deltas(res["frames"])}}
+    if res["dense"] is not None:
+        out[path]["dense"] = res["dense"]
+    if res["georule"] is not None:
+        out[path + GEORULE_SUFFIX] = base | {"label": base["label"] + GEORULE_SUFFIX, "georule": True,
+                                             "frames": res["georule"], "delta": deltas(res["georule"])}
+    return out
+
+
+def _stack(trees: list):
+    """Leaves of equal-shaped trees gathered into lists (dicts recurse; numbers and None are leaves)."""
+    if isinstance(trees[0], dict):
+        return {k: _stack([t[k] for t in trees]) for k in trees[0]}
+    return trees
+
+
+def _reduce(tree, fn):
+    if isinstance(tree, dict):
+        return {k: _reduce(v, fn) for k, v in tree.items()}
+    values = np.array([v for v in tree if v is not None], dtype=np.float64)
+    return _num(fn(values)) if len(values) else None
+
+
+def aggregate(entries: list[dict]) -> dict:
+    """mean and sample std (ddof = 1; None for a single seed) of every number of frames / delta / dense."""
+    parts = [k for k in ("frames", "delta", "dense") if k in entries[0]]
+    stacked = _stack([{k: e[k] for k in parts} for e in entries])
+    std = (lambda v: v.std(ddof=1) if len(v) > 1 else np.nan)
+    return {"mean": _reduce(stacked, np.mean), "std": _reduce(stacked, std)}
+
+
+def build_groups(entries: dict, keys: dict) -> dict:
+    """{group label: members, seeds, model, georule, n, mean, std}, in first-seen order. Two configurations with
+    the same switches (other sizes, epochs, ...) get "#2", "#3" on the model's name ("OAR #2 + GeoRule-Hybrid")."""
+    by_key: dict[str, list[str]] = {}
+    for path in entries:
+        by_key.setdefault(keys[path], []).append(path)
+    names: dict[str, str] = {}  # base identity key -> unique model name
+    groups = {}
+    for key, members in by_key.items():
+        first = entries[members[0]]
+        base_key, base = key.removesuffix("|georule"), first["label"].removesuffix(GEORULE_SUFFIX)
+        if base_key not in names:
+            taken = sum(1 for n in names.values() if n == base or n.startswith(base + " #"))
+            names[base_key] = base if not taken else f"{base} #{taken + 1}"
+        label = names[base_key] + (GEORULE_SUFFIX if first["georule"] else "")
+        members = sorted(members, key=lambda p: (entries[p]["seed"] is None, entries[p]["seed"] or 0))
+        groups[label] = {"members": members, "seeds": [entries[p]["seed"] for p in members],
+                         "model": first["model"], "georule": first["georule"], "n": len(members),
+                         **aggregate([entries[p] for p in members])}
+    return groups
+
+
+def run(cfg: EvaluateConfig) -> dict:
+    """Evaluate every checkpoint; returns the metrics.json object (and writes the outputs when cfg.out is set)."""
+    import torch
+    from tqdm import tqdm
+
+    from oar_data.stream import ShardSet
+    from pipelines.checkpoint import load_model
+    from pipelines.evaluate_report import write_outputs
+
+    # One core is left to the metrics thread (see evaluate_model).
+    torch.set_num_threads(cfg.threads or max(1, (os.cpu_count() or 1) - 1))
+    shardset = ShardSet(cfg.shards, cfg.split)
+    if len(shardset) == 0:
+        raise ValueError(f"{cfg.shards}: no {cfg.split} sub-graphs; expected shards made with --split {cfg.split} or all")
+    timing: dict[str, float] = {}
+    entries, keys = {}, {}
+    t_start = time.perf_counter()
+    n_angles = len(set(cfg.frames) | set(cfg.dense_angles))
+    bar = tqdm(total=len(cfg.checkpoints) * n_angles, desc="evaluate", unit="frame", disable=not cfg.progress)
+    for path in cfg.checkpoints:
+        t0 = time.perf_counter()
+        model, ck = load_model(path)
+        check_compatible(path, ck, shardset)
+        timing["load"] = timing.get("load", 0.0) + time.perf_counter() - t0
+        for name, entry in checkpoint_entries(path, ck, evaluate_model(model, shardset, cfg, timing, bar)).items():
+            entries[name] = entry
+            keys[name] = identity_key(ck) + ("|georule" if entry["georule"] else "")
+    bar.close()
+    timing["wall"] = time.perf_counter() - t_start
+    result = {"split": cfg.split, "shards": str(cfg.shards), "n_subgraphs": len(shardset), "frames": list(cfg.frames),
+              "dense_angles": list(cfg.dense_angles), "checkpoints": entries, "groups": build_groups(entries, keys),
+              "timing_s": timing}
+    if cfg.out is not None:
+        t0 = time.perf_counter()
+        write_outputs(result, Path(cfg.out))
+        timing["report"] = time.perf_counter() - t0
+    return result
