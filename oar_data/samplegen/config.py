@@ -1,0 +1,37 @@
+"""The one configuration of ``oar make-samples``."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+# Vertices per square metre of surface at density 1.0: puts a furnished room at the 50k-150k vertices of real scans.
+BASE_VERTICES_PER_M2 = 650.0
+
+
+@dataclass(frozen=True)
+class SampleConfig:
+    """out: folder that receives ``3RScan/`` and ``3DSSG_subset/``; scans: total number of scans (references and
+    rescans); seed: every random draw derives from it; density: scales vertices per m^2 (1.0 = real size,
+    0.05 = light); axis_aligned: walls along x/y instead of an arbitrary yaw per environment;
+    val_fraction: share of scans in the validation split (whole environments, with their rescans);
+    overwrite: replace an existing sample set in out; progress: show a progress bar (pipelines only)."""
+
+    out: str
+    scans: int = 12
+    seed: int = 0
+    density: float = 1.0
+    axis_aligned: bool = False
+    val_fraction: float = 0.25
+    overwrite: bool = False
+    progress: bool = True
+
+    def __post_init__(self):
+        if self.scans < 1:
+            raise ValueError(f"scans: expected at least 1, got {self.scans}")
+        if not 0.0 < self.density <= 4.0:
+            raise ValueError(f"density: expected a value in (0, 4], got {self.density}")
+        if not 0.0 <= self.val_fraction <= 1.0:
+            raise ValueError(f"val_fraction: expected a value in [0, 1], got {self.val_fraction}")
+
+    @property
+    def vertices_per_m2(self) -> float:
+        return BASE_VERTICES_PER_M2 * self.density

@@ -1,0 +1,125 @@
+"""make_samples: environments -> scans on disk, 3RScan.json and the 3DSSG_subset files."""
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from oar_data.samplegen import layout
+from oar_data.samplegen.catalog import CLASSES
+from oar_data.samplegen.config import SampleConfig
+from oar_data.samplegen.meshing import mesh_scene
+from oar_data.samplegen.plan import EnvPlan, env_rng, plan
+from oar_data.samplegen.programs import furnish
+from oar_data.samplegen.relations import object_geometry, scan_relationships
+from oar_data.samplegen.rescan import rescan_objects, rescan_transform
+from oar_data.samplegen.rooms import Obj, Scene, rot_z
+from oar_data.samplegen.subgraphs import sample_subgraphs, subgraph_rows
+from oar_data.vocab import bundled_vocabulary
+
+
+@dataclass(frozen=True)
+class Summary:
+    """What one make_samples call wrote."""
+
+    out: str
+    environments: int
+    scans: dict  # split -> number of scans
+    subgraphs: dict  # split -> number of sub-graphs
+    vertices: tuple[int, ...]  # per scan, in writing order
+
+
+def env_frame(rng: np.random.Generator, scene: Scene, axis_aligned: bool) -> np.ndarray:
+    """(4, 4) room -> reference frame: a yaw (a multiple of 90 degrees when axis_aligned) about the room centre."""
+    yaw = float(rng.integers(4)) * np.pi / 2 if axis_aligned else float(rng.uniform(0, 2 * np.pi))
+    out = np.eye(4)
+    out[:3, :3] = rot_z(yaw)
+    out[:3, 3] = -out[:3, :3] @ [scene.W / 2, scene.D / 2, 0.0] + [*rng.uniform(-1.0, 1.0, 2), 0.0]
+    return out
+
+
+def fragments(rng: np.random.Generator, scene: Scene) -> list[tuple]:
+    """1-3 unlabelled lumps (objectId 0) along the walls, as reconstructions have."""
+    out = []
+    for _ in range(int(rng.integers(1, 4))):
+        s = scene.sides[int(rng.integers(4))]
+        p = s.origin + s.direction * rng.uniform(0.2, s.length - 0.2) + s.normal * 0.1
+        out.append(("ell", (p[0], p[1], 0.04), (0.12, 0.08, 0.04)))
+    return out
+
+
+def _scan(folder: Path, scan_id: str, objects: list[Obj], unlabelled: list, frames: tuple, spacing: float,
+          rng: np.random.Generator, reference: bool, rel_index: dict) -> tuple[list[dict], int]:
+    """Mesh, write and annotate one scan; returns its sub-graph entries and vertex count."""
+    room_to_ref, room_to_own = frames
+    mesh = mesh_scene(objects, unlabelled, spacing, rng)
+    layout.write_scan(folder / scan_id, scan_id, mesh, objects, room_to_ref, room_to_own, reference)
+    ref_vertices = layout.apply(room_to_ref, mesh.vertices)
+    labelled = [o for o in objects if o.label in CLASSES]
+    geom = object_geometry(ref_vertices, mesh.vertices, mesh.faces, mesh.object_ids, [o.oid for o in labelled])
+    rows = scan_relationships(labelled, geom, rng)
+    entries = []
+    for k, members in enumerate(sample_subgraphs(labelled, geom, rng), start=1):
+        labels = {m: mesh.labels[m] for m in members}
+        entries.append(layout.subgraph_entry(scan_id, k, members, labels, subgraph_rows(rows, members, rel_index)))
+    return entries, len(mesh.vertices)
+
+
+def _environment(cfg: SampleConfig, env: EnvPlan, rscan: Path, rel_index: dict, on_scan) -> tuple[dict, list, list]:
+    """All scans of one environment; returns its 3RScan.json entry, sub-graph entries, vertex counts."""
+    rng = env_rng(cfg.seed, env.index, 0)
+    scene = furnish(rng)
+    room_to_ref = env_frame(rng, scene, cfg.axis_aligned)
+    lumps = fragments(rng, scene)
+    spacing = 1.0 / np.sqrt(cfg.vertices_per_m2)
+    entries, counts, rescans = [], [], []
+    for j, scan_id in enumerate(env.scan_ids):
+        r = rng if j == 0 else env_rng(cfg.seed, env.index, j)
+        if j == 0:
+            objects, room_to_own = scene.objects, room_to_ref
+        else:
+            objects, changes = rescan_objects(scene, r)
+            transform = rescan_transform(r, cfg.axis_aligned)
+            room_to_own = np.linalg.inv(transform) @ room_to_ref
+            rescans.append(layout.rescan_entry(scan_id, transform, changes.removed, changes.moved, room_to_ref))
+        e, n = _scan(rscan, scan_id, objects, lumps, (room_to_ref, room_to_own), spacing, r, j == 0, rel_index)
+        entries += e
+        counts.append(n)
+        if on_scan is not None:
+            on_scan(scan_id)
+    return layout.environment_entry(env.scan_ids[0], env.split, rescans), entries, counts
+
+
+def _prepare(out: Path, overwrite: bool) -> None:
+    """Refuse to mix a new set with an existing one, unless asked to replace it."""
+    existing = [out / name for name in ("3RScan", "3DSSG_subset") if (out / name).exists()]
+    if existing and not overwrite:
+        raise FileExistsError(f"{existing[0]}: already there; expected an output folder without 3RScan/ and "
+                              "3DSSG_subset/ (or overwrite=True to replace them)")
+    for path in existing:
+        shutil.rmtree(path)
+
+
+def make_samples(cfg: SampleConfig, on_scan: Callable[[str], None] | None = None) -> Summary:
+    """Write cfg.scans synthetic scans in the real 3RScan + 3DSSG layout under cfg.out; on_scan(scan_id) after each."""
+    out = Path(cfg.out)
+    rscan = out / "3RScan"
+    _prepare(out, cfg.overwrite)
+    rscan.mkdir(parents=True)
+    vocab = bundled_vocabulary()
+    rel_index = {name: i for i, name in enumerate(vocab.relationships)}
+    envs, entries, counts = [], {"train": [], "validation": []}, []
+    split_ids = {"train": [], "validation": []}
+    for env in plan(cfg):
+        entry, sg, n = _environment(cfg, env, rscan, rel_index, on_scan)
+        envs.append(entry)
+        entries[env.split] += sg
+        split_ids[env.split] += list(env.scan_ids)
+        counts += n
+    layout.write_rscan_json(rscan / "3RScan.json", envs)
+    layout.write_ssg(out / "3DSSG_subset", entries, split_ids)
+    return Summary(str(out), len(envs), {k: len(v) for k, v in split_ids.items()},
+                   {k: len(v) for k, v in entries.items()}, tuple(counts))

@@ -1,0 +1,106 @@
+"""Write what a user of the real datasets has on disk: 3RScan scan folders and metadata, the 3DSSG_subset files."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from oar_data.ply import write_ply
+from oar_data.samplegen.meshing import ScanMesh, instance_colors, vertex_labels
+from oar_data.samplegen.rooms import Obj, linear, rot_z
+from oar_data.vocab import BUNDLED
+
+ALIGNED = "labels.instances.align.annotated.v2.ply"
+UNALIGNED = "labels.instances.annotated.v2.ply"
+SEMSEG = "semseg.v2.json"
+SEGS = "mesh.refined.0.010000.segs.v2.json"
+
+
+def apply(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """transform: (4, 4), points: (N, 3) -> (N, 3) float64."""
+    return linear(transform[:3, :3], points) + transform[:3, 3]
+
+
+def column_major(transform: np.ndarray) -> list[float]:
+    """(4, 4) -> the 16 floats of 3RScan.json (``T = reshape(4, 4).T``)."""
+    return [float(v) for v in np.asarray(transform, dtype=np.float64).T.ravel()]
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def write_ply_file(path: Path, vertices: np.ndarray, mesh: ScanMesh) -> None:
+    """One labels.instances PLY (ASCII) of mesh with the given (N, 3) vertex positions."""
+    gid, nyu, eig, rio = vertex_labels(mesh.object_ids, mesh.labels)
+    write_ply(path, vertices.astype(np.float32), instance_colors(mesh.object_ids), mesh.object_ids.astype(np.uint16),
+              gid.astype(np.uint16), nyu.astype(np.uint8), eig.astype(np.uint8), rio.astype(np.uint8), mesh.faces)
+
+
+def write_scan(folder: Path, scan_id: str, mesh: ScanMesh, objects: list[Obj], room_to_aligned: np.ndarray,
+               room_to_own: np.ndarray, is_reference: bool) -> None:
+    """A scan folder: aligned and own-frame PLY (a byte copy for a reference), semseg and segments."""
+    folder.mkdir(parents=True, exist_ok=True)
+    write_ply_file(folder / ALIGNED, apply(room_to_aligned, mesh.vertices), mesh)
+    if is_reference:
+        shutil.copyfile(folder / ALIGNED, folder / UNALIGNED)
+    else:
+        write_ply_file(folder / UNALIGNED, apply(room_to_own, mesh.vertices), mesh)
+    _atomic_text(folder / SEMSEG, json.dumps(semseg(scan_id, mesh, objects, room_to_own)))
+    _atomic_text(folder / SEGS, json.dumps({"segIndices": mesh.segments.tolist()}))
+
+
+def semseg(scan_id: str, mesh: ScanMesh, objects: list[Obj], room_to_own: np.ndarray) -> dict:
+    """semseg.v2.json content: one segGroup per labelled object, oriented boxes in the scan's own frame."""
+    groups = []
+    for index, obj in enumerate(o for o in objects if o.oid in mesh.labels):
+        axes = room_to_own[:3, :3] @ rot_z(obj.yaw)  # box axes as columns
+        centre = apply(room_to_own, obj.to_room(((obj.lo + obj.hi) / 2)[None]))[0]
+        segs = np.unique(mesh.segments[mesh.object_ids == obj.oid])
+        groups.append({"id": obj.oid, "objectId": obj.oid, "partId": obj.oid, "index": index, "label": obj.label,
+                       "segments": segs.tolist(),
+                       "obb": {"centroid": _floats(centre), "axesLengths": _floats(np.maximum(obj.hi - obj.lo, 0.01)),
+                               "normalizedAxes": _floats(axes.T.ravel())}})
+    return {"scan_id": scan_id, "segGroups": groups}
+
+
+def _floats(a: np.ndarray) -> list[float]:
+    return [round(float(v), 6) for v in a]
+
+
+def write_rscan_json(path: Path, environments: list[dict]) -> None:
+    """3RScan.json: the real file's layout (sorted keys, 2-space indent)."""
+    _atomic_text(path, json.dumps(environments, indent=2, sort_keys=True) + "\n")
+
+
+def environment_entry(reference: str, split: str, rescans: list[dict]) -> dict:
+    return {"ambiguity": [], "reference": reference, "scans": rescans, "type": split}
+
+
+def rescan_entry(rescan_id: str, transform: np.ndarray, removed: tuple, moved: dict, room_to_ref: np.ndarray) -> dict:
+    """One rescan of 3RScan.json; rigid: moved instances with their motion in the reference frame."""
+    inv = np.linalg.inv(room_to_ref)
+    rigid = [{"instance_reference": oid, "instance_rescan": oid, "symmetry": 0,
+              "transform": column_major(room_to_ref @ motion @ inv)} for oid, motion in sorted(moved.items())]
+    return {"nonrigid": [], "reference": rescan_id, "removed": list(removed), "rigid": rigid,
+            "transform": column_major(transform)}
+
+
+def subgraph_entry(scan_id: str, split: int, members: list[int], labels: dict, rows: list[list]) -> dict:
+    """One relationships_*.json entry, keys in the official file's order."""
+    return {"split": split, "objects": {str(m): labels[m] for m in members}, "relationships": rows, "scan": scan_id}
+
+
+def write_ssg(folder: Path, entries: dict[str, list[dict]], split_ids: dict[str, list[str]]) -> None:
+    """3DSSG_subset: vocabularies (byte copies), relationships_{train,validation}.json and the split lists."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for name in ("classes.txt", "relationships.txt"):
+        shutil.copyfile(BUNDLED / name, folder / name)
+    for split in ("train", "validation"):
+        _atomic_text(folder / f"relationships_{split}.json", json.dumps({"scans": entries[split]}))
+        _atomic_text(folder / f"{split}_scans.txt", "".join(f"{s}\n" for s in split_ids[split]))

@@ -1,0 +1,89 @@
+"""The model's one frozen config: sizes, switches and loss weights. It goes into every checkpoint."""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+ENCODERS = ("fsoe", "pointnet")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Everything ``build_model`` reads; defaults are the paper's sizes and weights.
+
+    dep_columns: columns of ``rel_labels`` (0-based, column c = rel_idx c + 1) that are observer-dependent
+    (left, right, front, behind); the other columns are the observer-independent set C_ind.
+    fsoe_*: the lean rotation-invariant encoder (patches, neighbours per patch, token width, layers, heads).
+    """
+
+    hidden: int = 256
+    n_points: int = 128
+    dropout: float = 0.4
+    n_classes: int = 160
+    n_predicates: int = 26
+    dep_columns: tuple[int, ...] = (1, 2, 3, 4)
+    encoder: str = "fsoe"
+    specialize: bool = True
+    oage: bool = True
+    lambda_obj: float = 1.0
+    lambda_rel: float = 1.0
+    lambda_orth: float = 0.05
+    lambda_aux: float = 0.1
+    beta: float = 1.0
+    d_ind_dim: int = 17
+    d_dep_dim: int = 7
+    d_uni_dim: int = 11
+    gnn_heads: int = 8
+    fsoe_patches: int = 16
+    fsoe_k: int = 16
+    fsoe_dim: int = 128
+    fsoe_layers: int = 2
+    fsoe_heads: int = 4
+    device: str = "cpu"
+
+    def __post_init__(self) -> None:
+        # JSON round trips turn tuples into lists; keep the dataclass hashable and comparable.
+        object.__setattr__(self, "dep_columns", tuple(int(c) for c in self.dep_columns))
+        self._validate()
+
+    def _validate(self) -> None:
+        if self.encoder not in ENCODERS:
+            raise ValueError(f"ModelConfig.encoder: got {self.encoder!r}, expected one of {ENCODERS}")
+        for name in ("hidden", "n_points", "n_classes", "n_predicates", "d_ind_dim", "d_dep_dim",
+                     "d_uni_dim", "gnn_heads", "fsoe_patches", "fsoe_k", "fsoe_dim", "fsoe_layers", "fsoe_heads"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"ModelConfig.{name}: got {value!r}, expected a positive int")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"ModelConfig.dropout: got {self.dropout!r}, expected 0 <= dropout < 1")
+        cols = self.dep_columns
+        if len(set(cols)) != len(cols) or not cols or min(cols) < 0 or max(cols) >= self.n_predicates:
+            raise ValueError(f"ModelConfig.dep_columns: got {cols!r}, expected distinct columns in "
+                             f"0..{self.n_predicates - 1}")
+        if self.fsoe_patches > self.n_points or self.fsoe_k > self.n_points:
+            raise ValueError(f"ModelConfig.fsoe_patches/fsoe_k: got {self.fsoe_patches}/{self.fsoe_k}, "
+                             f"expected both <= n_points={self.n_points}")
+        if self.hidden % self.gnn_heads or self.fsoe_dim % self.fsoe_heads:
+            raise ValueError(f"ModelConfig: hidden={self.hidden} / fsoe_dim={self.fsoe_dim} must be divisible "
+                             f"by gnn_heads={self.gnn_heads} / fsoe_heads={self.fsoe_heads}")
+
+    @property
+    def ind_columns(self) -> tuple[int, ...]:
+        """The observer-independent columns (C_ind), ascending: the order of ``aux_ind``."""
+        return tuple(c for c in range(self.n_predicates) if c not in self.dep_columns)
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any], source: str = "<dict>") -> "ModelConfig":
+        """Build from a mapping (a checkpoint's ``model_cfg``); unknown keys raise, naming ``source``."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"{source}: unknown ModelConfig keys {unknown}, expected a subset of {sorted(known)}")
+        return cls(**dict(values))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain, JSON-ready values (tuples as lists)."""
+        out = dataclasses.asdict(self)
+        out["dep_columns"] = list(self.dep_columns)
+        return out

@@ -1,0 +1,128 @@
+"""OARModel: object encoder -> node GNN -> (one or two) relation pathways -> unified predicate logits."""
+from __future__ import annotations
+
+from typing import Mapping
+
+import torch
+from torch import nn
+
+from oar_model.config import ModelConfig
+from oar_model.fsoe import FSOEncoder
+from oar_model.graph import RelationGNN
+from oar_model.pointnet import PointNetEncoder, mlp
+
+# Descriptors are metres and log ratios, O(1); they are fed raw. The clamp only keeps a degenerate log ratio
+# (a near-zero extent) from saturating the first layer.
+_DESCRIPTOR_CLAMP = 20.0
+
+
+def check_batch(batch: Mapping[str, torch.Tensor], n_points: int, dims: Mapping[str, int]) -> None:
+    """Raise ValueError naming the key, its shape and the expected shape when the batch is malformed.
+
+    points (K, n_points, 3); obj_batch (K,); edge_index (2, E); each descriptor in ``dims`` (E, dim).
+    """
+    def fail(key: str, expected: str) -> None:
+        got = tuple(batch[key].shape) if key in batch else "missing"
+        raise ValueError(f"batch[{key!r}]: got shape {got}, expected {expected}")
+
+    for key in ("points", "obj_batch", "edge_index", *dims):
+        if key not in batch:
+            fail(key, "a tensor")
+    points, edges = batch["points"], batch["edge_index"]
+    if points.dim() != 3 or points.shape[1:] != (n_points, 3):
+        fail("points", f"(K, {n_points}, 3)")
+    if batch["obj_batch"].shape != (points.shape[0],):
+        fail("obj_batch", f"({points.shape[0]},)")
+    if edges.dim() != 2 or edges.shape[0] != 2 or edges.dtype != torch.int64:
+        fail("edge_index", "(2, E) int64")
+    for key, dim in dims.items():
+        if batch[key].shape != (edges.shape[1], dim):
+            fail(key, f"({edges.shape[1]}, {dim})")
+
+
+class OARModel(nn.Module):
+    """The OAR network with its ablation switches given as explicit arguments (see ``build_model``).
+
+    node_keys: descriptors (concatenated) for the node GNN's edges; ind_keys / dep_keys: descriptors of the
+    two relation pathways; ``dep_keys=None`` means a single, unspecialised pathway on ``ind_keys``.
+    forward(batch) -> obj_logits (K, n_classes), rel_logits (E, n_predicates) and, when specialised,
+    z_ind, z_dep (E, hidden), aux_ind (E, n_ind), aux_dep (E, n_dep).
+    """
+
+    def __init__(self, encoder: nn.Module, *, hidden: int, n_points: int, n_classes: int, n_predicates: int,
+                 n_dep: int, dims: Mapping[str, int], node_keys: tuple[str, ...], ind_keys: tuple[str, ...],
+                 dep_keys: tuple[str, ...] | None, heads: int, dropout: float):
+        super().__init__()
+        self.encoder = encoder
+        self.n_points, self.dims = n_points, dict(dims)
+        self.node_keys, self.ind_keys, self.dep_keys = node_keys, ind_keys, dep_keys
+        width = lambda keys: sum(self.dims[k] for k in keys)  # noqa: E731
+        projection = lambda keys: mlp([width(keys), hidden, hidden, hidden, hidden], dropout)  # noqa: E731
+        self.phi_node = projection(node_keys)
+        self.node_gnn = RelationGNN(hidden, heads, layers=2, final_edges=False)
+        self.obj_head = mlp([hidden, hidden, n_classes], dropout)
+        self.phi_ind = projection(ind_keys)
+        self.gnn_ind = RelationGNN(hidden, heads, layers=2)
+        n_paths = 1
+        if dep_keys is not None:
+            n_paths = 2
+            self.phi_dep = projection(dep_keys)
+            self.gnn_dep = RelationGNN(hidden, heads, layers=2)
+            self.aux_ind = nn.Linear(hidden, n_predicates - n_dep)
+            self.aux_dep = nn.Linear(hidden, n_dep)
+        self.merge = mlp([n_paths * hidden, hidden, hidden], dropout, final_act=True)
+        self.rel_cls = nn.Linear(hidden, n_predicates)
+
+    @property
+    def specialized(self) -> bool:
+        return self.dep_keys is not None
+
+    def descriptors(self, batch: Mapping[str, torch.Tensor], keys: tuple[str, ...]) -> torch.Tensor:
+        """(E, sum of dims) concatenation of the named descriptors, clamped."""
+        return torch.cat([batch[k] for k in keys], dim=-1).clamp(-_DESCRIPTOR_CLAMP, _DESCRIPTOR_CLAMP)
+
+    def forward(self, batch: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        needed = {k: self.dims[k] for k in {*self.node_keys, *self.ind_keys, *(self.dep_keys or ())}}
+        check_batch(batch, self.n_points, needed)
+        device = self.rel_cls.weight.device
+        batch = {k: v.to(device) for k, v in batch.items() if isinstance(v, torch.Tensor)}
+        src, dst = batch["edge_index"]
+        z0 = self.encoder(batch["points"])
+        h, _ = self.node_gnn(z0, self.phi_node(self.descriptors(batch, self.node_keys)), src, dst)
+        out = {"obj_logits": self.obj_head(h)}
+        _, z_ind = self.gnn_ind(h, self.phi_ind(self.descriptors(batch, self.ind_keys)), src, dst)
+        if not self.specialized:
+            out["rel_logits"] = self.rel_cls(self.merge(z_ind))
+            return out
+        _, z_dep = self.gnn_dep(h, self.phi_dep(self.descriptors(batch, self.dep_keys)), src, dst)
+        out["rel_logits"] = self.rel_cls(self.merge(torch.cat([z_ind, z_dep], dim=-1)))
+        out.update(z_ind=z_ind, z_dep=z_dep, aux_ind=self.aux_ind(z_ind), aux_dep=self.aux_dep(z_dep))
+        return out
+
+
+def _descriptor_keys(cfg: ModelConfig) -> tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...] | None]:
+    """(node_keys, ind_keys, dep_keys) for the switches.
+
+    Without OAGE every place uses the frame's unified descriptor d_uni. With OAGE but without specialisation
+    the single pathway sees both OAGE descriptors (d_ind ++ d_dep): d_ind alone carries no signed horizontal
+    direction, so left/right/front/behind would be unlearnable and the ablation would measure that instead.
+    """
+    if not cfg.oage:
+        return ("d_uni",), ("d_uni",), ("d_uni",) if cfg.specialize else None
+    if cfg.specialize:
+        return ("d_ind",), ("d_ind",), ("d_dep",)
+    return ("d_ind",), ("d_ind", "d_dep"), None
+
+
+def build_model(cfg: ModelConfig) -> OARModel:
+    """The only place that reads a ModelConfig; the model is placed on ``cfg.device``."""
+    if cfg.encoder == "fsoe":
+        encoder = FSOEncoder(cfg.hidden, cfg.fsoe_patches, cfg.fsoe_k, cfg.fsoe_dim, cfg.fsoe_layers, cfg.fsoe_heads)
+    else:
+        encoder = PointNetEncoder(cfg.hidden)
+    node_keys, ind_keys, dep_keys = _descriptor_keys(cfg)
+    dims = {"d_ind": cfg.d_ind_dim, "d_dep": cfg.d_dep_dim, "d_uni": cfg.d_uni_dim}
+    model = OARModel(encoder, hidden=cfg.hidden, n_points=cfg.n_points, n_classes=cfg.n_classes,
+                     n_predicates=cfg.n_predicates, n_dep=len(cfg.dep_columns), dims=dims, node_keys=node_keys,
+                     ind_keys=ind_keys, dep_keys=dep_keys, heads=cfg.gnn_heads, dropout=cfg.dropout)
+    return model.to(cfg.device)
