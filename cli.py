@@ -120,8 +120,9 @@ def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, enc
         res = run(cfg, model_cfg)
     except (OARDataError, ValueError) as e:
         _fail(e)
-    click.echo(f"best validation SGCls mR@50 {res['best_sgcls_mR@50']:.2f}; checkpoints, log.jsonl and "
-               f"curves.png in {res['out']}")
+    if res["rank"] == 0:
+        click.echo(f"best validation SGCls mR@50 {res['best_sgcls_mR@50']:.2f}; checkpoints, log.jsonl and "
+                   f"curves.png in {res['out']}")
 
 
 @main.command("evaluate")

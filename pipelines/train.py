@@ -71,7 +71,8 @@ def run(cfg: TrainConfig, model_cfg) -> dict:
         raise ValueError(f"{cfg.shards}: no train sub-graphs; expected shards made with --split train or all")
     val_set = ShardSet(cfg.shards, "validation") if rank == 0 else None
     steps_per_epoch = len(stream) if not cfg.max_steps_per_epoch else min(len(stream), cfg.max_steps_per_epoch)
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    # fused: one kernel for all parameters (bench_model.py: ~4 ms instead of ~20 ms per step here)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, steps_per_epoch, cfg.epochs, cfg.warmup_epochs))
     start_epoch, best, history = 0, -1.0, []
     if cfg.resume and (out / "last.pt").is_file():
@@ -150,4 +151,4 @@ def run(cfg: TrainConfig, model_cfg) -> dict:
         save(out / "best.pt", load(out / "last.pt"))
     if dist:
         dist.destroy_process_group()
-    return {"out": str(out), "best_sgcls_mR@50": best, "history": history}
+    return {"out": str(out), "best_sgcls_mR@50": best, "history": history, "rank": rank}
