@@ -10,11 +10,10 @@ from oar_data.rscan import read_3rscan_json, read_semseg, transforms_by_scan
 from oar_data.ssg import filter_to_classes, read_relationships, read_split_list
 from oar_data.vocab import bundled_vocabulary, read_names, read_vocabulary
 
+# ../shared sits beside the project for every developer and CI run (shared/README.md).
 REAL = Path(__file__).resolve().parents[3] / "shared" / "real"
-needs_real = pytest.mark.skipif(not REAL.is_dir(), reason="../shared/real not present")
 
 
-@needs_real
 def test_real_vocabulary_and_bundled_copy_agree():
     v = read_vocabulary(REAL / "3DSSG_subset")
     assert len(v.classes) == 160 and len(v.predicates) == 26 and v.relationships[0] == "none"
@@ -22,7 +21,6 @@ def test_real_vocabulary_and_bundled_copy_agree():
     assert "trash can" in v.classes and "trashcan" in v.classes
 
 
-@needs_real
 def test_real_validation_relationships():
     sgs = read_relationships(REAL / "3DSSG_subset" / "relationships_validation.json", bundled_vocabulary())
     assert len(sgs) == 548 and len({s.scan for s in sgs}) == 157
@@ -32,7 +30,6 @@ def test_real_validation_relationships():
     assert len(pairs) == 7720
 
 
-@needs_real
 def test_real_trimmed_train_and_split_lists():
     sgs = read_relationships(REAL / "3DSSG_subset_trimmed" / "relationships_train.json", bundled_vocabulary())
     train = set(read_split_list(REAL / "3DSSG_subset" / "train_scans.txt"))
@@ -40,7 +37,6 @@ def test_real_trimmed_train_and_split_lists():
     assert {s.scan for s in sgs} <= train
 
 
-@needs_real
 def test_real_3rscan_json():
     envs = read_3rscan_json(REAL / "3RScan" / "3RScan.json")
     assert len(envs) == 478
