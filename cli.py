@@ -27,16 +27,18 @@ def main() -> None:
 @click.option("--seed", default=0, show_default=True)
 @click.option("--density", default=1.0, show_default=True, help="Vertex density: 1.0 real size, e.g. 0.05 light.")
 @click.option("--axis-aligned", is_flag=True, help="Walls along x/y instead of an arbitrary yaw per environment.")
-@click.option("--val-fraction", default=0.25, show_default=True, help="Share of environments in validation.")
-def make_samples(out, scans, seed, density, axis_aligned, val_fraction):
+@click.option("--val-fraction", default=0.25, show_default=True,
+              help="Share of scans in validation (whole environments go to one split).")
+@click.option("--overwrite", is_flag=True, help="Replace an existing sample set in OUT.")
+def make_samples(out, scans, seed, density, axis_aligned, val_fraction, overwrite):
     """Write synthetic scans in the real 3RScan v2 + 3DSSG layout (for demos, tests and benchmarks)."""
     from oar_data.samplegen import SampleConfig
     from pipelines.make_samples import run
 
     try:
         run(SampleConfig(out=out, scans=scans, seed=seed, density=density, axis_aligned=axis_aligned,
-                         val_fraction=val_fraction))
-    except ValueError as e:
+                         val_fraction=val_fraction, overwrite=overwrite))
+    except (ValueError, FileExistsError) as e:
         _fail(e)
 
 

@@ -21,9 +21,9 @@ from oar_data.samplegen.rooms import Obj
 
 STRUCTURE = ("floor", "wall", "ceiling")
 DIR_RATIO_X = 0.19  # left/right needs |dx| >= 0.19 |dy|
-DIR_RATIO_Y = 0.94  # front/behind needs |dy| >= 0.94 |dx|
+DIR_RATIO_Y = 0.8  # front/behind needs |dy| >= 0.8 |dx|
 DIR_MAX_DIST = 2.1  # metres between sibling centroids beyond which no directional row is written
-DIR_MARGIN = 0.03  # metres, plus DIR_MARGIN_EXTENT x the mean extent of the two objects along the axis
+DIR_MARGIN = 0.03  # metres, plus DIR_MARGIN_EXTENT x the two objects' mean extent (larger of x, y)
 DIR_MARGIN_EXTENT = 0.2
 DIR_MAX_OVERLAP = 0.25  # siblings whose footprints overlap more than this (tucked, stacked) get no directional row
 CLOSE_GAP = 0.25  # metres between bounding boxes for "close by"
