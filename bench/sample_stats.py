@@ -63,7 +63,7 @@ def sampled_agreement(out: Path, n_points: int, seed: int = 0) -> tuple[int, int
         for sg in data["scans"]:
             scan = read_ply(out / "3RScan" / sg["scan"] / "labels.instances.align.annotated.v2.ply")
             groups = faces_by_object(scan.object_ids.astype(np.int64), scan.faces)
-            cent = {int(k): sample_surface(scan.vertices, groups[int(k)], n_points, rng).mean(0) for k in sg["objects"]}
+            cent = {int(k): sample_surface(scan.vertices, groups[int(k)][0], n_points, rng).mean(0) for k in sg["objects"]}
             for s, o, _, name in sg["relationships"]:
                 if name in SIDE:
                     axis, sign = SIDE[name]

@@ -30,18 +30,29 @@ class ScanResult:
     skipped: list[str] = field(default_factory=list)
     timing: dict = field(default_factory=lambda: {"parse": 0.0, "sample": 0.0, "descriptors": 0.0})
     error: str | None = None
+    peak_rss_mb: float = 0.0  # the converting process's peak resident memory so far (a joblib worker's own)
+
+
+def process_peak_rss_mb() -> float:
+    """Peak resident set size of this process in MiB (Linux reports ru_maxrss in KiB); 0.0 where unavailable."""
+    try:
+        import resource
+    except ImportError:  # not on POSIX
+        return 0.0
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 def sample_scan_objects(scan, scan_id: str, ids: list[int], points: int, seed: int) -> dict[int, np.ndarray]:
     """objectId -> (points, 3) for every requested id that has vertices."""
     order = np.argsort(scan.object_ids, kind="stable")
     sorted_ids = scan.object_ids[order]
-    faces = faces_by_object(scan.object_ids, scan.faces)
+    faces = faces_by_object(scan.object_ids, scan.faces, scan.vertices)
     out = {}
     for oid in ids:
         lo, hi = np.searchsorted(sorted_ids, [oid, oid + 1])
         if hi > lo:
-            out[oid] = sample_object(scan.vertices, order[lo:hi], faces.get(oid), points, object_rng(seed, scan_id, oid))
+            f, area = faces.get(oid, (None, None))
+            out[oid] = sample_object(scan.vertices, order[lo:hi], f, points, object_rng(seed, scan_id, oid), area)
     return out
 
 
@@ -90,4 +101,5 @@ def convert_scan(rscan_dir: str | os.PathLike, job: ScanJob, vocab: Vocabulary, 
     except Exception as e:  # recorded per scan; the run goes on
         res.error = f"{type(e).__name__}: {e}"
         res.subgraphs = []
+    res.peak_rss_mb = process_peak_rss_mb()
     return res

@@ -30,6 +30,10 @@ def build_manifest(cfg, vocab, plan, records: list[dict], out: Path) -> dict:
         "skipped_objects": [m for r in records for m in r["skipped"]],
         "dropped": plan.dropped,
         "timing_s": timing,
+        # Peak resident memory (MiB) of the processes that converted scans (the joblib workers, or this process
+        # with --jobs 1) and of the one that wrote shards; over every record, so a resumed run keeps the earlier peak.
+        "peak_rss_mb": {k: max((r.get("peak_rss_mb", {}).get(k, 0.0) for r in records), default=0.0)
+                        for k in ("converting", "writing")},
     }
 
 

@@ -20,7 +20,8 @@ def summary(m: dict) -> dict:
             "permutation": m["permutation"], "permutation_from_data": m["permutation_from_data"],
             "bytes": sum(s["bytes"] for s in m["shards"]), "n_shards": len(m["shards"]),
             "split_counts": {k: sum(s["split_counts"].get(k, 0) for s in m["shards"]) for k in m["splits"]},
-            "config_hash": m["config_hash"], "failed": m["failed"], "skipped_objects": len(m["skipped_objects"])}
+            "config_hash": m["config_hash"], "failed": m["failed"], "skipped_objects": len(m["skipped_objects"]),
+            "timing_s": m["timing_s"], "peak_rss_mb": m.get("peak_rss_mb")}
 
 
 def _fmt(v) -> str:
@@ -43,6 +44,11 @@ def render(s: dict) -> str:
         lines.append(f"  {theta:>3}°  " + ", ".join(f"{a}→{b}" for a, b in perm.items()))
     lines.append(f"failed scans: {len(s['failed'])}" + "".join(f"\n  {f['scan']}: {f['reason']}" for f in s["failed"]))
     lines.append(f"objects skipped (no vertices): {s['skipped_objects']}")
+    t = s["timing_s"]
+    lines.append("preprocess time (CPU s summed over workers): " + ", ".join(f"{k} {v:.1f}" for k, v in t.items()))
+    if s["peak_rss_mb"]:
+        lines.append(f"preprocess peak memory: converting process {s['peak_rss_mb']['converting']:.0f} MiB, "
+                     f"writing process {s['peak_rss_mb']['writing']:.0f} MiB")
     return "\n".join(lines)
 
 

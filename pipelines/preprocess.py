@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from oar_data.consistency import count_consistency
-from oar_data.convert import ScanJob, convert_scan
+from oar_data.convert import ScanJob, convert_scan, process_peak_rss_mb
 from oar_data.errors import MissingFileError
 from oar_data.rscan import read_3rscan_json, transforms_by_scan
 from oar_data.schema import ARRAYS, SCHEMA_VERSION, SPLITS
@@ -148,6 +148,7 @@ def run_shard(cfg, plan, s, vocab, transforms, parallel, bar) -> dict:
               for r in results if r.error is not None or not r.subgraphs]
     return {"name": name if ok else None, **info, "scans": scans, "failed": failed,
             "skipped": [m for r in results for m in r.skipped], "timing": timing,
+            "peak_rss_mb": {"converting": max(r.peak_rss_mb for r in results), "writing": process_peak_rss_mb()},
             **(shard_stats(arrays, vocab) if ok else {})}
 
 

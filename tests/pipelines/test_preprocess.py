@@ -52,6 +52,9 @@ def test_same_bytes_whatever_jobs(tiny_dataset, tmp_path):
     pp.run(cfg(*tiny_dataset, tmp_path / "a", jobs=1))
     pp.run(cfg(*tiny_dataset, tmp_path / "b", jobs=2))
     assert checksums(tmp_path / "a") == checksums(tmp_path / "b")
+    for run in ("a", "b"):  # the converting processes (joblib workers with jobs=2) report their own peak memory
+        peak = read_manifest(tmp_path / run)["peak_rss_mb"]
+        assert peak["converting"] > 10 and peak["writing"] > 10
     pp.run(cfg(*tiny_dataset, tmp_path / "c", seed=1))
     assert checksums(tmp_path / "c") != checksums(tmp_path / "a")
 
@@ -98,8 +101,9 @@ def test_bad_scan_recorded_and_run_goes_on(tiny_dataset, tmp_path):
     ply = rscan / REF / "labels.instances.align.annotated.v2.ply"
     ply.write_bytes(ply.read_bytes()[:-2000])  # truncated face data
     m = pp.run(cfg(rscan, ssg, tmp_path / "sh"))
-    assert [f["scan"] for f in m["failed"]] == [REF] and "truncated" in m["failed"][0]["reason"].lower() or \
-        "expected" in m["failed"][0]["reason"]
+    assert [f["scan"] for f in m["failed"]] == [REF]
+    reason = m["failed"][0]["reason"]
+    assert reason.startswith("PLYTruncatedError: ") and str(ply) in reason and "expected 4" in reason
     assert m["n_subgraphs"] == 2
 
 
