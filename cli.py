@@ -50,7 +50,9 @@ def make_samples(out, scans, seed, density, axis_aligned, val_fraction, overwrit
 @click.option("--points", default=128, show_default=True, help="Points sampled per object.")
 @click.option("--jobs", default=1, show_default=True, help="Parallel processes (joblib).")
 @click.option("--seed", default=0, show_default=True)
-@click.option("--shard-size-mb", default=64.0, show_default=True)
+@click.option("--shard-size-mb", default=64.0, show_default=True,
+              help="Uncompressed size of a shard (estimated from the JSON); zstd shards take about half that on disk. "
+                   "The writing process holds one shard, so its memory is a few times this, whatever the scan count.")
 @click.option("--compressor", type=click.Choice(["zstd", "lz4", "none"]), default="zstd", show_default=True)
 @click.option("--tolerate-failures", is_flag=True, help="Exit 0 even if some scans failed (they are still recorded).")
 def preprocess(rscan, ssg, out, split, points, jobs, seed, shard_size_mb, compressor, tolerate_failures):

@@ -4,7 +4,9 @@
 
 Generates (once) N scans at real density, then runs `oar preprocess` in fresh processes: --jobs 1 and --jobs 2 on all
 N scans, and --jobs 2 on the first `--small` scans, printing scans/s, the time split and peak memory, and the
-projection for the real benchmark's 1,335 scans.
+projection for the real benchmark's 1,335 scans. Peak memory: "main MB" is the process that plans and writes shards,
+"worker MB" the largest peak any converting process reported for itself (manifest `peak_rss_mb`; with --jobs 1 the
+main process converts, so both are the same process).
 """
 from __future__ import annotations
 
@@ -22,13 +24,15 @@ import json, resource, sys, time
 sys.path.insert(0, {root!r})
 from pipelines.preprocess import PreprocessConfig, run
 t = time.perf_counter()
-m = run(PreprocessConfig(rscan={rscan!r}, ssg={ssg!r}, out={out!r}, jobs={jobs}, progress=False))
+m = run(PreprocessConfig(rscan={rscan!r}, ssg={ssg!r}, out={out!r}, jobs={jobs}, shard_size_mb={mb},
+                         progress=False))
 wall = time.perf_counter() - t
 me = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-print(json.dumps({{"wall": wall, "rss_main_mb": me, "rss_worker_mb": kids, "timing": m["timing_s"],
+print(json.dumps({{"wall": wall, "rss_main_mb": me, "rss_worker_mb": m["peak_rss_mb"]["converting"],
+                  "timing": m["timing_s"],
                   "scans": sum(len(s["scans"]) for s in m["shards"]), "failed": len(m["failed"]),
-                  "subgraphs": m["n_subgraphs"], "bytes": sum(s["bytes"] for s in m["shards"])}}))
+                  "subgraphs": m["n_subgraphs"], "bytes": sum(s["bytes"] for s in m["shards"]),
+                  "shards": len(m["shards"])}}))
 """
 
 
@@ -51,10 +55,10 @@ def subset_ssg(ssg: Path, out: Path, n_scans: int) -> Path:
     return out
 
 
-def preprocess(rscan: Path, ssg: Path, out: Path, jobs: int) -> dict:
+def preprocess(rscan: Path, ssg: Path, out: Path, jobs: int, mb: float = 64.0) -> dict:
     if out.exists():
         shutil.rmtree(out)
-    code = CHILD.format(root=str(ROOT), rscan=str(rscan), ssg=str(ssg), out=str(out), jobs=jobs)
+    code = CHILD.format(root=str(ROOT), rscan=str(rscan), ssg=str(ssg), out=str(out), jobs=jobs, mb=mb)
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return json.loads(res.stdout.strip().splitlines()[-1])
 
@@ -65,6 +69,8 @@ def main() -> None:
     ap.add_argument("--small", type=int, default=100)
     ap.add_argument("--work", default="/tmp/oar-bench")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--memory-shard-mb", type=float, default=8.0,
+                    help="shard size of the memory rows: small enough that both scan counts span several shards")
     a = ap.parse_args()
     sys.path.insert(0, str(ROOT))
     work = Path(a.work)
@@ -77,20 +83,23 @@ def main() -> None:
         print(f"generated {a.scans} real-size scans in {time.perf_counter() - t:.1f} s")
     rscan, ssg = data / "3RScan", data / "3DSSG_subset"
     small = subset_ssg(ssg, work / f"ssg-first-{a.small}", a.small)
-    rows = [("all", 1, preprocess(rscan, ssg, work / "sh-j1", 1)),
-            ("all", 2, preprocess(rscan, ssg, work / "sh-j2", 2)),
-            (f"first {a.small}", 2, preprocess(rscan, small, work / "sh-small", 2))]
-    print(f"{'set':<10}{'jobs':>5}{'scans':>7}{'wall s':>9}{'scans/s':>9}{'parse':>8}{'sample':>8}{'descr':>8}"
-          f"{'write':>8}{'main MB':>9}{'worker MB':>10}")
-    for name, jobs, r in rows:
+    mb = a.memory_shard_mb
+    rows = [("all", 1, 64.0, preprocess(rscan, ssg, work / "sh-j1", 1)),
+            ("all", 2, 64.0, preprocess(rscan, ssg, work / "sh-j2", 2)),
+            (f"first {a.small}", 2, mb, preprocess(rscan, small, work / "sh-small-mem", 2, mb)),
+            ("all", 2, mb, preprocess(rscan, ssg, work / "sh-all-mem", 2, mb))]
+    print(f"{'set':<10}{'jobs':>5}{'shardMB':>8}{'shards':>7}{'scans':>7}{'wall s':>9}{'scans/s':>9}{'parse':>8}"
+          f"{'sample':>8}{'descr':>8}{'write':>8}{'main MB':>9}{'worker MB':>10}")
+    for name, jobs, size, r in rows:
         t = r["timing"]
-        print(f"{name:<10}{jobs:>5}{r['scans']:>7}{r['wall']:>9.1f}{r['scans'] / r['wall']:>9.2f}{t['parse']:>8.1f}"
-              f"{t['sample']:>8.1f}{t['descriptors']:>8.1f}{t['write']:>8.1f}{r['rss_main_mb']:>9.0f}"
-              f"{r['rss_worker_mb']:>10.0f}")
-    j2 = rows[1][2]
+        print(f"{name:<10}{jobs:>5}{size:>8.0f}{r['shards']:>7}{r['scans']:>7}{r['wall']:>9.1f}"
+              f"{r['scans'] / r['wall']:>9.2f}{t['parse']:>8.1f}{t['sample']:>8.1f}{t['descriptors']:>8.1f}"
+              f"{t['write']:>8.1f}{r['rss_main_mb']:>9.0f}{r['rss_worker_mb']:>10.0f}")
+    j2 = rows[1][3]
     print(f"projected 1,335 real scans at --jobs 2: {1335 / (j2['scans'] / j2['wall']) / 60:.2f} min "
           f"(goal <= 3 min); shards {j2['bytes'] / 2**20:.1f} MiB for {j2['subgraphs']} sub-graphs")
-    print("(parse/sample/descr are summed over workers: CPU seconds, not wall)")
+    print("(parse/sample/descr are summed over workers: CPU seconds, not wall; memory is set by the shard size,\n"
+          " which the writing process holds once, not by the number of scans: compare the last two rows)")
 
 
 if __name__ == "__main__":
