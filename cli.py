@@ -47,9 +47,10 @@ def make_samples(out, scans, seed, density, axis_aligned, val_fraction, overwrit
 @click.option("--ssg", required=True, type=click.Path(file_okay=False), help="3DSSG_subset folder.")
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Shard folder to write (resumable).")
 @click.option("--split", type=click.Choice(["train", "validation", "all"]), default="all", show_default=True)
-@click.option("--points", default=128, show_default=True, help="Points sampled per object.")
-@click.option("--jobs", default=1, show_default=True, help="Parallel processes (joblib).")
-@click.option("--seed", default=0, show_default=True)
+@click.option("--points", default=128, show_default=True, type=click.IntRange(min=1), help="Points sampled per object.")
+@click.option("--jobs", default=1, show_default=True, type=click.IntRange(min=-1),
+              help="Parallel processes (joblib; -1 = one per core).")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0))
 @click.option("--shard-size-mb", default=64.0, show_default=True,
               help="Uncompressed size of a shard (estimated from the JSON); zstd shards take about half that on disk. "
                    "The writing process holds one shard, so its memory is a few times this, whatever the scan count.")
@@ -70,7 +71,8 @@ def preprocess(rscan, ssg, out, split, points, jobs, seed, shard_size_mb, compre
     click.echo(render(summary(m)))
     click.echo(f"shards written to {out} (manifest.json)")
     if m["failed"] and not tolerate_failures:
-        click.echo(f"{len(m['failed'])} scan(s) failed (see above); rerun with --tolerate-failures to accept", err=True)
+        click.echo(f"{len(m['failed'])} scan(s) failed (see above). Fix them and rerun the same command (only the shards "
+                   f"holding failed scans are redone), or rerun with --tolerate-failures to accept them", err=True)
         sys.exit(1)
 
 

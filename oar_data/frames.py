@@ -61,7 +61,7 @@ def permutation_from_directions(directions: dict[str, tuple[float, float]], thet
 
 def permutation(theta: float) -> dict[str, str]:
     """Π_θ of the written convention for a cardinal θ."""
-    if int(theta) % 360 not in _EXACT:
+    if theta != int(theta) or int(theta) % 360 not in _EXACT:
         raise ValueError(f"Π_θ is defined for cardinal frames {CARDINAL}, got {theta}")
     return permutation_from_directions(DIRECTIONS, theta)
 

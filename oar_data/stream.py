@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from oar_data.descriptors import pair_descriptors
+from oar_data.errors import ShardError
 from oar_data.frames import CARDINAL, column_permutation, rotate_points
 from oar_data.manifest import read_manifest
 from oar_data.schema import SPLITS
@@ -31,6 +32,9 @@ class ShardSet:
         code = SPLITS.index(split)
         for s, sh in enumerate(self.shards):
             if sh["split_counts"].get(split, 0):
+                if not (self.root / sh["name"]).is_dir():
+                    raise ShardError(self.root / sh["name"], "shard folder missing",
+                                     "every shard that manifest.json lists (rerun `oar preprocess` with the same --out)")
                 tags = zarr.open_group(self.root / sh["name"], mode="r")["sg_split"][...]
                 self.index += [(s, int(i)) for i in np.flatnonzero(tags == code)]
         self._cache: tuple[int, dict] | None = None
@@ -109,7 +113,8 @@ def epoch_order(set_: ShardSet, cfg: StreamConfig, epoch: int) -> list[int]:
         shards = [shards[k] for k in rng.permutation(len(shards))]
     order = [i for s in shards for i in (rng.permutation(by_shard[s]).tolist() if cfg.shuffle else by_shard[s])]
     per_rank = math.ceil(len(order) / cfg.world_size)
-    padded = order + order[: per_rank * cfg.world_size - len(order)]  # wrap around, as DistributedSampler does
+    total = per_rank * cfg.world_size  # wrap around (repeating the order as often as needed), as DistributedSampler does
+    padded = (order * math.ceil(total / len(order)))[:total] if order else []
     return padded[cfg.rank::cfg.world_size]
 
 

@@ -21,7 +21,7 @@ def summary(m: dict) -> dict:
             "bytes": sum(s["bytes"] for s in m["shards"]), "n_shards": len(m["shards"]),
             "split_counts": {k: sum(s["split_counts"].get(k, 0) for s in m["shards"]) for k in m["splits"]},
             "config_hash": m["config_hash"], "failed": m["failed"], "skipped_objects": len(m["skipped_objects"]),
-            "timing_s": m["timing_s"], "peak_rss_mb": m.get("peak_rss_mb")}
+            "timing_s": m["timing_s"], "peak_rss_mb": m.get("peak_rss_mb"), "dropped": m["dropped"]}
 
 
 def _fmt(v) -> str:
@@ -38,12 +38,18 @@ def render(s: dict) -> str:
     for theta, per in s["label_consistency"]["per_frame"].items():
         lines.append(f"  {theta:>3}°  overall {_fmt(per['overall'])}  " +
                      "  ".join(f"{k} {_fmt(v)}" for k, v in per.items() if k != "overall"))
-    lines.append("Π_θ (convention; from data: " + ("agrees" if s["permutation_from_data"] == s["permutation"]
-                                                   else f"{s['permutation_from_data']}") + "):")
+    derived = s["permutation_from_data"]
+    lines.append("Π_θ (convention; from data: " + ("agrees" if derived == s["permutation"] else
+                                                   "not derivable: a directional predicate has no labelled pair"
+                                                   if derived is None else f"{derived}") + "):")
     for theta, perm in s["permutation"].items():
         lines.append(f"  {theta:>3}°  " + ", ".join(f"{a}→{b}" for a, b in perm.items()))
     lines.append(f"failed scans: {len(s['failed'])}" + "".join(f"\n  {f['scan']}: {f['reason']}" for f in s["failed"]))
     lines.append(f"objects skipped (no vertices): {s['skipped_objects']}")
+    d = s["dropped"]
+    lines.append(f"dropped from the JSON: {d['objects_outside_classes']} objects and {d['rows_outside_classes']} rows "
+                 f"outside the 160 classes, {d.get('self_relationship_rows', 0)} rows with subject = object; "
+                 f"scans skipped on purpose: {', '.join(d['skipped_scans']) or 'none'}")
     t = s["timing_s"]
     lines.append("preprocess time (CPU s summed over workers): " + ", ".join(f"{k} {v:.1f}" for k, v in t.items()))
     if s["peak_rss_mb"]:

@@ -2,7 +2,8 @@
 
 Plan (deterministic, before any parsing): scans in JSON order (train file, then validation), cut into shards of
 about ``shard_size_mb`` by the sizes the JSON implies. Per shard: convert its scans in parallel, write the shard
-under a temporary name, rename, then write its record. A rerun skips shards whose record exists.
+under a temporary name, rename, then write its record. A rerun skips shards whose record exists with the same
+inputs and no failed scan; it redoes the others and removes shards numbered beyond the plan.
 """
 from __future__ import annotations
 
@@ -44,6 +45,15 @@ class PreprocessConfig:
     skip_scans: tuple[str, ...] = KNOWN_BAD
     progress: bool = True
 
+    def __post_init__(self):
+        for name, low in (("points", 1), ("seed", 0)):
+            if getattr(self, name) < low:
+                raise ValueError(f"preprocess: {name} = {getattr(self, name)}; expected an integer >= {low}")
+        if self.jobs == 0 or self.jobs < -1:
+            raise ValueError(f"preprocess: jobs = {self.jobs}; expected a process count >= 1, or -1 for one per core")
+        if self.shard_size_mb <= 0:
+            raise ValueError(f"preprocess: shard_size_mb = {self.shard_size_mb}; expected a positive size in MiB")
+
     def content_fields(self) -> dict:
         """What determines the shards' bytes (not where they go, how many jobs, or how failures are judged)."""
         d = asdict(self)
@@ -71,7 +81,8 @@ def split_names(split: str) -> tuple[str, ...]:
 
 def make_plan(cfg: PreprocessConfig, vocab) -> Plan:
     by_scan: "OrderedDict[str, list]" = OrderedDict()
-    dropped = {"objects_outside_classes": 0, "rows_outside_classes": 0, "skipped_scans": []}
+    dropped = {"objects_outside_classes": 0, "rows_outside_classes": 0, "self_relationship_rows": 0,
+               "skipped_scans": []}
     for name in split_names(cfg.split):
         for sg in read_relationships(Path(cfg.ssg) / f"relationships_{name}.json", vocab):
             if sg.scan in cfg.skip_scans:
@@ -81,6 +92,7 @@ def make_plan(cfg: PreprocessConfig, vocab) -> Plan:
             sg, f = filter_to_classes(sg, vocab)
             dropped["objects_outside_classes"] += f.dropped_objects
             dropped["rows_outside_classes"] += f.dropped_rows
+            dropped["self_relationship_rows"] += sum(1 for r in sg.relationships if r[0] == r[1])  # no pair i ≠ j
             by_scan.setdefault(sg.scan, []).append((sg, SPLITS.index(name)))
     jobs = [ScanJob(s, tuple(x[0] for x in v), tuple(x[1] for x in v)) for s, v in by_scan.items()]
     budget, shards, current, size = cfg.shard_size_mb * 2**20, [], [], 0.0
@@ -95,6 +107,21 @@ def make_plan(cfg: PreprocessConfig, vocab) -> Plan:
     if current:
         shards.append(current)
     return Plan(jobs, shards, dropped)
+
+
+def shard_inputs_hash(plan: Plan, s: int, vocab, transforms: dict) -> str:
+    """What shard s is made from, as far as the JSON files say: the vocabularies, and per scan its id, sub-graphs
+    (objects, relationship rows, split) and transform. A rerun redoes a shard whose inputs changed.
+    (The PLY bytes are not hashed: a mesh replaced under the same scan id needs a new --out.)"""
+    h = hashlib.sha256(json.dumps([vocab.classes, vocab.relationships]).encode())
+    for k in plan.shards[s]:
+        job = plan.jobs[k]
+        t = transforms.get(job.scan_id)
+        h.update(json.dumps([job.scan_id, list(job.splits),
+                             [[sg.split, [[i, c] for i, c in sg.objects.items()], [list(r) for r in sg.relationships]]
+                              for sg in job.subgraphs],
+                             None if t is None else np.asarray(t, np.float64).tolist()]).encode())
+    return h.hexdigest()[:16]
 
 
 def concat(results: list, scan_index: dict[str, int]) -> dict[str, np.ndarray]:
@@ -152,12 +179,23 @@ def run_shard(cfg, plan, s, vocab, transforms, parallel, bar) -> dict:
             **(shard_stats(arrays, vocab) if ok else {})}
 
 
-def finished_record(out: Path, rec_path: Path) -> dict | None:
-    """A shard is finished when its record exists and names a shard folder that exists (or no shard: all failed)."""
+def finished_record(out: Path, rec_path: Path, inputs: str) -> dict | None:
+    """A shard is finished when its record exists, was made from the same inputs, had no failed scan (a rerun
+    retries those, e.g. after a missing scan folder is restored) and names a shard folder that exists."""
     if not rec_path.exists():
         return None
     rec = json.loads(rec_path.read_text())
-    return rec if rec.get("name") is None or (out / rec["name"]).is_dir() else None
+    if rec.get("inputs") != inputs or rec["failed"]:
+        return None
+    return rec if rec.get("name") is not None and (out / rec["name"]).is_dir() else None
+
+
+def remove_stale(out: Path, n_shards: int) -> None:
+    """Shards and records numbered beyond this plan (left by an earlier run over more scans) go."""
+    for path in sorted(out.glob("shard-*.zarr")) + sorted((out / "records").glob("shard-*.json")):
+        number = path.name.split(".")[0].removeprefix("shard-")
+        if number.isdigit() and int(number) >= n_shards:
+            shutil.rmtree(path) if path.is_dir() else path.unlink()
 
 
 def prepare_out(cfg: PreprocessConfig) -> Path:
@@ -188,22 +226,25 @@ def run(cfg: PreprocessConfig) -> dict:
     transforms = transforms_by_scan(read_3rscan_json(Path(cfg.rscan) / "3RScan.json"))
     plan = make_plan(cfg, vocab)
     out = prepare_out(cfg)
+    (out / "manifest.json").unlink(missing_ok=True)  # a manifest means a complete folder: it is written last
     records = []
     bar = tqdm(total=len(plan.jobs), unit="scan", desc="preprocess", disable=not cfg.progress, smoothing=0.1)
     with Parallel(n_jobs=cfg.jobs, return_as="generator") as parallel:
         for s in range(len(plan.shards)):
             rec_path = out / "records" / f"shard-{s:05d}.json"
-            rec = finished_record(out, rec_path)
+            inputs = shard_inputs_hash(plan, s, vocab, transforms)
+            rec = finished_record(out, rec_path, inputs)
             if rec is not None:
                 records.append(rec)
                 bar.update(len(plan.shards[s]))
                 continue
-            if (out / f"shard-{s:05d}.zarr").exists():  # renamed but its record was not written: redo it
+            if (out / f"shard-{s:05d}.zarr").exists():  # no record, other inputs, or failures: redo it
                 shutil.rmtree(out / f"shard-{s:05d}.zarr")
-            rec = run_shard(cfg, plan, s, vocab, transforms, parallel, bar)
+            rec = {"inputs": inputs, **run_shard(cfg, plan, s, vocab, transforms, parallel, bar)}
             atomic_write_json(rec_path, rec)
             records.append(rec)
     bar.close()
+    remove_stale(out, len(plan.shards))
     manifest = build_manifest(cfg, vocab, plan, records, out)
     atomic_write_json(out / "manifest.json", manifest)
     return manifest

@@ -57,3 +57,6 @@ def test_labels_reindexed_and_other_columns_untouched():
 def test_non_cardinal_permutation_refused():
     with pytest.raises(ValueError, match="cardinal"):
         permutation(30)
+    with pytest.raises(ValueError, match="cardinal"):
+        permutation(90.5)
+    assert permutation(450) == permutation(90.0) == permutation(90)

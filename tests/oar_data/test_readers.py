@@ -25,6 +25,7 @@ def test_real_validation_relationships():
     sgs = read_relationships(REAL / "3DSSG_subset" / "relationships_validation.json", bundled_vocabulary())
     assert len(sgs) == 548 and len({s.scan for s in sgs}) == 157
     assert sum(len(s.relationships) for s in sgs) == 11254
+    assert sum(r[0] == r[1] for s in sgs for r in s.relationships) == 11  # subject = object: no pair, dropped later
     assert {len(s.objects) for s in sgs} <= set(range(5, 10))
     pairs = {(s.scan, s.split, r[0], r[1]) for s in sgs for r in s.relationships}
     assert len(pairs) == 7720

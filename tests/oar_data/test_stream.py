@@ -55,6 +55,13 @@ def test_rank_partition_equal_and_covering(shards):
     assert epoch_order(s, base, 0) == epoch_order(s, base, 0)
 
 
+def test_more_ranks_than_twice_the_items_still_equal(shards):
+    base = StreamConfig(root=str(shards), split="validation", batch_size=1, seed=3)
+    s = ShardSet(shards, "validation")  # 2 items over 5 ranks: the order repeats, as DistributedSampler's does
+    parts = [epoch_order(s, StreamConfig(**{**base.__dict__, "rank": r, "world_size": 5}), 0) for r in range(5)]
+    assert [len(p) for p in parts] == [1] * 5 and {i for p in parts for i in p} == {0, 1}
+
+
 def test_stream_resume_mid_epoch_and_batches(shards):
     cfg = StreamConfig(root=str(shards), split="validation", batch_size=1, seed=0, frame="random")
     full = list(SubgraphStream(cfg))

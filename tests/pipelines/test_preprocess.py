@@ -116,3 +116,14 @@ def test_object_without_vertices_skipped_and_recorded(tiny_dataset, tmp_path):
     assert any("object 77 (chair) has no vertices" in s for s in m["skipped_objects"])
     assert m["n_objects"] == 11
     shutil.rmtree(tmp_path / "sh")
+
+
+def test_self_relationship_rows_counted_and_shown(tiny_dataset, tmp_path):
+    rscan, ssg = tiny_dataset
+    rel = json.loads((ssg / "relationships_train.json").read_text())
+    rel["scans"][0]["relationships"].append([1, 1, 14, "attached to"])  # subject = object, as 11 real rows are
+    (ssg / "relationships_train.json").write_text(json.dumps(rel))
+    m = pp.run(cfg(rscan, ssg, tmp_path / "sh"))
+    assert m["dropped"]["self_relationship_rows"] == 1 and m["n_edges"] == 30
+    text = inspect_run(InspectConfig(str(tmp_path / "sh")))
+    assert "1 rows with subject = object" in text and "scans skipped on purpose: none" in text
