@@ -131,7 +131,10 @@ def _torch_dataset_base():
 
 
 class SubgraphStream(_torch_dataset_base()):
-    """Yields collated batches (use ``DataLoader(stream, batch_size=None)``); resumable mid-epoch."""
+    """Yields collated batches (use ``DataLoader(stream, batch_size=None)``); resumable mid-epoch.
+
+    ``len()`` is the batches of a whole epoch on this rank. Call ``set_epoch`` before iterating; with DataLoader
+    workers keep ``persistent_workers=False`` (the default), so each epoch's workers copy the new epoch."""
 
     def __init__(self, cfg: StreamConfig):
         self.cfg = cfg
