@@ -187,7 +187,7 @@ def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pi
 @main.command("demo")
 @click.option("--out", default="demo-out", show_default=True, type=click.Path(file_okay=False))
 @click.option("--samples", default=None, type=click.Path(file_okay=False), help="Sample set (default: the repo's samples/).")
-@click.option("--epochs", default=12, show_default=True)
+@click.option("--epochs", default=80, show_default=True)
 @click.option("--lr", default=1e-3, show_default=True, help="Higher than the paper's 1e-4: the demo run is short.")
 @click.option("--jobs", default=2, show_default=True)
 def demo(out, samples, epochs, lr, jobs):

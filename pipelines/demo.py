@@ -12,8 +12,9 @@ REPO = Path(__file__).resolve().parents[1]
 class DemoConfig:
     out: str = "demo-out"
     samples: str = str(REPO / "samples")
-    epochs: int = 12
+    epochs: int = 80
     lr: float = 1e-3               # the paper's 1e-4 is for 100 epochs on ~4,000 sub-graphs; the demo is short
+    # 80 epochs x 5 steps: enough for the 40 training sub-graphs to be learnt (12 epochs left directional mR@50 at 0)
     jobs: int = 2
     seed: int = 0
     progress: bool = True

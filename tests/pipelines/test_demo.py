@@ -1,0 +1,21 @@
+"""`oar demo` end to end on the shipped samples (2 epochs: the pipeline, not the figures)."""
+import json
+from pathlib import Path
+
+from pipelines.demo import DemoConfig, run
+
+
+def test_demo_writes_every_result_it_lists(tmp_path, capsys):
+    where = run(DemoConfig(out=str(tmp_path / "demo"), epochs=2, jobs=1, progress=False))
+    printed = capsys.readouterr().out
+    assert "Table 3: PredCls under cardinal observer-frame reorientation" in printed
+    for key in ("shards", "checkpoint", "training log", "training curves", "metrics", "tables", "graphs"):
+        assert Path(where[key]).exists(), key
+        assert where[key] in printed
+    metrics = json.loads(Path(where["metrics"]).read_text())
+    assert metrics["frames"] == [0, 90, 180, 270] and metrics["n_subgraphs"] == 12  # the validation sub-graphs
+    assert sorted(p.name for p in Path(where["graphs"]).glob("graphs_*.json")) == \
+        ["graphs_0.json", "graphs_180.json", "graphs_270.json", "graphs_90.json"]
+    epochs = [json.loads(line)["epoch"] for line in Path(where["training log"]).read_text().splitlines()
+              if json.loads(line)["kind"] == "val"]
+    assert epochs == [0, 1]
