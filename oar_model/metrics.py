@@ -64,6 +64,10 @@ def _check_item(i: int, item: Mapping[str, np.ndarray], n_cls: int, n_pred: int)
         _fail(i, "obj_probs", f"finite (K, {n_cls}) probabilities", op.shape)
     if rp.shape != (e, n_pred) or not np.isfinite(rp).all():
         _fail(i, "rel_probs", f"finite (E, {n_pred}) probabilities", rp.shape)
+    for key, a in (("obj_probs", op), ("rel_probs", rp)):  # logits or log-probabilities would rank wrongly
+        if a.size and (a.min() < 0 or a.max() > 1):
+            _fail(i, key, "probabilities in [0, 1] (softmax / sigmoid outputs, not logits)",
+                  f"values in [{a.min():.4g}, {a.max():.4g}]")
     if ed.shape != (e, 2) or not np.issubdtype(ed.dtype, np.integer) or (e and (ed.min() < 0 or ed.max() >= k)):
         _fail(i, "edges", f"({e}, 2) integer local indices in [0, {k})", f"{ed.dtype} {ed.shape}")
     if go.shape != (k,) or not np.issubdtype(go.dtype, np.integer) or (k and (go.min() < 0 or go.max() >= n_cls)):

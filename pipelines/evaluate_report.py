@@ -82,7 +82,10 @@ def _table3_values(frame: dict, key: str):
 
 
 def table3(result: dict) -> str:
-    """PredCls Overall R@50, Observer-Dependent and Observer-Independent mR@50 per frame, Δ against 0°."""
+    """PredCls Overall R@50, Observer-Dependent and Observer-Independent mR@50 per frame, Δ against 0°.
+
+    Δ is taken from the unrounded means, so it can differ by 0.1 from the difference of the printed cells
+    (79.96 → "80.0", 68.24 → "68.2", Δ "-11.7")."""
     frames = [str(t) for t in result["frames"]]
     keys = (("R@50", "Overall R@50"), ("dep_mR@50", "Observer-Dependent mR@50"),
             ("ind_mR@50", "Observer-Independent mR@50"))

@@ -348,3 +348,14 @@ def test_bad_item_is_named():
         M.evaluate_all(items)
     with pytest.raises(ValueError, match="mode"):
         M.scene_recall(items[:1], "sgdet")
+
+
+def test_logits_refused_with_their_range():
+    items = random_items(np.random.default_rng(7), 3)
+    items[2] = {**items[2], "rel_probs": np.log(items[2]["rel_probs"] + 1e-9)}  # log-probabilities, all < 0
+    with pytest.raises(ValueError, match=r"items\[2\]\['rel_probs'\]: expected probabilities in \[0, 1\]"):
+        M.evaluate_all(items)
+    items = random_items(np.random.default_rng(7), 3)
+    items[0] = {**items[0], "obj_probs": items[0]["obj_probs"] + 1.0}  # every value above 1
+    with pytest.raises(ValueError, match=r"items\[0\]\['obj_probs'\]"):
+        M.evaluate_all(items)
