@@ -52,6 +52,16 @@ def validate(model, val_set, batch_size: int) -> dict:
             "predcls_mR@50": m["predcls"]["mR@50"], "object_R@1": m["object"]["R@1"]}
 
 
+def keep_log_before(log_path: Path, epoch: int) -> None:
+    """Rewrite log.jsonl (atomically) with only the records of epochs before ``epoch`` (all gone when 0)."""
+    kept = []
+    if epoch > 0 and log_path.exists():
+        kept = [line for line in log_path.read_text().splitlines() if line and json.loads(line)["epoch"] < epoch]
+    tmp = log_path.with_name(log_path.name + ".tmp")
+    tmp.write_text("".join(line + "\n" for line in kept))
+    os.replace(tmp, log_path)
+
+
 def run(cfg: TrainConfig, model_cfg) -> dict:
     import numpy as np
     import torch
@@ -84,8 +94,12 @@ def run(cfg: TrainConfig, model_cfg) -> dict:
     ddp = torch.nn.parallel.DistributedDataParallel(model) if dist else model
     manifest = stream.set.manifest
     log_path = out / "log.jsonl"
-    if rank == 0 and not cfg.resume:
-        log_path.write_text("")
+    if rank == 0:
+        keep_log_before(log_path, start_epoch)  # a resumed run redoes start_epoch: its old lines go
+        if start_epoch == 0 and cfg.warmup_epochs > cfg.epochs:
+            print(f"note: warm-up ({cfg.warmup_epochs:g} epochs) is longer than the run ({cfg.epochs} epochs): the "
+                  f"learning rate peaks at {cfg.lr * lr_factor(steps_per_epoch * cfg.epochs - 1, steps_per_epoch, cfg.epochs, cfg.warmup_epochs):.3g}"
+                  f" instead of {cfg.lr:g} (set --warmup-epochs)", flush=True)
     from tqdm import tqdm
 
     step = start_epoch * steps_per_epoch
@@ -108,6 +122,7 @@ def run(cfg: TrainConfig, model_cfg) -> dict:
             opt.zero_grad(set_to_none=True)
             loss.backward()
             loss_value = float(loss.detach())
+            lr_used = opt.param_groups[0]["lr"]
             opt.step()
             sched.step()
             t_done = time.perf_counter()
@@ -117,7 +132,7 @@ def run(cfg: TrainConfig, model_cfg) -> dict:
             step += 1
             if rank == 0:
                 rec = {"kind": "step", "epoch": epoch, "step": step, "loss": loss_value, **parts,
-                       "lr": sched.get_last_lr()[0]}
+                       "lr": lr_used}
                 with open(log_path, "a") as f:
                     f.write(json.dumps(rec) + "\n")
                 bar.set_postfix(loss=f"{loss_value:.3f}", items_s=f"{items / max(wait + compute, 1e-9):.1f}")

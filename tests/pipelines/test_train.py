@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import torch
 
@@ -50,3 +51,44 @@ def test_resume_after_a_kill_gives_the_uninterrupted_result(tiny_shards, tmp_pat
     assert b["epoch"] == 2 and all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
     steps = [json.loads(x) for x in (tmp_path / "part" / "log.jsonl").read_text().splitlines()]
     assert [r["step"] for r in steps if r["kind"] == "step"] == [1, 2, 3]
+
+
+def test_kill_mid_epoch_then_resume_leaves_the_log_of_an_uninterrupted_run(tmp_path, monkeypatch):
+    import pytest
+
+    import oar_model
+    from pipelines.preprocess import PreprocessConfig
+    from pipelines.preprocess import run as preprocess
+
+    samples = Path(__file__).resolve().parents[2] / "samples"
+    preprocess(PreprocessConfig(rscan=str(samples / "3RScan"), ssg=str(samples / "3DSSG_subset"),
+                                out=str(tmp_path / "sh"), progress=False))  # 40 train sub-graphs: 5 steps/epoch
+    mc = ModelConfig(hidden=32, gnn_heads=4, fsoe_dim=32, fsoe_heads=2)
+    full = TrainConfig(shards=str(tmp_path / "sh"), out=str(tmp_path / "full"), epochs=3, warmup_epochs=1,
+                       progress=False)
+    run(full, mc)
+    real, calls = oar_model.compute_loss, []
+
+    def dies_at_step_8(*a):  # epoch 1, third batch
+        calls.append(1)
+        if len(calls) == 8:
+            raise KeyboardInterrupt
+        return real(*a)
+
+    monkeypatch.setattr(oar_model, "compute_loss", dies_at_step_8)
+    part = TrainConfig(**{**full.__dict__, "out": str(tmp_path / "part")})
+    with pytest.raises(KeyboardInterrupt):
+        run(part, mc)
+    monkeypatch.setattr(oar_model, "compute_loss", real)
+    run(TrainConfig(**{**part.__dict__, "resume": True}), mc)
+
+    def records(run_dir):
+        rows = [json.loads(x) for x in (run_dir / "log.jsonl").read_text().splitlines()]
+        return [{k: v for k, v in r.items() if k not in ("data_wait_share", "items_per_s", "seconds")} for r in rows]
+
+    a, b = records(tmp_path / "full"), records(tmp_path / "part")
+    assert [r["step"] for r in b if r["kind"] == "step"] == list(range(1, 16))
+    assert a == b  # same losses, metrics and learning rates, line for line
+    # The logged lr is the one the step used: warm-up of 5 steps starts at 1/5 of the base rate.
+    assert [r["lr"] for r in a if r["kind"] == "step"][:2] == [1e-4 * lr_factor(s, 5, 3, 1) for s in (0, 1)] \
+        == [2e-5, 4e-5]
