@@ -93,6 +93,13 @@ def run(cfg: TrainConfig, model_cfg) -> dict:
         start_epoch, best, history = ck["epoch"] + 1, ck["best"], ck["history"]
     ddp = torch.nn.parallel.DistributedDataParallel(model) if dist else model
     manifest = stream.set.manifest
+    predicates = manifest["relationships"][1:]
+    directional = tuple(predicates.index(n) for n in ("left", "right", "front", "behind") if n in predicates)
+    if (len(manifest["classes"]), len(predicates), directional) != \
+            (model_cfg.n_classes, model_cfg.n_predicates, model_cfg.dep_columns):
+        raise ValueError(f"{cfg.shards}: shards have {len(manifest['classes'])} classes, {len(predicates)} predicates "
+                         f"and directional columns {directional}; expected the model's {model_cfg.n_classes}, "
+                         f"{model_cfg.n_predicates} and {model_cfg.dep_columns}")
     log_path = out / "log.jsonl"
     if rank == 0:
         keep_log_before(log_path, start_epoch)  # a resumed run redoes start_epoch: its old lines go

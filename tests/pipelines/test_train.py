@@ -92,3 +92,12 @@ def test_kill_mid_epoch_then_resume_leaves_the_log_of_an_uninterrupted_run(tmp_p
     # The logged lr is the one the step used: warm-up of 5 steps starts at 1/5 of the base rate.
     assert [r["lr"] for r in a if r["kind"] == "step"][:2] == [1e-4 * lr_factor(s, 5, 3, 1) for s in (0, 1)] \
         == [2e-5, 4e-5]
+
+
+def test_model_config_must_match_the_shards_vocabulary(tiny_shards, tmp_path):
+    import pytest
+
+    cfg = TrainConfig(shards=str(tiny_shards), out=str(tmp_path / "run"), epochs=1, progress=False)
+    with pytest.raises(ValueError, match=r"160 classes, 26 predicates and directional columns \(1, 2, 3, 4\); "
+                                         r"expected the model's 160, 26 and \(0, 1, 2, 3\)"):
+        run(cfg, ModelConfig(dep_columns=(0, 1, 2, 3)))
