@@ -48,3 +48,7 @@ class VocabularyError(OARDataError):
 
 class ShardError(OARDataError):
     """A zarr shard is missing, corrupted (checksum) or of an unknown schema version."""
+
+
+class CheckpointError(OARDataError):
+    """A checkpoint file that torch cannot read, or that `oar train` did not write."""

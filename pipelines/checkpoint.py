@@ -31,12 +31,18 @@ def save(path: Path, payload: dict) -> None:
 def load(path: str | os.PathLike) -> dict:
     import torch
 
-    from oar_data.errors import MissingFileError, ShardError
+    from oar_data.errors import CheckpointError, MissingFileError, ShardError
 
     path = Path(path)
     if not path.is_file():
         raise MissingFileError(path, "checkpoint", "a .pt file written by `oar train`")
-    ck = torch.load(path, map_location="cpu", weights_only=False)
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:  # torch raises many kinds for a file that is not a checkpoint
+        raise CheckpointError(path, f"unreadable ({type(e).__name__}: {e})", "a .pt file written by `oar train`") from None
+    if not isinstance(ck, dict) or not {"model", "model_cfg", "classes", "relationships"} <= set(ck):
+        got = sorted(ck)[:6] if isinstance(ck, dict) else type(ck).__name__
+        raise CheckpointError(path, f"contents {got}", "a checkpoint of `oar train` (model, model_cfg, vocabularies)")
     if ck.get("schema_version") != SCHEMA_VERSION:
         raise ShardError(path, f"schema version {ck.get('schema_version')}", f"schema version {SCHEMA_VERSION}")
     return ck

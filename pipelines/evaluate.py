@@ -287,7 +287,7 @@ def run(cfg: EvaluateConfig) -> dict:
     from tqdm import tqdm
 
     from oar_data.stream import ShardSet
-    from pipelines.checkpoint import load_model
+    from pipelines.checkpoint import load, load_model
     from pipelines.evaluate_report import write_outputs
 
     # One core is left to the metrics thread (see evaluate_model).
@@ -298,6 +298,8 @@ def run(cfg: EvaluateConfig) -> dict:
     timing: dict[str, float] = {}
     entries, keys = {}, {}
     t_start = time.perf_counter()
+    for path in cfg.checkpoints:  # every checkpoint is readable and fits the shards before any work starts
+        check_compatible(path, load(path), shardset)
     n_angles = len(set(cfg.frames) | set(cfg.dense_angles))
     bar = tqdm(total=len(cfg.checkpoints) * n_angles, desc="evaluate", unit="frame", disable=not cfg.progress)
     for path in cfg.checkpoints:

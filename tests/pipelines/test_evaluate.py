@@ -257,3 +257,17 @@ def test_config_and_checkpoint_errors(tiny_checkpoint, tiny_shards, tmp_path):
     save(tmp_path / "other.pt", ck)
     with pytest.raises(VocabularyError, match="other.pt"):
         run(EvaluateConfig(checkpoints=(str(tmp_path / "other.pt"),), shards=str(tiny_shards), progress=False))
+
+
+def test_a_bad_last_checkpoint_stops_the_run_before_any_prediction(tiny_checkpoint, tiny_shards, tmp_path,
+                                                                    monkeypatch):
+    import pipelines.evaluate as ev
+    from oar_data.errors import CheckpointError
+
+    (tmp_path / "bad.pt").write_text("garbage\n")
+    calls = []
+    monkeypatch.setattr(ev, "evaluate_model", lambda *a, **k: calls.append(1))
+    with pytest.raises(CheckpointError, match="bad.pt"):
+        run(EvaluateConfig(checkpoints=(str(tiny_checkpoint), str(tmp_path / "bad.pt")), shards=str(tiny_shards),
+                           progress=False))
+    assert calls == []

@@ -101,3 +101,17 @@ def test_model_config_must_match_the_shards_vocabulary(tiny_shards, tmp_path):
     with pytest.raises(ValueError, match=r"160 classes, 26 predicates and directional columns \(1, 2, 3, 4\); "
                                          r"expected the model's 160, 26 and \(0, 1, 2, 3\)"):
         run(cfg, ModelConfig(dep_columns=(0, 1, 2, 3)))
+
+
+def test_a_file_that_is_not_a_checkpoint_is_named(tmp_path):
+    import pytest
+
+    from oar_data.errors import CheckpointError
+
+    bad = tmp_path / "notes.pt"
+    bad.write_text("garbage\n")
+    with pytest.raises(CheckpointError, match=r"notes.pt: unreadable .*expected a .pt file written by `oar train`"):
+        load(bad)
+    torch.save({"weights": 1}, tmp_path / "other.pt")
+    with pytest.raises(CheckpointError, match=r"other.pt: contents \['weights'\]: expected a checkpoint of `oar train`"):
+        load(tmp_path / "other.pt")
