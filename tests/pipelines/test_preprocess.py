@@ -11,15 +11,8 @@ from oar_data.shard_io import read_shard
 from pipelines.inspect_shards import InspectConfig
 from pipelines.inspect_shards import run as inspect_run
 
+from shard_helpers import cfg, checksums
 from tiny_dataset import OBJECTS, REF, RESCAN
-
-
-def cfg(rscan, ssg, out, **kw):
-    return pp.PreprocessConfig(rscan=str(rscan), ssg=str(ssg), out=str(out), progress=False, **kw)
-
-
-def checksums(out):
-    return [s["checksum"] for s in read_manifest(out)["shards"]]
 
 
 def test_manifest_counts_and_inspect_json(tiny_dataset, tmp_path):

@@ -8,27 +8,18 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 import pipelines.preprocess as pp
 from oar_data.errors import ShardError
 from oar_data.frames import CARDINAL, DIRECTIONS, sign_agrees
-from oar_data.manifest import read_manifest
 from oar_data.stream import ShardSet
 
+from shard_helpers import cfg, checksums
 from tiny_dataset import REF, RESCAN
 
 ROOT = Path(__file__).resolve().parents[2]
 SAMPLES = ROOT / "samples"
-
-
-def cfg(rscan, ssg, out, **kw):
-    return pp.PreprocessConfig(rscan=str(rscan), ssg=str(ssg), out=str(out), progress=False, **kw)
-
-
-def checksums(out):
-    return [s["checksum"] for s in read_manifest(out)["shards"]]
 
 
 def test_changed_relationships_redo_shards_and_drop_stale_ones(tiny_dataset, tmp_path):
@@ -52,12 +43,8 @@ def test_failed_scan_retried_once_restored(tiny_dataset, tmp_path):
     assert [f["scan"] for f in m["failed"]] == [REF] and "MissingFileError" in m["failed"][0]["reason"]
     shutil.move(tmp_path / "away", rscan / REF)
     m = pp.run(cfg(rscan, ssg, tmp_path / "sh"))
-    assert m["failed"] == [] and checksums(tmp_path / "sh") == checksums_of_fresh(rscan, ssg, tmp_path / "fresh")
-
-
-def checksums_of_fresh(rscan, ssg, out):
-    pp.run(cfg(rscan, ssg, out))
-    return checksums(out)
+    pp.run(cfg(rscan, ssg, tmp_path / "fresh"))
+    assert m["failed"] == [] and checksums(tmp_path / "sh") == checksums(tmp_path / "fresh")
 
 
 def test_missing_shard_folder_named_by_the_reader(tiny_dataset, tmp_path):
