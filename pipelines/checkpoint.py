@@ -50,13 +50,18 @@ def load(path: str | os.PathLike) -> dict:
 
 def load_model(path: str | os.PathLike):
     """(model in eval mode, checkpoint dict) from a checkpoint."""
+    ck = load(path)
+    return model_from(ck, path), ck
+
+
+def model_from(ck: dict, source: str | os.PathLike):
+    """The model in eval mode from a checkpoint dict already read by ``load`` (``source`` names it in errors)."""
     from oar_model import ModelConfig, build_model
 
-    ck = load(path)
-    model = build_model(ModelConfig.from_dict(ck["model_cfg"], source=str(path)))
+    model = build_model(ModelConfig.from_dict(ck["model_cfg"], source=str(source)))
     model.load_state_dict(ck["model"])
     model.eval()
-    return model, ck
+    return model
 
 
 def plot_curves(log_path: Path, png_path: Path) -> None:

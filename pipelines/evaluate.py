@@ -287,7 +287,7 @@ def run(cfg: EvaluateConfig) -> dict:
     from tqdm import tqdm
 
     from oar_data.stream import ShardSet
-    from pipelines.checkpoint import load, load_model
+    from pipelines.checkpoint import load, model_from
     from pipelines.evaluate_report import write_outputs
 
     # One core is left to the metrics thread (see evaluate_model).
@@ -298,15 +298,16 @@ def run(cfg: EvaluateConfig) -> dict:
     timing: dict[str, float] = {}
     entries, keys = {}, {}
     t_start = time.perf_counter()
-    for path in cfg.checkpoints:  # every checkpoint is readable and fits the shards before any work starts
-        check_compatible(path, load(path), shardset)
+    checkpoints = {path: load(path) for path in cfg.checkpoints}  # read once; all checked before any work starts
+    for path, ck in checkpoints.items():
+        check_compatible(path, ck, shardset)
+    timing["load"] = time.perf_counter() - t_start
     n_angles = len(set(cfg.frames) | set(cfg.dense_angles))
     bar = tqdm(total=len(cfg.checkpoints) * n_angles, desc="evaluate", unit="frame", disable=not cfg.progress)
-    for path in cfg.checkpoints:
+    for path, ck in checkpoints.items():
         t0 = time.perf_counter()
-        model, ck = load_model(path)
-        check_compatible(path, ck, shardset)
-        timing["load"] = timing.get("load", 0.0) + time.perf_counter() - t0
+        model = model_from(ck, path)
+        timing["load"] += time.perf_counter() - t0
         for name, entry in checkpoint_entries(path, ck, evaluate_model(model, shardset, cfg, timing, bar)).items():
             entries[name] = entry
             keys[name] = identity_key(ck) + ("|georule" if entry["georule"] else "")
