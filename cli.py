@@ -71,16 +71,18 @@ def main() -> None:
 @click.option("--density", default=1.0, show_default=True, type=FloatRange(min=0, min_open=True),
               help="Vertex density: 1.0 real size, e.g. 0.05 light.")
 @click.option("--axis-aligned", is_flag=True, help="Walls along x/y instead of an arbitrary yaw per environment.")
+@click.option("--heading", default="entrance", show_default=True, type=click.Choice(["entrance", "uniform"]),
+              help="Where a scan's frame faces: from the door into the room (as real rescans), or anywhere.")
 @click.option("--val-fraction", default=0.25, show_default=True, type=FloatRange(0, 1),
               help="Share of scans in validation (whole environments go to one split).")
 @click.option("--overwrite", is_flag=True, help="Replace an existing sample set in OUT.")
-def make_samples(out, scans, seed, density, axis_aligned, val_fraction, overwrite):
+def make_samples(out, scans, seed, density, axis_aligned, heading, val_fraction, overwrite):
     """Write synthetic scans in the real 3RScan v2 + 3DSSG layout (for demos, tests and benchmarks)."""
     from oar_data.samplegen import SampleConfig
     from pipelines.make_samples import run
 
     try:
-        run(SampleConfig(out=out, scans=scans, seed=seed, density=density, axis_aligned=axis_aligned,
+        run(SampleConfig(out=out, scans=scans, seed=seed, density=density, axis_aligned=axis_aligned, heading=heading,
                          val_fraction=val_fraction, overwrite=overwrite))
     except (ValueError, FileExistsError) as e:
         _fail(e)
@@ -156,6 +158,8 @@ def inspect_cmd(shards, as_json):
               help="Weight of L_orth (0: the no_orth ablation).")
 @click.option("--lambda-aux", default=0.1, show_default=True, type=FloatRange(min=0),
               help="Weight of L_aux (0: the no_aux ablation).")
+@click.option("--bce-reduction", default="mean", show_default=True, type=click.Choice(["mean", "sum"]),
+              help="Relation BCE (L_bce, L_aux) per edge: mean or sum over its predicates (docs/model.md).")
 @click.option("--shared-relation-gnn", is_flag=True, help="Both relation pathways share one set of GNN weights.")
 @click.option("--val-every", default=1, show_default=True, type=POSITIVE,
               help="Validate every N epochs (reference frame).")
@@ -167,14 +171,15 @@ def inspect_cmd(shards, as_json):
 @click.option("--max-steps-per-epoch", default=0, show_default=True, type=COUNT,
               help="Cap steps per epoch (smoke runs; 0: no cap).")
 def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, encoder, specialize, oage, lambda_orth,
-          lambda_aux, shared_relation_gnn, val_every, resume, threads, device, max_steps_per_epoch):
+          lambda_aux, bce_reduction, shared_relation_gnn, val_every, resume, threads, device, max_steps_per_epoch):
     """Train OAR (or an ablation / baseline via the switches) on the CPU, streaming the shards."""
     from oar_data.errors import OARError
     from pipelines.train import TrainConfig, model_config, run
 
     try:
         model_cfg = model_config(shards, encoder=encoder, specialize=specialize, oage=oage, lambda_orth=lambda_orth,
-                                 lambda_aux=lambda_aux, shared_relation_gnn=shared_relation_gnn)
+                                 lambda_aux=lambda_aux, shared_relation_gnn=shared_relation_gnn,
+                                 bce_reduction=bce_reduction)
         cfg = TrainConfig(shards=shards, out=out, epochs=epochs, seed=seed, batch_size=batch_size, lr=lr,
                           warmup_epochs=warmup_epochs, augment=augment, val_every=val_every, resume=resume,
                           threads=threads, device=device, max_steps_per_epoch=max_steps_per_epoch)

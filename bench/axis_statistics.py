@@ -1,7 +1,7 @@
 """How the scene's x and y axes differ, in labels and in geometry: are the horizontal axes exchangeable?
 
     PYTHONPATH=. python bench/axis_statistics.py [--real FILE.json ...] [--scans 120 --seed 0 --density 0.05]
-        [--dataset RSCAN_DIR SSG_DIR ...] [--keep DIR]
+        [--heading entrance|uniform] [--rscan-json 3RScan.json] [--dataset RSCAN_DIR SSG_DIR ...] [--keep DIR]
 
 A model that drops points at 90° but not at 180° has learnt something in which x and y are not exchangeable. This
 prints, per source, one table column:
@@ -21,7 +21,8 @@ prints, per source, one table column:
   * the extents: mean abs(Δx) and abs(Δy) over all ordered object pairs of a sub-graph (equal when the geometry is
     exchangeable), and the scan extents along x and y;
   * 3RScan.json rescan -> reference rotations: the yaw of each, folded as above (scans captured at any heading
-    give a uniform fold).
+    give a uniform fold), and by the nearest quadrant (0 / 90 / 180 / 270°: a quarter each when the scans of a
+    room start at independent headings; the real file has 43 % near 0°, see oar_data/samplegen/heading.py).
 
 The default sources: the real validation slice in tests/data/real (labels only: no meshes ship with the tests)
 and a benchmark generated with `oar make-samples` (--scans/--seed/--density, into a temporary folder unless
@@ -165,13 +166,26 @@ def geometry_stats(rscan: Path, ssg: Path) -> dict:
     return {"scans": len(done_scans), "yaw": fold45(np.array(yaw)), "pair_yaw": np.array(pair_yaw), "dirs": dirs,
             "along_object": along_object, "abs_dx": float(np.mean(abs_dx)) if abs_dx else float("nan"),
             "abs_dy": float(np.mean(abs_dy)) if abs_dy else float("nan"), "extent": ext,
-            "rescan_yaw": fold45(np.array([r for r in rot if abs(r) > 1e-6]))}
+            "rescan_yaw": np.array([r for r in rot if abs(r) > 1e-6])}
 
 
 def rescan_yaws(rscan_json: Path) -> np.ndarray:
+    """Yaw (degrees) of every rescan -> reference rotation of a 3RScan.json."""
     rot = [math.degrees(math.atan2(t[1, 0], t[0, 0])) for t in transforms_by_scan(read_3rscan_json(rscan_json)).values()
            if t is not None and not np.allclose(t, np.eye(4))]
-    return fold45(np.array(rot))
+    return np.array(rot)
+
+
+def quadrants(deg: np.ndarray) -> np.ndarray:
+    """Yaws (degrees) -> the nearest of 0 / 90 / 180 / 270 (as 0..3): independent headings give a quarter each."""
+    return np.floor(np.mod(np.asarray(deg) + 45.0, 360.0) / 90.0)
+
+
+def rescan_rows(rescan: np.ndarray | None) -> list[tuple[str, str]]:
+    folded = [] if rescan is None else fold45(rescan)
+    quad = [] if rescan is None else quadrants(rescan)
+    return [("rescan→reference yaw, from nearest axis: 0-15 / 15-30 / 30-45°", fmt_shares(folded, BINS)),
+            ("rescan→reference yaw, nearest of 0 / 90 / 180 / 270°", fmt_shares(quad, (0, 1, 2, 3, 4)))]
 
 
 # ----------------------------------------------------------------------------------------------- the table
@@ -196,8 +210,7 @@ def label_rows(st: dict) -> list[tuple[str, str]]:
 
 def geometry_rows(g: dict | None, rescan: np.ndarray | None) -> list[tuple[str, str]]:
     if g is None:
-        return [(name, "– (no meshes)") for name, _ in geometry_rows(EMPTY, None)][:-1] + \
-            [("rescan→reference yaw, from nearest axis: 0-15 / 15-30 / 30-45°", fmt_shares(rescan, BINS))]
+        return [(name, "– (no meshes)") for name, _ in geometry_rows(EMPTY, None)][:-2] + rescan_rows(rescan)
     ext = g["extent"]
     return [("scans with geometry", f"{g['scans']}"),
             ("object yaw from nearest scene axis: 0-15 / 15-30 / 30-45°", fmt_shares(g["yaw"], BINS)),
@@ -211,8 +224,7 @@ def geometry_rows(g: dict | None, rescan: np.ndarray | None) -> list[tuple[str, 
             ("directional rows whose 90° label no 0° row at that angle has", _inconsistent_at_90(g["dirs"])),
             ("object pairs: mean abs Δx vs abs Δy (m)", f"{g['abs_dx']:.2f} vs {g['abs_dy']:.2f}"),
             ("scan extent x vs y (m, mean)",
-             f"{ext[:, 0].mean():.2f} vs {ext[:, 1].mean():.2f}" if len(ext) else "–"),
-            ("rescan→reference yaw, from nearest axis: 0-15 / 15-30 / 30-45°", fmt_shares(g["rescan_yaw"], BINS))]
+             f"{ext[:, 0].mean():.2f} vs {ext[:, 1].mean():.2f}" if len(ext) else "–")] + rescan_rows(g["rescan_yaw"])
 
 
 def _inconsistent_at_90(dirs: dict) -> str:
@@ -258,13 +270,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--density", type=float, default=0.05)
     ap.add_argument("--axis-aligned", action="store_true", help="generate with walls along x / y")
+    ap.add_argument("--heading", default="entrance", choices=("entrance", "uniform"),
+                    help="generate with this scan heading (oar make-samples --heading)")
+    ap.add_argument("--rscan-json", default=str(REAL_RSCAN),
+                    help="the 3RScan.json whose rescan yaws go beside the real labels (default: the slice in tests)")
     ap.add_argument("--dataset", nargs=2, action="append", default=[], metavar=("RSCAN", "SSG"),
                     help="a 3RScan folder and its 3DSSG_subset folder (geometry and labels)")
     ap.add_argument("--keep", default=None, help="generate into this folder and keep it")
     a = ap.parse_args(argv)
     columns = []
     for f in a.real:
-        rescan = rescan_yaws(REAL_RSCAN) if Path(f) == REAL else None
+        rescan = rescan_yaws(Path(a.rscan_json)) if Path(f) == REAL else None
         columns.append((f"labels of {Path(f).name} ({'the real slice' if Path(f) == REAL else f})",
                         label_rows(label_stats(Path(f))) + geometry_rows(None, rescan)))
     datasets = [(Path(r), Path(s), f"{r}") for r, s in a.dataset]
@@ -275,9 +291,9 @@ def main(argv: list[str] | None = None) -> int:
         out = Path(a.keep) if a.keep else Path(tempfile.mkdtemp(prefix="axis-stats-"))
         tmp = None if a.keep else out
         make_samples(SampleConfig(out=str(out), scans=a.scans, seed=a.seed, density=a.density,
-                                  axis_aligned=a.axis_aligned, overwrite=True, progress=False))
+                                  axis_aligned=a.axis_aligned, heading=a.heading, overwrite=True, progress=False))
         datasets.append((out / "3RScan", out / "3DSSG_subset", f"generated: {a.scans} scans, seed {a.seed}"
-                         + (", axis-aligned" if a.axis_aligned else "")))
+                         + (", axis-aligned" if a.axis_aligned else f", heading {a.heading}")))
     try:
         for rscan, ssg, name in datasets:
             lab = [label_stats(ssg / f"relationships_{s}.json") for s in ("train", "validation")

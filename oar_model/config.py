@@ -10,6 +10,10 @@ from oar_data.registry import ENCODERS
 from oar_data.types import Vocabulary
 from oar_data.vocab import N_CLASSES, N_PREDICATES, bundled_vocabulary
 
+# How the relation BCE terms (L_bce and both L_aux terms) reduce one edge's predicates: "mean" over them (the
+# VL-SAT convention, the default) or "sum" (the paper's 1/|E| sum_ij BCE(s_ij, y_ij) read with a summed BCE).
+BCE_REDUCTIONS = ("mean", "sum")
+
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -20,6 +24,8 @@ class ModelConfig:
     ``rel_labels`` (0-based, column c = rel_idx c + 1) that are observer-dependent (left, right, front, behind);
     the other columns are the observer-independent set C_ind.
     shared_relation_gnn: both relation pathways use one set of GNN weights (an ablation the paper names).
+    bce_reduction: "mean" or "sum" over an edge's predicates in L_bce and L_aux (BCE_REDUCTIONS); L_orth and the
+    object CE are unchanged, so "sum" weighs the relation BCE n_predicates times more against them.
     fsoe_*: the lean rotation-invariant encoder (patches, neighbours per patch, token width, layers, heads).
     """
 
@@ -38,6 +44,7 @@ class ModelConfig:
     lambda_orth: float = 0.05
     lambda_aux: float = 0.1
     beta: float = 1.0
+    bce_reduction: str = "mean"
     d_ind_dim: int = 17
     d_dep_dim: int = 7
     d_uni_dim: int = 11
@@ -64,6 +71,8 @@ class ModelConfig:
                 raise ValueError(f"ModelConfig.{name}: got {value!r}, expected a positive int")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"ModelConfig.dropout: got {self.dropout!r}, expected 0 <= dropout < 1")
+        if self.bce_reduction not in BCE_REDUCTIONS:
+            raise ValueError(f"ModelConfig.bce_reduction: got {self.bce_reduction!r}, expected one of {BCE_REDUCTIONS}")
         if self.shared_relation_gnn and not self.specialize:
             raise ValueError("ModelConfig.shared_relation_gnn: needs specialize=True (two pathways to share weights)")
         cols = self.dep_columns

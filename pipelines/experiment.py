@@ -43,7 +43,7 @@ TABLES = (1, 2, 3, 4)
 FRAMES = ("0", "90", "180", "270")
 # ModelConfig fields a plan row may set (the others come from the shards: vocabulary, points; or are not switches).
 MODEL_SWITCHES = ("encoder", "specialize", "oage", "shared_relation_gnn", "lambda_obj", "lambda_rel", "lambda_orth",
-                  "lambda_aux", "beta", "hidden", "dropout")
+                  "lambda_aux", "beta", "bce_reduction", "hidden", "dropout")
 # TrainConfig fields a plan row may set (epochs, lr and warm-up belong to the scale).
 TRAIN_SWITCHES = ("augment", "batch_size", "weight_decay")
 # TrainConfig fields that do not change what a run computes: left out of its config hash.

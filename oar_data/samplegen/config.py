@@ -12,6 +12,8 @@ class SampleConfig:
     """out: folder that receives ``3RScan/`` and ``3DSSG_subset/``; scans: total number of scans (references and
     rescans); seed: every random draw derives from it; density: scales vertices per m^2 (1.0 = real size,
     0.05 = light); axis_aligned: walls along x/y instead of an arbitrary yaw per environment;
+    heading: where a scan's frame faces in its room (samplegen/heading.py): "entrance" (as the real rescan yaws
+    measure: mostly from the door, looking in) or "uniform" (any heading; the generator before 2026-12);
     val_fraction: share of scans in the validation split (whole environments, with their rescans);
     overwrite: replace an existing sample set in out; progress: show a progress bar (pipelines only)."""
 
@@ -20,6 +22,7 @@ class SampleConfig:
     seed: int = 0
     density: float = 1.0
     axis_aligned: bool = False
+    heading: str = "entrance"
     val_fraction: float = 0.25
     overwrite: bool = False
     progress: bool = True
@@ -29,6 +32,8 @@ class SampleConfig:
             raise ValueError(f"scans: expected at least 1, got {self.scans}")
         if not 0.0 < self.density <= 4.0:
             raise ValueError(f"density: expected a value in (0, 4], got {self.density}")
+        if self.heading not in ("entrance", "uniform"):
+            raise ValueError(f"heading: expected entrance or uniform, got {self.heading!r}")
         if not 0.0 <= self.val_fraction <= 1.0:
             raise ValueError(f"val_fraction: expected a value in [0, 1], got {self.val_fraction}")
 

@@ -11,6 +11,7 @@ import numpy as np
 from oar_data.samplegen import layout
 from oar_data.samplegen.catalog import CLASSES
 from oar_data.samplegen.config import SampleConfig
+from oar_data.samplegen.heading import frame_yaw, scan_heading
 from oar_data.samplegen.meshing import mesh_scene
 from oar_data.samplegen.plan import EnvPlan, env_rng, plan
 from oar_data.samplegen.programs import furnish
@@ -32,9 +33,15 @@ class Summary:
     vertices: tuple[int, ...]  # per scan, in writing order
 
 
-def env_frame(rng: np.random.Generator, scene: Scene, axis_aligned: bool) -> np.ndarray:
-    """(4, 4) room -> reference frame: a yaw (a multiple of 90 degrees when axis_aligned) about the room centre."""
-    yaw = float(rng.integers(4)) * np.pi / 2 if axis_aligned else float(rng.uniform(0, 2 * np.pi))
+def scan_yaw(rng: np.random.Generator, scene: Scene, cfg: SampleConfig) -> float:
+    """Room -> scan frame yaw of one scan: a multiple of 90 degrees when axis_aligned, else by cfg.heading."""
+    if cfg.axis_aligned:
+        return float(rng.integers(4)) * np.pi / 2
+    return frame_yaw(scan_heading(rng, scene, cfg.heading))
+
+
+def env_frame(rng: np.random.Generator, scene: Scene, yaw: float) -> np.ndarray:
+    """(4, 4) room -> reference frame: ``yaw`` about the room centre, and a shift of up to a metre."""
     out = np.eye(4)
     out[:3, :3] = rot_z(yaw)
     out[:3, 3] = -out[:3, :3] @ [scene.W / 2, scene.D / 2, 0.0] + [*rng.uniform(-1.0, 1.0, 2), 0.0]
@@ -72,7 +79,8 @@ def _environment(cfg: SampleConfig, env: EnvPlan, rscan: Path, rel_index: dict, 
     """All scans of one environment; returns its 3RScan.json entry, sub-graph entries, vertex counts."""
     rng = env_rng(cfg.seed, env.index, 0)
     scene = furnish(rng)
-    room_to_ref = env_frame(rng, scene, cfg.axis_aligned)
+    ref_yaw = scan_yaw(rng, scene, cfg)
+    room_to_ref = env_frame(rng, scene, ref_yaw)
     lumps = fragments(rng, scene)
     spacing = 1.0 / np.sqrt(cfg.vertices_per_m2)
     entries, counts, rescans = [], [], []
@@ -82,7 +90,7 @@ def _environment(cfg: SampleConfig, env: EnvPlan, rscan: Path, rel_index: dict, 
             objects, room_to_own = scene.objects, room_to_ref
         else:
             objects, changes = rescan_objects(scene, r)
-            transform = rescan_transform(r, cfg.axis_aligned)
+            transform = rescan_transform(r, ref_yaw - scan_yaw(r, scene, cfg), tilted=not cfg.axis_aligned)
             room_to_own = np.linalg.inv(transform) @ room_to_ref
             rescans.append(layout.rescan_entry(scan_id, transform, changes.removed, changes.moved, room_to_ref))
         e, n = _scan(rscan, scan_id, objects, lumps, (room_to_ref, room_to_own), spacing, r, j == 0, rel_index)

@@ -69,12 +69,12 @@ def rescan_objects(scene: Scene, rng: np.random.Generator) -> tuple[list[Obj], C
     return [o for o in objs if o.oid not in removed], Changes(moved, tuple(removed))
 
 
-def rescan_transform(rng: np.random.Generator, axis_aligned: bool) -> np.ndarray:
-    """(4, 4) rescan -> reference: a yaw, a translation in metres and a tilt under 1 degree (none when axis_aligned)."""
-    yaw = float(rng.integers(4)) * np.pi / 2 if axis_aligned else float(rng.uniform(0, 2 * np.pi))
+def rescan_transform(rng: np.random.Generator, yaw: float, tilted: bool = True) -> np.ndarray:
+    """(4, 4) rescan -> reference: ``yaw`` (radians: reference frame yaw minus the rescan's, both from the room), a
+    translation in metres and, when tilted, a tilt under 1 degree."""
     t = np.array([rng.uniform(-2.5, 2.5), rng.uniform(-2.5, 2.5), rng.uniform(-0.15, 0.15)])
     a = rng.uniform(0, 2 * np.pi)
-    tilt = 0.0 if axis_aligned else np.radians(rng.uniform(0, MAX_TILT_DEG))
+    tilt = 0.0 if not tilted else np.radians(rng.uniform(0, MAX_TILT_DEG))
     axis = np.array([np.cos(a), np.sin(a), 0.0])
     k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
     tilt_m = np.eye(3) + np.sin(tilt) * k + (1 - np.cos(tilt)) * (k @ k)  # Rodrigues

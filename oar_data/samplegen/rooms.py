@@ -182,6 +182,8 @@ class Scene:
             k = int(self.rng.integers(4)) if side is None else side
             s = self.sides[k]
             w = obj.hi[0] - obj.lo[0]
+            if u is None and w + 2 * CLEARANCE > s.length:  # wider than this wall
+                continue
             uu = float(self.rng.uniform(w / 2 + CLEARANCE, s.length - w / 2 - CLEARANCE)) if u is None else u
             obj.yaw = s.yaw
             obj.pos = np.append(s.origin + s.direction * uu + s.normal * (gap + obj.hi[1]), 0.0)

@@ -12,6 +12,7 @@ from oar_data.samplegen import SampleConfig, make_samples
 from oar_data.samplegen.catalog import CLASSES, EXTRA_LABELS, label_mapping
 from oar_data.samplegen.plan import plan
 from oar_data.samplegen.relations import ObjGeometry, directional
+from oar_data.samplegen.rooms import rot_z
 from oar_data.samplegen.stats import relationship_stats
 from oar_data.scan import load_scan
 from oar_data.ssg import read_relationships, read_split_list
@@ -187,6 +188,40 @@ def test_axis_aligned_option_aligns_walls(sample, tmp_path):
     make_samples(SampleConfig(out=str(tmp_path), scans=3, seed=5, density=0.03, axis_aligned=True))
     assert all(min(e) < 0.03 for e in _wall_extents(tmp_path))
     assert any(min(e) > 0.3 for e in _wall_extents(sample)), "by default walls are not along x or y"
+
+
+def test_entrance_heading_faces_the_door_and_couples_rescans(tmp_path):
+    from oar_data.samplegen.heading import ENTRANCE_P, frame_yaw, scan_heading
+    from oar_data.samplegen.rooms import Scene
+
+    view = 0.3
+    assert np.allclose(rot_z(frame_yaw(view)) @ [np.cos(view), np.sin(view), 0.0], [0, 1, 0]), "view -> +y"
+    scene = Scene(np.random.default_rng(0), 4.0, 3.0, 2.6, ceiling=False)
+    door = scene.make("door")
+    assert scene.against_wall(door, side=2)
+    rng = np.random.default_rng(1)
+    yaws = np.array([scan_heading(rng, scene, "entrance") for _ in range(4000)])
+    inward = np.arctan2(*scene.sides[2].normal[::-1])  # side 2 (y = D) looks into the room along -y
+    near = np.abs(np.angle(np.exp(1j * (yaws - inward)))) < np.radians(45)
+    assert abs(near.mean() - (ENTRANCE_P * 0.80 + (1 - ENTRANCE_P) * 0.25)) < 0.03
+    uniform = np.array([scan_heading(rng, scene, "uniform") for _ in range(4000)])
+    assert abs((np.abs(np.angle(np.exp(1j * (uniform - inward)))) < np.radians(45)).mean() - 0.25) < 0.03
+    with pytest.raises(ValueError, match="heading"):
+        scan_heading(rng, scene, "north")
+    with pytest.raises(ValueError, match="heading"):
+        SampleConfig(out=str(tmp_path), heading="north")
+
+
+def test_rescans_start_near_the_reference_heading(tmp_path):
+    near = {}
+    for heading in ("entrance", "uniform"):
+        make_samples(SampleConfig(out=str(tmp_path), scans=100, seed=2, density=0.005, heading=heading, overwrite=True))
+        envs = read_3rscan_json(tmp_path / "3RScan/3RScan.json")
+        yaws = np.array([np.arctan2(t[1, 0], t[0, 0]) for env in envs for t in env.rescans.values()])
+        assert len(yaws) >= 40
+        near[heading] = (np.abs(yaws) < np.radians(45)).mean()
+    # independent headings put a quarter within 45 degrees of each other; the entrance model about 42 %
+    assert near["entrance"] > 0.4 and near["uniform"] < 0.3
 
 
 def test_existing_output_is_not_mixed(sample):

@@ -100,6 +100,25 @@ def test_compute_loss_combines_parts_with_weights(make_batch):
     assert parts["aux"] == pytest.approx((ind + 1.5 * dep).item(), rel=1e-5)
 
 
+def test_summed_bce_sums_each_edge_over_its_predicates(make_batch):
+    model, cfg = _model(bce_reduction="sum", beta=1.5)
+    batch = make_batch()
+    out = model.eval()(batch)
+    _, parts = compute_loss(out, batch, cfg)
+    labels = batch["rel_labels"].float()
+    per_entry = torch.nn.functional.binary_cross_entropy_with_logits(out["rel_logits"], labels, reduction="none")
+    assert parts["bce"] == pytest.approx(per_entry.sum(dim=1).mean().item(), rel=1e-5)
+    dep = torch.nn.functional.binary_cross_entropy_with_logits(out["aux_dep"], labels[:, 1:5], reduction="none")
+    ind = torch.nn.functional.binary_cross_entropy_with_logits(out["aux_ind"], labels[:, [0, *range(5, 26)]],
+                                                               reduction="none")
+    assert parts["aux"] == pytest.approx((ind.sum(1).mean() + 1.5 * dep.sum(1).mean()).item(), rel=1e-5)
+    _, mean_parts = compute_loss(out, batch, ModelConfig(**{**SMALL, "beta": 1.5}))
+    assert parts["bce"] == pytest.approx(26 * mean_parts["bce"], rel=1e-5)
+    assert parts["orth"] == pytest.approx(mean_parts["orth"], rel=1e-6), "L_orth does not change"
+    with pytest.raises(ValueError, match="bce_reduction"):
+        ModelConfig(bce_reduction="total")
+
+
 def test_loss_falls_when_overfitting_two_subgraphs(make_batch):
     model, cfg = _model(dropout=0.0, n_points=16, fsoe_patches=4, fsoe_k=4, fsoe_layers=1)
     batch = make_batch(n_graphs=2, n_objects=4, n_points=16, seed=7)

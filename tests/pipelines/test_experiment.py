@@ -185,19 +185,21 @@ def test_table4_is_rendered_with_the_switches_and_triplet_mean_recall():
 def test_the_paper_plan_has_every_row_of_the_issue():
     plan = ex.load_plan("paper")
     assert list(plan.rows) == ["oar", "baseline", "baseline_aug", "fsoe_baseline", "fsoe_baseline_aug",
-                               "georule_hybrid", "fsoe_spec", "spec_oage", "no_orth", "no_aux", "shared_gnn"]
+                               "georule_hybrid", "fsoe_spec", "spec_oage", "no_orth", "no_aux", "shared_gnn",
+                               "bce_sum"]
     r = plan.rows
     assert r["baseline"].model == {"encoder": "pointnet", "specialize": False, "oage": False}
     assert r["baseline_aug"].train == {"augment": "cardinal4"} == r["fsoe_baseline_aug"].train
     assert r["georule_hybrid"].derive == "baseline" and r["baseline"].georule and r["oar"].dense
     assert r["no_orth"].model == {"lambda_orth": 0.0} and r["no_aux"].model == {"lambda_aux": 0.0}
-    assert r["shared_gnn"].model == {"shared_relation_gnn": True}
+    assert r["shared_gnn"].model == {"shared_relation_gnn": True} and r["bce_sum"].model == {"bce_reduction": "sum"}
     assert {n for n, row in r.items() if 4 in row.tables} == {"oar", "baseline", "fsoe_baseline", "fsoe_spec",
-                                                             "spec_oage", "no_orth", "no_aux", "shared_gnn"}
+                                                             "spec_oage", "no_orth", "no_aux", "shared_gnn",
+                                                             "bce_sum"}
     assert plan.scales["full"].epochs == 100 and plan.scales["full"].scans == 1335 and plan.scales["full"].lr == 1e-4
     # the issue's budget for the small scale: <= 75 min on the 2-core machine (both threads to the one run)
     small = ex.projected(ex.ExperimentConfig(work="-", scale="small", threads=2))
-    assert small["runs"] == 20 and small["subgraphs"]["train"] >= 1000 and small["subgraphs"]["validation"] >= 300
+    assert small["runs"] == 21 and small["subgraphs"]["train"] >= 1000 and small["subgraphs"]["validation"] >= 300
     assert small["seconds"] <= 75 * 60 and small["prepare_s"] > 0
 
 
