@@ -1,7 +1,8 @@
 """How the scene's x and y axes differ, in labels and in geometry: are the horizontal axes exchangeable?
 
     PYTHONPATH=. python bench/axis_statistics.py [--real FILE.json ...] [--scans 120 --seed 0 --density 0.05]
-        [--heading entrance|uniform] [--rscan-json 3RScan.json] [--dataset RSCAN_DIR SSG_DIR ...] [--keep DIR]
+        [--heading entrance|uniform] [--symmetric-rule R] [--rscan-json 3RScan.json]
+        [--dataset RSCAN_DIR SSG_DIR ...] [--keep DIR]
 
 A model that drops points at 90° but not at 180° has learnt something in which x and y are not exchangeable. This
 prints, per source, one table column:
@@ -27,7 +28,8 @@ prints, per source, one table column:
 The default sources: the real validation slice in tests/data/real (labels only: no meshes ship with the tests)
 and a benchmark generated with `oar make-samples` (--scans/--seed/--density, into a temporary folder unless
 --keep). Box centres stand in for the vertex centroids the labels are computed from, so angles near a
-threshold are approximate. Nothing here changes the generator.
+threshold are approximate. Nothing here changes the generator's code (--symmetric-rule swaps its labelling rule
+in this process only).
 """
 from __future__ import annotations
 
@@ -106,7 +108,43 @@ def label_stats(path: Path) -> dict:
     y_only = sum(1 for p in pairs.values() if p & set(Y_PREDICATES) and not p & set(X_PREDICATES))
     both = len(pairs) - x_only - y_only
     return {"subgraphs": len(data["scans"]), "rows": rows, "unique": unique, "pairs": len(pairs), "x_only": x_only,
-            "y_only": y_only, "both": both}
+            "y_only": y_only, "both": both, "pair_labels": pairs}
+
+
+def x_shares(pairs: dict[tuple, set], min_rows: int = 10) -> np.ndarray:
+    """Per scan with >= min_rows directional rows: the share of them that are left/right. A labelling rule that
+    treats x and y alike, on scans captured at unrelated headings, puts many scans below 0.5; a rule that favours
+    one axis puts nearly all of them above."""
+    per: dict[str, list[int]] = {}
+    for (scan, _s, _o), names in pairs.items():
+        c = per.setdefault(scan, [0, 0])
+        c[0] += len(names & set(X_PREDICATES))
+        c[1] += len(names & set(Y_PREDICATES))
+    return np.array([x / (x + y) for x, y in per.values() if x + y >= min_rows])
+
+
+def rescan_agreement(pairs: dict[tuple, set], rscan_json: Path) -> list[tuple[int, float, int]]:
+    """For rescans and their reference in the same labels: the share of their common directional pairs (>= 5)
+    with the same labels, per rescan -> reference yaw quadrant (0..3) as (quadrant, mean share, rescans). Labels in
+    each scan's own frame would agree near 0° only (left and right swap at 180°); labels in the reference frame
+    agree alike at every yaw."""
+    envs = read_3rscan_json(rscan_json)
+    transforms = transforms_by_scan(envs)
+    reference = {rid: env.reference for env in envs for rid in env.rescans}
+    by_scan: dict[str, dict] = {}
+    for (scan, s, o), names in pairs.items():
+        by_scan.setdefault(scan, {})[(s, o)] = names
+    shares_by_q: dict[int, list[float]] = {}
+    for scan, labels in by_scan.items():
+        ref = by_scan.get(reference.get(scan, ""))
+        if ref is None or transforms.get(scan) is None:
+            continue
+        common = set(labels) & set(ref)
+        if len(common) >= 5:
+            t = transforms[scan]
+            q = int(quadrants(math.degrees(math.atan2(t[1, 0], t[0, 0]))))
+            shares_by_q.setdefault(q, []).append(float(np.mean([labels[p] == ref[p] for p in common])))
+    return [(q, float(np.mean(v)), len(v)) for q, v in sorted(shares_by_q.items())]
 
 
 # ----------------------------------------------------------------------------------------------- geometry
@@ -200,12 +238,26 @@ def label_rows(st: dict) -> list[tuple[str, str]]:
     x, y = sum(r[n] for n in X_PREDICATES), sum(r[n] for n in Y_PREDICATES)
     ux, uy = sum(u[n] for n in X_PREDICATES), sum(u[n] for n in Y_PREDICATES)
     p = max(st["pairs"], 1)
+    xs = x_shares(st["pair_labels"])
     return [("sub-graphs", f"{st['subgraphs']}"),
             ("rows: left / right / front / behind", " / ".join(str(r[n]) for n in X_PREDICATES + Y_PREDICATES)),
             ("rows: left+right vs front+behind (ratio)", f"{x} vs {y} ({x / max(y, 1):.2f})"),
             ("unique rows: left+right vs front+behind (ratio)", f"{ux} vs {uy} ({ux / max(uy, 1):.2f})"),
             ("directional pairs: x only / y only / both", f"{100 * st['x_only'] / p:.0f} / {100 * st['y_only'] / p:.0f}"
-             f" / {100 * st['both'] / p:.0f} % (n={st['pairs']})")]
+             f" / {100 * st['both'] / p:.0f} % (n={st['pairs']})"),
+            ("per scan: share of directional rows on x, median (10-90 %)",
+             f"{np.median(xs):.2f} ({np.percentile(xs, 10):.2f}-{np.percentile(xs, 90):.2f}, n={len(xs)})"
+             if len(xs) else "–"),
+            ("scans with more front/behind than left/right rows",
+             f"{100 * (xs < 0.5).mean():.0f} %" if len(xs) else "–")]
+
+
+def agreement_row(pairs: dict[tuple, set], rscan_json: Path | None) -> tuple[str, str]:
+    name = "rescan vs reference: same directional labels on common pairs, yaw near 0 / 90 / 180 / 270°"
+    got = rescan_agreement(pairs, rscan_json) if rscan_json is not None else []
+    by_q = {q: (m, n) for q, m, n in got}
+    text = " / ".join(f"{by_q[q][0]:.2f} ({by_q[q][1]})" if q in by_q else "–" for q in range(4))
+    return name, text if got else "–"
 
 
 def geometry_rows(g: dict | None, rescan: np.ndarray | None) -> list[tuple[str, str]]:
@@ -272,6 +324,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--axis-aligned", action="store_true", help="generate with walls along x / y")
     ap.add_argument("--heading", default="entrance", choices=("entrance", "uniform"),
                     help="generate with this scan heading (oar make-samples --heading)")
+    ap.add_argument("--symmetric-rule", type=float, default=None, metavar="R",
+                    help="generate with one dominance ratio R for both axes (the generator's labelling rule uses "
+                         "0.19 for x and 0.8 for y): how labels would look if the real rule treated x and y alike")
     ap.add_argument("--rscan-json", default=str(REAL_RSCAN),
                     help="the 3RScan.json whose rescan yaws go beside the real labels (default: the slice in tests)")
     ap.add_argument("--dataset", nargs=2, action="append", default=[], metavar=("RSCAN", "SSG"),
@@ -281,27 +336,36 @@ def main(argv: list[str] | None = None) -> int:
     columns = []
     for f in a.real:
         rescan = rescan_yaws(Path(a.rscan_json)) if Path(f) == REAL else None
+        st = label_stats(Path(f))
+        agree = agreement_row(st["pair_labels"], Path(a.rscan_json))
         columns.append((f"labels of {Path(f).name} ({'the real slice' if Path(f) == REAL else f})",
-                        label_rows(label_stats(Path(f))) + geometry_rows(None, rescan)))
+                        label_rows(st) + [agree] + geometry_rows(None, rescan)))
     datasets = [(Path(r), Path(s), f"{r}") for r, s in a.dataset]
     tmp = None
     if a.scans > 0:
         from oar_data.samplegen import SampleConfig, make_samples
 
+        if a.symmetric_rule is not None:
+            from oar_data.samplegen import relations
+
+            relations.DIR_RATIO_X = relations.DIR_RATIO_Y = a.symmetric_rule
         out = Path(a.keep) if a.keep else Path(tempfile.mkdtemp(prefix="axis-stats-"))
         tmp = None if a.keep else out
         make_samples(SampleConfig(out=str(out), scans=a.scans, seed=a.seed, density=a.density,
                                   axis_aligned=a.axis_aligned, heading=a.heading, overwrite=True, progress=False))
         datasets.append((out / "3RScan", out / "3DSSG_subset", f"generated: {a.scans} scans, seed {a.seed}"
-                         + (", axis-aligned" if a.axis_aligned else f", heading {a.heading}")))
+                         + (", axis-aligned" if a.axis_aligned else f", heading {a.heading}")
+                         + (f", symmetric rule {a.symmetric_rule}" if a.symmetric_rule is not None else "")))
     try:
         for rscan, ssg, name in datasets:
             lab = [label_stats(ssg / f"relationships_{s}.json") for s in ("train", "validation")
                    if (ssg / f"relationships_{s}.json").exists()]
             merged = {"subgraphs": sum(x["subgraphs"] for x in lab), "rows": sum((x["rows"] for x in lab), Counter()),
                       "unique": sum((x["unique"] for x in lab), Counter()),
-                      **{k: sum(x[k] for x in lab) for k in ("pairs", "x_only", "y_only", "both")}}
-            columns.append((name, label_rows(merged) + geometry_rows(geometry_stats(rscan, ssg), None)))
+                      **{k: sum(x[k] for x in lab) for k in ("pairs", "x_only", "y_only", "both")},
+                      "pair_labels": {k: v for x in lab for k, v in x["pair_labels"].items()}}
+            agree = agreement_row(merged["pair_labels"], rscan / "3RScan.json")
+            columns.append((name, label_rows(merged) + [agree] + geometry_rows(geometry_stats(rscan, ssg), None)))
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
