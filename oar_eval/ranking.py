@@ -11,7 +11,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-_CHUNK = 2048  # queries per block: keeps the (chunk, grid) products at a few tens of MB
+_CHUNK = 512  # queries per block: (512, ~1450) float64 products, 6 MB, stay in cache (2048: 1.7-1.9x slower)
 
 
 @functools.lru_cache(maxsize=32)

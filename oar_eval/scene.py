@@ -78,21 +78,29 @@ def _per_item_sum(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     return csum[offsets[1:]] - csum[offsets[:-1]]
 
 
-def _recalls_at(batch: ItemBatch, hit: np.ndarray) -> tuple[float, float, list[float]]:
-    """R, mR and per-predicate recall (%) for hit: (E,) bool of pairs hit at one K."""
+def _recalls_at(batch: ItemBatch, hits: np.ndarray) -> list[tuple[float, float, list[float]]]:
+    """R, mR and per-predicate recall (%) per column of hits: (E, n_K) bool of pairs hit at each K.
+
+    The counts that do not depend on K (pairs and classes per item) are summed once; all the sums are of 0/1
+    values, so they are exact whatever their order."""
     gt = batch.gt_rel.astype(np.float64)
-    n_pairs = _per_item_sum(gt.any(1).astype(np.float64), batch.edge_offsets)  # (I,)
-    n_hits = _per_item_sum((hit & batch.gt_rel.any(1)).astype(np.float64), batch.edge_offsets)
-    has = n_pairs > 0
-    recall = float((n_hits[has] / n_pairs[has]).mean() * 100) if has.any() else float("nan")
+    is_pair = batch.gt_rel.any(1)
+    n_pairs = _per_item_sum(is_pair.astype(np.float64), batch.edge_offsets)  # (I,)
     n_cls = _per_item_sum(gt, batch.edge_offsets)  # (I, R)
-    hit_cls = _per_item_sum(gt * hit[:, None], batch.edge_offsets)
+    hit_pairs = hits & is_pair[:, None]  # (E, n_K)
+    n_hits = _per_item_sum(hit_pairs.astype(np.float64), batch.edge_offsets)  # (I, n_K)
+    hit_cls = _per_item_sum(gt[:, None, :] * hit_pairs[:, :, None], batch.edge_offsets)  # (I, n_K, R)
+    has = n_pairs > 0
     occurs = n_cls > 0
-    item_cls = np.where(occurs, hit_cls / np.where(occurs, n_cls, 1), 0.0)
     n_items = occurs.sum(0)
-    per_pred = np.where(n_items > 0, item_cls.sum(0) / np.maximum(n_items, 1) * 100, np.nan)
-    mean = float(np.nanmean(per_pred)) if (n_items > 0).any() else float("nan")
-    return recall, mean, [float(v) for v in per_pred]
+    out = []
+    for j in range(hits.shape[1]):
+        recall = float((n_hits[has, j] / n_pairs[has]).mean() * 100) if has.any() else float("nan")
+        item_cls = np.where(occurs, hit_cls[:, j] / np.where(occurs, n_cls, 1), 0.0)
+        per_pred = np.where(n_items > 0, item_cls.sum(0) / np.maximum(n_items, 1) * 100, np.nan)
+        mean = float(np.nanmean(per_pred)) if (n_items > 0).any() else float("nan")
+        out.append((recall, mean, [float(v) for v in per_pred]))
+    return out
 
 
 def scene_recall(batch: ItemBatch, mode: str = "predcls", ks: Sequence[int] = (20, 50, 100),
@@ -114,7 +122,6 @@ def scene_recall(batch: ItemBatch, mode: str = "predcls", ks: Sequence[int] = (2
     make = _predcls_candidates if mode == "predcls" else _sgcls_candidates
     first = first_hit_position(batch, *make(batch, k))
     out: dict = {}
-    for K in ks:
-        r, mr, per = _recalls_at(batch, first < K)
+    for K, (r, mr, per) in zip(ks, _recalls_at(batch, first[:, None] < np.asarray(ks)[None, :])):
         out[f"R@{K}"], out[f"mR@{K}"], out[f"per_predicate_R@{K}"] = r, mr, per
     return out
