@@ -27,6 +27,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import os
 import sys
 import time
 import tomllib
@@ -658,6 +659,19 @@ def run_all(work: Path, todo: list[RunSpec], cfg: ExperimentConfig, plan: Plan, 
 
 
 # ----------------------------------------------------------------------------------------------- the command
+PATH_NAMES = {"--work": "WORK", "--rscan": "RSCAN", "--ssg": "SSG"}
+
+
+def portable(command: str) -> str:
+    """A recorded command as published: absolute paths after --work / --rscan / --ssg become WORK / RSCAN / SSG
+    (they name one machine's folders; relative ones are kept)."""
+    words = command.split(" ")
+    for i, word in enumerate(words[:-1]):
+        if word in PATH_NAMES and os.path.isabs(words[i + 1]):
+            words[i + 1] = PATH_NAMES[word]
+    return " ".join(words)
+
+
 def command_line(cfg: ExperimentConfig) -> str:
     """The `oar experiment` command that reproduces this invocation (paths as given)."""
     parts = ["oar experiment"]
@@ -963,7 +977,7 @@ def report(work: str, out: str) -> dict:
     files = []
     texts = []
     md = [f"# Results: the paper's Tables 1-4 with `oar experiment` ({rec['scale']} scale)", "",
-          "Reproduce with:", "", "```bash", *rec["commands"], "```", "",
+          "Reproduce with:", "", "```bash", *map(portable, rec["commands"]), "```", "",
           f"Benchmark: `{rec.get('make_samples', '')}`, then `oar preprocess` ({rec['shards']['points']} points per "
           f"object): {rec['shards']['subgraphs']['train']} train / {rec['shards']['subgraphs']['validation']} "
           "validation sub-graphs. Every number is on the validation split, in percent, mean ± sample std over the "

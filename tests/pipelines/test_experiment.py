@@ -268,3 +268,10 @@ def test_seeds_rows_and_the_time_estimate():
     assert p.left(100.0) == 50.0  # nothing measured yet: the plan's seconds, two at a time
     p.finished(predicted=10.0, seconds=30.0)  # three times slower than planned
     assert p.done == 2 and p.left(100.0) == pytest.approx(150.0)
+
+
+def test_published_commands_name_no_machine_folder():
+    assert ex.portable("oar experiment --work /home/me/w --plan paper --scale small --parallel 2") == \
+        "oar experiment --work WORK --plan paper --scale small --parallel 2"
+    assert ex.portable("oar experiment --rscan /data/3RScan --ssg /data/3DSSG --work runs/x --plan paper") == \
+        "oar experiment --rscan RSCAN --ssg SSG --work runs/x --plan paper"
