@@ -90,7 +90,7 @@ def convert_scan(rscan_dir: str | os.PathLike, job: ScanJob, vocab: Vocabulary, 
     res = ScanResult(job.scan_id)
     try:
         t0 = time.perf_counter()
-        scan = load_scan(rscan_dir, job.scan_id, transforms, labels=False)  # sampling needs objectId only
+        scan = load_scan(rscan_dir, job.scan_id, transforms)
         t1 = time.perf_counter()
         wanted = sorted({i for sg in job.subgraphs for i in sg.objects})
         pts = sample_scan_objects(scan, job.scan_id, wanted, points, seed)

@@ -37,8 +37,6 @@ _FACE_TEXT = "'property list uchar uint vertex_indices' (or 'uchar int')"
 _VERTEX_FMT = "%.9g %.9g %.9g %d %d %d %d %d %d %d %d\n"  # 9 significant digits round-trip float32
 _PANDAS_DTYPES = {j: np.float64 if j < 3 else np.int64 for j in range(len(VERTEX_LAYOUT))}
 _NEWLINE = ord("\n")
-_SPACE = ord(" ")
-_OBJECT_ID = _LABEL_NAMES.index("objectId")  # 3: its place among the 8 label columns
 
 
 @dataclass(frozen=True)
@@ -52,26 +50,20 @@ class _Header:
     data_start: int
 
 
-def read_ply(path: str | os.PathLike, labels: bool = True) -> PlyScan:
-    """Read one ``labels.instances[.align].annotated.v2.ply``; faces: (M, 3) int64, M may be 0.
-
-    labels=False reads x y z, objectId and the faces only (colors, global_ids, nyu40, eigen13, rio27 are None):
-    what point sampling needs, with a quarter less ASCII parsing. The rows' layout (11 values, single spaces) and
-    the columns it reads are checked as with labels=True; the values of the other columns are not."""
+def read_ply(path: str | os.PathLike) -> PlyScan:
+    """Read one ``labels.instances[.align].annotated.v2.ply``; faces: (M, 3) int64, M may be 0."""
     path = os.fspath(path)
     data = _read_bytes(path)
     header = _parse_header(path, data)
     if header.fmt == "ascii":
-        xyz, cols, faces = _read_ascii(path, data, header, labels)
+        xyz, labels, faces = _read_ascii(path, data, header)
     else:
-        xyz, cols, faces = _read_binary(path, data, header)
-        cols = cols if labels else [c if k == _OBJECT_ID else None for k, c in enumerate(cols)]
+        xyz, labels, faces = _read_binary(path, data, header)
     with np.errstate(over="ignore"):  # beyond float32 range becomes inf, reported just below
         vertices = np.ascontiguousarray(xyz, dtype=np.float32)
     _check_finite(path, vertices)
     _check_faces(path, faces, header.n_vertices)
-    colors = np.stack(cols[:3], axis=1) if labels else None
-    return PlyScan(path, vertices, colors, *cols[3:], faces)
+    return PlyScan(path, vertices, np.stack(labels[:3], axis=1), *labels[3:], faces)
 
 
 def _read_bytes(path: str) -> bytes:
@@ -164,25 +156,16 @@ def _face_index_type(path: str, props: list[tuple[str, ...]]) -> str:
 # ---------------------------------------------------------------- ascii
 
 
-def _read_ascii(path: str, data: bytes, h: _Header,
-                labels: bool = True) -> tuple[np.ndarray, list[np.ndarray | None], np.ndarray]:
-    """xyz (N, 3) float, the 8 label columns typed (without ``labels``: objectId only, the others None), faces
-    (M, 3) int64."""
+def _read_ascii(path: str, data: bytes, h: _Header) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
+    """xyz (N, 3) float, the 8 label columns typed, faces (M, 3) int64."""
     start = h.data_start
     if len(data) > start and not data.endswith(b"\n"):
         data += b"\n"  # a missing final newline must not hide the last row
     body = np.frombuffer(data, dtype=np.uint8, offset=start)  # a view: slicing bytes would copy the whole body
     split = _after_row(path, body, h.n_vertices)
-    text = data[start:start + split]
-    fast = None if labels else _object_ids_pandas(text, h.n_vertices)
-    if fast is not None:
-        xyz, cols = fast
-    else:
-        xyz, cols = _ascii_vertices(path, text, h.n_vertices, at_end=split == len(body))
-        if not labels:
-            cols = [c if k == _OBJECT_ID else None for k, c in enumerate(_columns(cols))]
+    xyz, labels = _ascii_vertices(path, data[start:start + split], h.n_vertices, at_end=split == len(body))
     faces = _ascii_faces(path, data[start + split:], h.n_faces)
-    return xyz, _typed_labels(path, cols), faces
+    return xyz, _typed_labels(path, labels), faces
 
 
 def _after_row(path: str, body: np.ndarray, n: int) -> int:
@@ -245,31 +228,6 @@ def _vertices_pandas(text: bytes, n: int) -> tuple[np.ndarray, list[np.ndarray]]
     return df.iloc[:, :3].to_numpy(np.float64), [df[j].to_numpy() for j in range(3, 11)]
 
 
-def _object_ids_pandas(text: bytes, n: int) -> tuple[np.ndarray, list[np.ndarray | None]] | None:
-    """x y z and objectId of single-space-separated rows of 11 values; None when the general parser must decide.
-
-    pandas fails on a row with more fields than the first, but not on a shorter one or on a bad value in a column
-    it skips: exactly 10 spaces per row (counted over the block, one vectorised compare) rules both out."""
-    if n == 0 or np.count_nonzero(np.frombuffer(text, np.uint8) == _SPACE) != 10 * n:
-        return None
-    cols = {0: np.float64, 1: np.float64, 2: np.float64, 3 + _OBJECT_ID: np.int64}
-    try:
-        df = pd.read_csv(io.BytesIO(text), sep=" ", header=None, engine="c", na_filter=False, low_memory=False,
-                         usecols=list(cols), dtype=cols)
-    except (ValueError, TypeError, OverflowError, pd.errors.EmptyDataError):
-        return None
-    if df.shape != (n, 4) or any(dt.kind != ("i" if j == 3 + _OBJECT_ID else "f") for j, dt in df.dtypes.items()):
-        return None
-    ids = [None] * len(_LABEL_NAMES)
-    ids[_OBJECT_ID] = df[3 + _OBJECT_ID].to_numpy()
-    return df[[0, 1, 2]].to_numpy(np.float64), ids
-
-
-def _columns(labels: list[np.ndarray] | np.ndarray) -> list[np.ndarray]:
-    """8 label columns from a list of them or an (N, 8) array."""
-    return labels if isinstance(labels, list) else [labels[:, j] for j in range(len(_LABEL_NAMES))]
-
-
 def _ascii_faces(path: str, text: bytes, m: int) -> np.ndarray:
     """Faces (m, 3) int64 from rows '3 i j k'; the text is everything after the vertex rows."""
     values = _fromstring(text, np.int64)
@@ -319,14 +277,12 @@ def _parses(token: bytes, parse: type) -> bool:
     return b"_" not in token  # Python accepts '1_0'; PLY readers do not
 
 
-def _typed_labels(path: str, labels: list[np.ndarray | None] | np.ndarray) -> list[np.ndarray | None]:
-    """labels: 8 integer columns (None: not read, kept None) or (N, 8) numbers -> 8 typed columns; each value must
-    be an integer in its type's range."""
+def _typed_labels(path: str, labels: list[np.ndarray] | np.ndarray) -> list[np.ndarray]:
+    """labels: 8 integer columns or (N, 8) numbers -> 8 typed columns; each value must be an integer in its
+    type's range."""
+    cols = labels if isinstance(labels, list) else [labels[:, j] for j in range(len(_LABEL_NAMES))]
     out = []
-    for name, hi, dtype, col in zip(_LABEL_NAMES, _LABEL_MAX, _LABEL_DTYPES, _columns(labels)):
-        if col is None:
-            out.append(None)
-            continue
+    for name, hi, dtype, col in zip(_LABEL_NAMES, _LABEL_MAX, _LABEL_DTYPES, cols):
         if col.dtype.kind in "iu" and (not col.size or (col.min() >= 0 and col.max() <= hi)):
             out.append(col.astype(dtype))  # two reductions instead of three compares and a floor
             continue

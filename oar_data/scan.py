@@ -49,15 +49,13 @@ def check_rigid(meta: Path, scan_id: str, transform) -> np.ndarray:
     return np.asarray(transform, dtype=np.float64)
 
 
-def load_scan(rscan_dir: str | os.PathLike, scan_id: str, transforms: dict[str, np.ndarray | None],
-              labels: bool = True) -> PlyScan:
-    """The aligned PLY if present; otherwise the unaligned one moved by its 3RScan.json transform.
-    labels=False: read_ply's points-and-objectIds mode (what preprocess samples from)."""
+def load_scan(rscan_dir: str | os.PathLike, scan_id: str, transforms: dict[str, np.ndarray | None]) -> PlyScan:
+    """The aligned PLY if present; otherwise the unaligned one moved by its 3RScan.json transform."""
     check_scan_id(rscan_dir, "scan id", scan_id)  # the readers check too; never build a path that leaves rscan_dir
     folder = Path(rscan_dir) / scan_id
     meta = Path(rscan_dir) / "3RScan.json"
     if (folder / ALIGNED).is_file():
-        return read_ply(folder / ALIGNED, labels)
+        return read_ply(folder / ALIGNED)
     if not (folder / UNALIGNED).is_file():
         raise MissingFileError(folder / ALIGNED, f"scan {scan_id}", f"{ALIGNED} or {UNALIGNED} in {folder}")
     if scan_id not in transforms:
@@ -68,5 +66,5 @@ def load_scan(rscan_dir: str | os.PathLike, scan_id: str, transforms: dict[str, 
         raise MissingFileError(meta, f"rescan {scan_id} transform",
                                "a transform for a rescan that has only the unaligned PLY")
     t = check_rigid(meta, scan_id, t)  # before reading the PLY: a bad transform fails the scan cheaply
-    scan = read_ply(folder / UNALIGNED, labels)
+    scan = read_ply(folder / UNALIGNED)
     return replace(scan, vertices=apply_transform(scan.vertices, t))

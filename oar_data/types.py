@@ -17,7 +17,6 @@ class PlyScan:
     vertices: (N, 3) float32 metres; colors: (N, 3) uint8 (instance colour);
     object_ids, global_ids: (N,) uint16; nyu40, eigen13, rio27: (N,) uint8;
     faces: (M, 3) int64 vertex indices, M may be 0.
-    Read with ``read_ply(path, labels=False)``, colors, global_ids, nyu40, eigen13 and rio27 are None.
     """
 
     path: str

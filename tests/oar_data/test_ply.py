@@ -73,32 +73,6 @@ def test_ascii_and_binary_read_identical_arrays(tmp_path):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
 
 
-@pytest.mark.parametrize("binary", [False, True])
-def test_without_labels_reads_points_object_ids_and_faces_only(tmp_path, binary):
-    scan = read_ply(written(tmp_path, binary=binary), labels=False)
-    want = tiny_scan()
-    for name in ("vertices", "object_ids", "faces"):
-        assert np.array_equal(getattr(scan, name), want[name]) and getattr(scan, name).dtype == \
-            (np.int64 if name == "faces" else want[name].dtype), name
-    assert all(getattr(scan, name) is None for name in ("colors", "global_ids", "nyu40", "eigen13", "rio27"))
-
-
-def test_without_labels_falls_back_to_the_general_parser_and_still_names_bad_rows(tmp_path):
-    data = Path(written(tmp_path)).read_bytes()
-    tabs = tmp_path / "tabs.ply"
-    tabs.write_bytes(data.replace(b" 15 7 5 1 2\n", b"\t15  7 5 1 2 \n"))
-    assert np.array_equal(read_ply(tabs, labels=False).object_ids, tiny_scan()["object_ids"])
-    # a row one value short: the columns after the gap would shift onto objectId
-    short = tmp_path / "short.ply"
-    short.write_bytes(data.replace(b" 255 0 10 0 0 0 0 0\n", b" 255 0 10 0 0 0 0\n"))
-    with pytest.raises(PLYFormatError, match="vertex row 0: found 10 values"):
-        read_ply(short, labels=False)
-    big = tmp_path / "big.ply"
-    big.write_bytes(data.replace(b" 65535 300 40 13 27\n", b" 65536 300 40 13 27\n"))
-    with pytest.raises(PLYFormatError, match="objectId = 65536"):
-        read_ply(big, labels=False)
-
-
 def test_header_is_the_formats_md_layout(tmp_path):
     text = Path(written(tmp_path)).read_bytes().decode()
     assert text.startswith(
