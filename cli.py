@@ -72,7 +72,8 @@ def main() -> None:
               help="Vertex density: 1.0 real size, e.g. 0.05 light.")
 @click.option("--axis-aligned", is_flag=True, help="Walls along x/y instead of an arbitrary yaw per environment.")
 @click.option("--heading", default="entrance", show_default=True, type=click.Choice(["entrance", "uniform"]),
-              help="Where a scan's frame faces: from the door into the room (as real rescans), or anywhere.")
+              help="Where a scan's frame faces: from the door into the room (as real rescans), or anywhere "
+                   "(ignored with --axis-aligned).")
 @click.option("--val-fraction", default=0.25, show_default=True, type=FloatRange(0, 1),
               help="Share of scans in validation (whole environments go to one split).")
 @click.option("--overwrite", is_flag=True, help="Replace an existing sample set in OUT.")

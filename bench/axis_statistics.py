@@ -328,14 +328,15 @@ def main(argv: list[str] | None = None) -> int:
                     help="generate with one dominance ratio R for both axes (the generator's labelling rule uses "
                          "0.19 for x and 0.8 for y): how labels would look if the real rule treated x and y alike")
     ap.add_argument("--rscan-json", default=str(REAL_RSCAN),
-                    help="the 3RScan.json whose rescan yaws go beside the real labels (default: the slice in tests)")
+                    help="the 3RScan.json whose rescan yaws and transforms go beside the --real labels "
+                         "(default: the slice in tests)")
     ap.add_argument("--dataset", nargs=2, action="append", default=[], metavar=("RSCAN", "SSG"),
                     help="a 3RScan folder and its 3DSSG_subset folder (geometry and labels)")
     ap.add_argument("--keep", default=None, help="generate into this folder and keep it")
     a = ap.parse_args(argv)
     columns = []
     for f in a.real:
-        rescan = rescan_yaws(Path(a.rscan_json)) if Path(f) == REAL else None
+        rescan = rescan_yaws(Path(a.rscan_json))  # the 3RScan.json beside the labels (default: the slice)
         st = label_stats(Path(f))
         agree = agreement_row(st["pair_labels"], Path(a.rscan_json))
         columns.append((f"labels of {Path(f).name} ({'the real slice' if Path(f) == REAL else f})",
