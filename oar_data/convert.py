@@ -46,7 +46,7 @@ def sample_scan_objects(scan, scan_id: str, ids: list[int], points: int, seed: i
     """objectId -> (points, 3) for every requested id that has vertices."""
     order = np.argsort(scan.object_ids, kind="stable")
     sorted_ids = scan.object_ids[order]
-    faces = faces_by_object(scan.object_ids, scan.faces, scan.vertices)
+    faces = faces_by_object(scan.object_ids, scan.faces, scan.vertices, wanted=ids)
     out = {}
     for oid in ids:
         lo, hi = np.searchsorted(sorted_ids, [oid, oid + 1])

@@ -24,15 +24,19 @@ def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
 
 
-def faces_by_object(object_ids: np.ndarray, faces: np.ndarray,
-                    vertices: np.ndarray | None = None) -> dict[int, tuple[np.ndarray, np.ndarray | None]]:
+def faces_by_object(object_ids: np.ndarray, faces: np.ndarray, vertices: np.ndarray | None = None,
+                    wanted=None) -> dict[int, tuple[np.ndarray, np.ndarray | None]]:
     """Faces whose three vertices belong to the same object, grouped: objectId -> ((M_i, 3) faces, (M_i,) areas).
 
-    Areas are computed for all kept faces in one pass when ``vertices`` is given (None otherwise)."""
+    Areas are computed for all kept faces in one pass when ``vertices`` is given (None otherwise). ``wanted``
+    (objectIds), when given, keeps only those objects: the same arrays for them, no work for the others
+    (unlabelled geometry, objects outside the sub-graphs)."""
     if len(faces) == 0:
         return {}
     ids = object_ids[faces]
     same = (ids[:, 0] == ids[:, 1]) & (ids[:, 1] == ids[:, 2])
+    if wanted is not None:
+        same &= np.isin(ids[:, 0], np.fromiter(wanted, np.int64))
     keep = np.flatnonzero(same)
     owner = ids[keep, 0]
     order = np.argsort(owner, kind="stable")

@@ -23,6 +23,8 @@ def test_faces_grouped_by_object_and_mixed_faces_dropped():
     assert groups[2][0].tolist() == [[3, 4, 5], [3, 5, 6]] and groups[2][1].tolist() == [1.5, 1.5]
     assert faces_by_object(OBJECT_IDS, FACES)[2][1] is None  # no vertices given: no areas
     assert faces_by_object(OBJECT_IDS, np.zeros((0, 3), np.int64)) == {}
+    only = faces_by_object(OBJECT_IDS, FACES, VERTICES, wanted=[2, 99])  # the same arrays for the wanted object
+    assert list(only) == [2] and all(np.array_equal(a, b) for a, b in zip(only[2], groups[2]))
 
 
 def test_surface_points_lie_on_the_triangles():
