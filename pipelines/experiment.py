@@ -36,6 +36,7 @@ from pathlib import Path
 
 from oar_data.atomic import write_text
 from oar_data.errors import JSONFormatError, MissingFileError, OARError
+from oar_data.ids import check_scan_id
 
 PLANS = Path(__file__).resolve().parent.parent / "experiments"
 SCALES = ("tiny", "small", "full")
@@ -1017,20 +1018,66 @@ def report(work: str, out: str) -> dict:
             src = metrics_path(work_p, plan_rows[name].get("derive") or name, m["seed"])
             dst = res_dir / "runs" / f"{src.parent.name}-{src.stem}.json"
             write_text(dst, src.read_text(encoding="utf-8"))
+    write_text(res_dir / "experiment.json", json.dumps(published_record(rec), indent=1, allow_nan=False))
     write_text(out_p / "results.md", "\n".join(md) + "\n")
-    files += [res_dir / "tables.txt", res_dir / "summary.json", out_p / "results.md"]
+    files += [res_dir / "tables.txt", res_dir / "summary.json", res_dir / "experiment.json", out_p / "results.md"]
     return {"rows": order, "missing": missing, "files": [str(f) for f in files]}
 
 
+def published_record(rec: dict) -> dict:
+    """WORK/experiment.json as published: commands and dataset folders without this machine's paths."""
+    bench = dict(rec["benchmark"])
+    for key, name in (("rscan", "RSCAN"), ("ssg", "SSG")):
+        if key in bench:
+            bench[key] = name
+    return rec | {"commands": [portable(c) for c in rec["commands"]], "benchmark": bench}
+
+
+def restore(published: str, work: str) -> list[str]:
+    """Start WORK from a published report (OUT/results: experiment.json and runs/ROW-seedN.json), so that
+    `oar experiment --work WORK` on any machine regenerates the benchmark, skips the published runs (their hashes
+    still match when the shards come out the same) and runs only what is missing. Returns the restored run keys."""
+    src, dst = Path(published), Path(work)
+    if read_record(dst) is not None:
+        raise ValueError(f"{dst / 'experiment.json'}: already there; expected a new work folder to restore into")
+    rec = read_record(src)
+    if rec is None:
+        raise MissingFileError(src / "experiment.json", "published experiment record",
+                               "OUT/results/experiment.json, written by `oar experiment --report WORK --out OUT`")
+    keys = []
+    for f in sorted((src / "runs").glob("*-seed*.json")):
+        row, seed = f.stem.rsplit("-", 1)
+        check_scan_id(f, "row", row)  # a name, never a path
+        if not seed[4:].isdigit():
+            raise ValueError(f"{f}: file name {f.name!r}; expected ROW-seedN.json")
+        (dst / "metrics" / row).mkdir(parents=True, exist_ok=True)
+        write_text(dst / "metrics" / row / f"{seed}.json", f.read_text(encoding="utf-8"))
+        keys.append(f"{row}/{seed}")
+    dst.mkdir(parents=True, exist_ok=True)
+    write_text(dst / "experiment.json", json.dumps(rec, indent=1, allow_nan=False))
+    return keys
+
+
 def main(argv: list[str] | None = None) -> int:
-    """`python -m pipelines.experiment --project SCALE [--plan P] [--parallel N]`: print a scale's projected time."""
+    """`python -m pipelines.experiment --project SCALE [--plan P] [--parallel N]`: print a scale's projected time.
+    `python -m pipelines.experiment --restore docs/results --work WORK`: continue a published run elsewhere."""
     import argparse
 
     ap = argparse.ArgumentParser(description=main.__doc__)
-    ap.add_argument("--project", choices=SCALES, required=True)
+    ap.add_argument("--project", choices=SCALES)
     ap.add_argument("--plan", default="paper")
     ap.add_argument("--parallel", type=int, default=1)
+    ap.add_argument("--restore", metavar="RESULTS", help="start --work from a published OUT/results folder")
+    ap.add_argument("--work", help="the work folder --restore writes")
     a = ap.parse_args(argv)
+    if a.restore:
+        if not a.work:
+            ap.error("--restore needs --work")
+        keys = restore(a.restore, a.work)
+        print(f"restored {len(keys)} finished runs into {a.work}; continue with oar experiment --work {a.work} ...")
+        return 0
+    if not a.project:
+        ap.error("expected --project SCALE or --restore RESULTS --work WORK")
     p = projected(ExperimentConfig(work="-", plan=a.plan, scale=a.project, parallel=a.parallel))
     print(f"{a.project}: {p['runs']} runs on {p['subgraphs']['train']} train / {p['subgraphs']['validation']} "
           f"validation sub-graphs: about {fmt_duration(p['seconds'])} ({fmt_duration(p['prepare_s'])} to prepare "

@@ -275,3 +275,21 @@ def test_published_commands_name_no_machine_folder():
         "oar experiment --work WORK --plan paper --scale small --parallel 2"
     assert ex.portable("oar experiment --rscan /data/3RScan --ssg /data/3DSSG --work runs/x --plan paper") == \
         "oar experiment --rscan RSCAN --ssg SSG --work runs/x --plan paper"
+
+
+def test_a_published_report_restores_into_a_new_work_folder_that_skips_its_runs(tiny_work, tmp_path, monkeypatch):
+    work, _ = tiny_work
+    ex.report(str(work), str(tmp_path / "docs"))
+    published = tmp_path / "docs" / "results"
+    rec = json.loads((published / "experiment.json").read_text())
+    assert all("WORK" in c and str(work) not in c for c in rec["commands"])
+    other = tmp_path / "elsewhere"
+    assert sorted(ex.restore(str(published), str(other))) == ["baseline/seed0", "oar/seed0"]
+    with pytest.raises(ValueError, match="already there"):
+        ex.restore(str(published), str(other))
+
+    def no_training(*a, **k):
+        raise AssertionError("a published run was run again")
+    monkeypatch.setattr(ex, "execute", no_training)
+    res = ex.run(tiny(other))
+    assert res["ran"] == [] and sorted(res["skipped"]) == ["baseline/seed0", "oar/seed0"]
