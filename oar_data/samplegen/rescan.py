@@ -74,7 +74,7 @@ def rescan_transform(rng: np.random.Generator, yaw: float, tilted: bool = True) 
     translation in metres and, when tilted, a tilt under 1 degree."""
     t = np.array([rng.uniform(-2.5, 2.5), rng.uniform(-2.5, 2.5), rng.uniform(-0.15, 0.15)])
     a = rng.uniform(0, 2 * np.pi)
-    tilt = 0.0 if not tilted else np.radians(rng.uniform(0, MAX_TILT_DEG))
+    tilt = np.radians(rng.uniform(0, MAX_TILT_DEG)) if tilted else 0.0
     axis = np.array([np.cos(a), np.sin(a), 0.0])
     k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
     tilt_m = np.eye(3) + np.sin(tilt) * k + (1 - np.cos(tilt)) * (k @ k)  # Rodrigues
