@@ -97,6 +97,19 @@ def frame_metrics(items: list[dict], predicates: tuple[str, ...]) -> dict:
             "per_predicate_R@50": {name: _num(v) for name, v in zip(predicates, per)}}
 
 
+def table3_metrics(items: list[dict], predicates: tuple[str, ...]) -> dict:
+    """Only what ``dense_metrics`` reads of a cardinal frame (PredCls R@50, dep_mR@50, ind_mR@50), for a cardinal
+    angle the dense sweep visits but ``frames`` does not ask for: one graph-constrained PredCls ranking instead of
+    every metric (the same values as ``frame_metrics``: recall at one K does not depend on the others)."""
+    from oar_eval.metrics import mean_recall_over, scene_recall
+
+    r = scene_recall(items, "predcls", (50,), 1)
+    dep, ind = split_columns(predicates)
+    per = r["per_predicate_R@50"]
+    return {"predcls": {"R@50": _num(r["R@50"])}, "dep_mR@50": _num(mean_recall_over(per, dep)),
+            "ind_mR@50": _num(mean_recall_over(per, ind))}
+
+
 def ind_restricted_items(items: list[dict], predicates: tuple[str, ...]) -> list[dict]:
     """Items cut to the 22 C_ind columns in both rel_probs and gt_rel (objects and edges unchanged)."""
     _, ind = split_columns(predicates)
@@ -145,8 +158,11 @@ def deltas(frames: dict) -> dict:
 def angle_metrics(items: list[dict], theta: int, predicates: tuple[str, ...], cfg: EvaluateConfig) -> dict:
     """Everything computed from one angle's predictions: {"full", "dense", "georule", "seconds"}."""
     t0 = time.perf_counter()
-    full = frame_metrics(items, predicates) if theta in CARDINAL else None
-    dense = dense_metrics(items, predicates, full) if cfg.dense else None
+    full = frame_metrics(items, predicates) if theta in cfg.frames else None
+    dense = None
+    if cfg.dense:
+        table3 = full if full is not None or theta not in CARDINAL else table3_metrics(items, predicates)
+        dense = dense_metrics(items, predicates, table3)
     t1 = time.perf_counter()
     rule = None
     if cfg.georule and theta in cfg.frames:

@@ -213,6 +213,27 @@ def test_dense_returns_every_30_degree_angle(tiny_checkpoint, tiny_shards, tmp_p
     assert all(d["cind_R@50"] == 100.0 and d["cind_mR@50"] == 100.0 for d in perfect["dense"].values())
 
 
+def test_dense_cardinal_angles_agree_with_or_without_their_frames(val_set):
+    # A cardinal angle only the sweep visits gets table3_metrics (one PredCls ranking), not every metric.
+    from oar_model import ModelConfig, build_model
+    from pipelines.evaluate import table3_metrics
+
+    torch.manual_seed(3)
+    model = build_model(ModelConfig(n_points=val_set.manifest["config"]["points"]))
+    only_0 = evaluate_model(model, val_set, cfg_for(frames=(0,), dense=True), {})
+    every = evaluate_model(model, val_set, cfg_for(frames=CARDINAL, dense=True), {})
+    assert list(only_0["frames"]) == ["0"] and only_0["dense"] == every["dense"]
+    full = every["frames"]["90"]
+    assert only_0["dense"]["90"]["dep_mR@50"] == full["dep_mR@50"] and full["dep_mR@50"] is not None
+    item = {"edges": np.array([[0, 1], [1, 0]]), "gt_obj": np.zeros(2, np.int64),
+            "gt_rel": np.eye(2, 26, 1, dtype=np.int64), "obj_probs": np.full((2, 160), 1 / 160),
+            "rel_probs": np.linspace(0.01, 0.99, 52).reshape(2, 26)}
+    predicates = tuple(val_set.predicates)
+    t3, fm = table3_metrics([item], predicates), frame_metrics([item], predicates)
+    assert t3 == {"predcls": {"R@50": fm["predcls"]["R@50"]}, "dep_mR@50": fm["dep_mR@50"],
+                  "ind_mR@50": fm["ind_mR@50"]}
+
+
 def test_config_and_checkpoint_errors(tiny_checkpoint, tiny_shards, tmp_path):
     from pipelines.checkpoint import load, save
     from pipelines.errors import CheckpointError
