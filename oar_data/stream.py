@@ -15,6 +15,11 @@ from oar_data.manifest import read_manifest
 from oar_data.schema import SPLITS
 
 
+def is_cardinal(theta: float) -> bool:
+    """θ (degrees) is one of the stored frames 0 / 90 / 180 / 270 (modulo 360)."""
+    return float(theta).is_integer() and int(theta) % 360 in CARDINAL
+
+
 class ShardSet:
     """The sub-graphs of one split in a shard folder. Shards load lazily, are checksum-verified on first load,
     and only the most recent one stays in memory (memory flat in the dataset size)."""
@@ -71,23 +76,42 @@ class ShardSet:
 
     def item(self, i: int, theta: float = 0) -> dict:
         """Sub-graph i of the split in frame θ: cardinal θ from the stored frame, any other θ recomputed."""
+        return self._item(i, theta, descriptors=True)
+
+    def items(self, indices, theta: float = 0) -> list[dict]:
+        """``[self.item(i, theta) for i in indices]``, the same arrays; off the cardinal frames the descriptors of
+        all these sub-graphs are computed in one ``pair_descriptors`` call over their objects together (per
+        object and per edge the same arithmetic; per sub-graph its many small numpy calls cost ~4x more)."""
+        if is_cardinal(theta) or not len(indices):
+            return [self.item(i, theta) for i in indices]
+        out = [self._item(i, theta, descriptors=False) for i in indices]
+        k = np.cumsum([0] + [len(it["points"]) for it in out])
+        e = np.cumsum([0] + [len(it["edges"]) for it in out])
+        d = pair_descriptors(np.concatenate([it["points"] for it in out]),
+                             np.concatenate([it["edges"] + k[b] for b, it in enumerate(out)]))
+        for b, it in enumerate(out):
+            it.update({key: d[key][e[b]:e[b + 1]] for key in ("d_ind", "d_dep", "d_uni")})
+        return out
+
+    def _item(self, i: int, theta: float, descriptors: bool) -> dict:
+        """``item``; with ``descriptors=False`` a non-cardinal θ leaves d_ind / d_dep / d_uni out (see ``items``)."""
         s, j = self.index[i]
         a = self.arrays(s)
         k0, k1 = a["obj_ptr"][j], a["obj_ptr"][j + 1]
         e0, e1 = a["edge_ptr"][j], a["edge_ptr"][j + 1]
         points = rotate_points(a["obj_points"][k0:k1], theta)
         edges = a["edge_pairs"][e0:e1].astype(np.int64)
-        card = float(theta).is_integer() and int(theta) % 360 in CARDINAL
+        card = is_cardinal(theta)
         if card:
             f = CARDINAL.index(int(theta) % 360)
             d = {"d_ind": a["d_ind"][e0:e1], "d_dep": a["d_dep"][e0:e1, f], "d_uni": a["d_uni"][e0:e1, f]}
             labels = np.zeros_like(a["edge_labels"][e0:e1])
             labels[:, column_permutation(int(theta) % 360, self.predicates)] = a["edge_labels"][e0:e1]
         else:
-            d = pair_descriptors(points, edges)
+            d = pair_descriptors(points, edges) if descriptors else {}
             labels = a["edge_labels"][e0:e1].copy()  # directional columns are undefined off the cardinal frames
         sh = self.shards[s]
-        return {"points": points, "edges": edges, "d_ind": d["d_ind"], "d_dep": d["d_dep"], "d_uni": d["d_uni"],
+        return {"points": points, "edges": edges, **{key: d[key] for key in ("d_ind", "d_dep", "d_uni") if key in d},
                 "obj_labels": a["obj_class"][k0:k1].astype(np.int64), "object_ids": a["obj_instance"][k0:k1],
                 "rel_labels": labels, "theta": theta, "cardinal": card,
                 "scan": sh["scans"][a["sg_scan"][j]], "sg_number": int(a["sg_number"][j]), "split": self.split}

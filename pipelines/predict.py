@@ -43,7 +43,7 @@ def predict_batches(model, shardset: ShardSet, thetas, batch_size: int = 8,
     with torch.no_grad():
         for start in range(0, len(shardset), batch_size):
             idx = range(start, min(start + batch_size, len(shardset)))
-            raws = [[shardset.item(i, t) for i in idx] for t in thetas]
+            raws = [shardset.items(idx, t) for t in thetas]
             batches = [collate(r) for r in raws]
             # Any nn.Module with the model's outputs works (tests use oracles); only OARModel shares work.
             outs = model.forward_frames(batches) if hasattr(model, "forward_frames") else [model(b) for b in batches]

@@ -32,6 +32,20 @@ def test_stored_frames_equal_recomputed_rotated_scene(shards):
         assert np.array_equal(d["d_dep"], it["d_dep"]) and np.array_equal(d["d_ind"], it["d_ind"])
 
 
+def test_items_equal_item_by_item_in_every_frame(shards):
+    # items() computes the descriptors of a non-cardinal frame for all sub-graphs in one call: the same bits.
+    s = ShardSet(shards, "validation")
+    indices = [1, 0, 1]  # out of order and repeated: the offsets of each call's own concatenation
+    for t in (0, 90, 30, 45, 300):
+        batch, single = s.items(indices, t), [s.item(i, t) for i in indices]
+        assert len(batch) == len(single) == 3 and len(s) == 2
+        for a, b in zip(batch, single):
+            assert a.keys() == b.keys()
+            for key in ("points", "edges", "d_ind", "d_dep", "d_uni", "rel_labels", "obj_labels"):
+                assert a[key].dtype == b[key].dtype and np.array_equal(a[key], b[key]), (t, key)
+    assert s.items([], 30) == []
+
+
 def test_labels_at_theta_agree_with_geometry_in_that_frame(shards):
     s = ShardSet(shards, "train")
     pred = s.predicates
