@@ -73,9 +73,15 @@ def first_hit_position(batch: ItemBatch, scores: np.ndarray, correct: np.ndarray
 
 
 def _per_item_sum(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """(E, ...) -> (I, ...) sums over each item's contiguous edges (empty items give 0)."""
-    csum = np.concatenate([np.zeros((1,) + values.shape[1:]), np.cumsum(values, axis=0)])
-    return csum[offsets[1:]] - csum[offsets[:-1]]
+    """(E, ...) 0/1 values (bool or float) -> (I, ...) float64 counts over each item's contiguous edges (empty
+    items give 0). One pass of integer sums (exact) with no prefix-sum array as large as ``values``."""
+    out = np.zeros((len(offsets) - 1,) + values.shape[1:])
+    starts = offsets[:-1]
+    full = offsets[1:] > starts
+    # Between two non-empty items' starts lie only the first one's edges; the last runs to the end (offsets[-1]).
+    if full.any():
+        out[full] = np.add.reduceat(values, starts[full], axis=0, dtype=np.int64)
+    return out
 
 
 def _recalls_at(batch: ItemBatch, hits: np.ndarray) -> list[tuple[float, float, list[float]]]:
@@ -83,13 +89,13 @@ def _recalls_at(batch: ItemBatch, hits: np.ndarray) -> list[tuple[float, float, 
 
     The counts that do not depend on K (pairs and classes per item) are summed once; all the sums are of 0/1
     values, so they are exact whatever their order."""
-    gt = batch.gt_rel.astype(np.float64)
-    is_pair = batch.gt_rel.any(1)
-    n_pairs = _per_item_sum(is_pair.astype(np.float64), batch.edge_offsets)  # (I,)
-    n_cls = _per_item_sum(gt, batch.edge_offsets)  # (I, R)
+    gt, offsets = batch.gt_rel, batch.edge_offsets
+    is_pair = gt.any(1)
+    n_pairs = _per_item_sum(is_pair, offsets)  # (I,)
+    n_cls = _per_item_sum(gt, offsets)  # (I, R)
     hit_pairs = hits & is_pair[:, None]  # (E, n_K)
-    n_hits = _per_item_sum(hit_pairs.astype(np.float64), batch.edge_offsets)  # (I, n_K)
-    hit_cls = _per_item_sum(gt[:, None, :] * hit_pairs[:, :, None], batch.edge_offsets)  # (I, n_K, R)
+    n_hits = _per_item_sum(hit_pairs, offsets)  # (I, n_K)
+    hit_cls = np.stack([_per_item_sum(gt & hit_pairs[:, j, None], offsets) for j in range(hits.shape[1])], 1)
     has = n_pairs > 0
     occurs = n_cls > 0
     n_items = occurs.sum(0)

@@ -418,3 +418,15 @@ def test_triplet_mean_recall_matches_a_per_entry_brute_force():
                 per[g].append(rank - j)
     shares = [np.mean(np.array(v) <= 3) * 100 for v in per.values() if v]
     assert_same(M.triplet_mean_recall(items, ks=(3,))["mR@3"], np.mean(shares))
+
+
+def test_per_item_sum_counts_each_items_edges_and_gives_zero_to_empty_items():
+    from oar_eval.scene import _per_item_sum
+
+    values = np.array([[1, 0], [1, 1], [0, 1], [1, 1], [0, 0]], dtype=bool)
+    offsets = np.array([0, 0, 2, 2, 5, 5])  # items: empty, 2 edges, empty, 3 edges, empty
+    got = _per_item_sum(values, offsets)
+    assert got.dtype == np.float64
+    assert got.tolist() == [[0, 0], [2, 1], [0, 0], [1, 2], [0, 0]]
+    assert _per_item_sum(np.zeros((0, 3), bool), np.array([0, 0])).tolist() == [[0, 0, 0]]
+    assert _per_item_sum(np.array([1.0, 0.0, 1.0]), np.array([0, 3])).tolist() == [2.0]
