@@ -41,10 +41,11 @@ def rank_product_grid(n: int, dims: tuple[int, ...]) -> tuple[np.ndarray, np.nda
 
 def _products(sorted_factors: Sequence[np.ndarray], rows: Sequence[np.ndarray], ranks: np.ndarray) -> np.ndarray:
     """(Q, M) products ((f0 * f1) * f2 ...) of sorted_factors[k][rows[k], ranks[:, k]]; fixed order, so a
-    threshold computed in the same order is bit-identical to its own tuple."""
-    out = sorted_factors[0][rows[0][:, None], ranks[None, :, 0]]
+    threshold computed in the same order is bit-identical to its own tuple. Rows are gathered first, then the
+    ranks along axis 1 with one 1-D index (3-4x faster than one broadcast (Q, M) fancy index; same values)."""
+    out = np.take(sorted_factors[0][rows[0]], ranks[:, 0], axis=1)
     for k in range(1, len(sorted_factors)):
-        out = out * sorted_factors[k][rows[k][:, None], ranks[None, :, k]]
+        out *= np.take(sorted_factors[k][rows[k]], ranks[:, k], axis=1)
     return out
 
 
