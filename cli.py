@@ -9,9 +9,11 @@ import sys
 import click
 
 from oar_data.registry import AUGMENTS, DEVICES, ENCODERS
+from pipelines.memory import keep_freed_memory
 from pipelines.threads import passive_wait_env
 
 passive_wait_env()  # before any command imports torch: idle OpenMP threads sleep instead of spinning
+keep_freed_memory()  # freed arrays' pages are reused, not faulted in again (pipelines/memory.py)
 
 __version__ = "0.1.0"
 

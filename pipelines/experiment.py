@@ -600,9 +600,11 @@ def execute(work: str, spec: RunSpec, threads: int, progress: bool) -> dict:
 
 
 def _execute_in_worker(work: str, spec: RunSpec, threads: int) -> dict:
+    from pipelines.memory import keep_freed_memory
     from pipelines.threads import passive_wait_env
 
     passive_wait_env()
+    keep_freed_memory()
     return execute(work, spec, threads, False)
 
 

@@ -1,0 +1,36 @@
+"""Keep freed memory in the process for the next array instead of handing it back to the kernel each time.
+
+glibc's malloc serves a request above its mmap threshold (dynamic, from 128 KiB up to 32 MiB) with fresh pages
+from the kernel and unmaps them when the array is freed; it also returns the heap's free top above 128 KiB.
+Every such array is then paid for again: a page fault and a zeroed page per 4 KiB. Evaluation allocates many
+arrays of several MB per frame (predictions, candidate rankings), so on the 2-CPU machine this project is
+measured on, raising both thresholds cut the page faults of `oar evaluate` over 4 frames 2.5x and its metrics
+time 1.5x, with the same peak memory (``bench/bench_malloc.py``). The cost: memory a process freed stays
+reserved to it (up to ``TRIM_BYTES`` beyond what it uses) until it exits.
+
+Only glibc (Linux) has these knobs; elsewhere, or when the user set glibc's own MALLOC_* variables or
+GLIBC_TUNABLES, nothing is changed.
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+import platform
+
+M_TRIM_THRESHOLD, M_MMAP_THRESHOLD = -1, -3  # glibc's <malloc.h> parameter numbers
+MMAP_BYTES = 256 << 20   # requests up to 256 MiB come from the heap, whose pages are reused
+TRIM_BYTES = 1 << 30     # the heap top is returned to the kernel only beyond 1 GiB free
+USER_SETTINGS = ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_", "GLIBC_TUNABLES")
+
+
+def keep_freed_memory() -> bool:
+    """Raise glibc's mmap and trim thresholds for this process; True when applied (see the module docstring)."""
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        return False
+    if any(os.environ.get(name) for name in USER_SETTINGS):
+        return False
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return False
+    return bool(libc.mallopt(M_MMAP_THRESHOLD, MMAP_BYTES)) and bool(libc.mallopt(M_TRIM_THRESHOLD, TRIM_BYTES))
