@@ -4,6 +4,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from oar_model.config import ModelConfig
@@ -135,11 +136,36 @@ class OARModel(nn.Module):
         if not shared:
             return [self(b) for b in batches]
         nodes = self.nodes(batches[0])
+        if "z_ind" in shared and self.specialized:
+            return self._dep_frames(nodes, batches)
         outs, z_ind = [], None
         for b in batches:
             outs.append(self.relations(nodes, b, z_ind))
             if "z_ind" in shared:
                 z_ind = outs[-1].get("z_ind")
+        return outs
+
+    def _dep_frames(self, nodes: Mapping[str, torch.Tensor], batches: list[Mapping[str, torch.Tensor]]):
+        """``forward_frames`` when z_ind is frame-invariant: per frame only the observer-dependent pathway, half of
+        the merge's first Linear and what follows. That Linear on [z_ind, z_dep] is W_ind z_ind + W_dep z_dep + b,
+        so its z_ind half is computed once (sums in another order than one matmul: last-bit differences)."""
+        first = self._prepare(batches[0])
+        src, dst = first["edge_index"]
+        h = nodes["h"]
+        _, z_ind = self.gnn_ind(h, self.phi_ind(self.descriptors(first, self.ind_keys)), src, dst)
+        aux_ind = self.aux_ind(z_ind)
+        head, tail = self.merge[0], self.merge[1:]
+        w_ind, w_dep = head.weight.split(z_ind.shape[1], dim=1)
+        ind_part = F.linear(z_ind, w_ind, head.bias)
+        w_dep = w_dep.contiguous()
+        outs = []
+        for b in batches:
+            b = self._prepare(b)
+            src, dst = b["edge_index"]
+            _, z_dep = self.gnn_dep(h, self.phi_dep(self.descriptors(b, self.dep_keys)), src, dst)
+            rel = self.rel_cls(tail(ind_part + F.linear(z_dep, w_dep)))
+            outs.append({"obj_logits": nodes["obj_logits"], "rel_logits": rel, "z_ind": z_ind, "z_dep": z_dep,
+                         "aux_ind": aux_ind, "aux_dep": self.aux_dep(z_dep)})
         return outs
 
 
