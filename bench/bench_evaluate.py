@@ -163,6 +163,9 @@ def compare(ckpt: Path, shards: Path, batch_size: int) -> None:
 
 def main() -> None:
     from pipelines.evaluate import EvaluateConfig, run
+    from pipelines.memory import keep_freed_memory
+
+    keep_freed_memory()  # as the `oar` command does (bench/bench_malloc.py compares the two settings)
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--encoder", default="fsoe", choices=["fsoe", "pointnet"])

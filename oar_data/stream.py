@@ -39,6 +39,7 @@ class ShardSet:
                 self.index += [(s, int(i)) for i in np.flatnonzero(tags == code)]
         self._cache: tuple[int, dict] | None = None
         self._verified: set[int] = set()
+        self._perms: dict[int, np.ndarray] = {}
 
     def _split_tags(self, s: int) -> np.ndarray:
         """Shard s's sg_split, checked against the manifest's S and split counts: a missing chunk file reads as
@@ -93,6 +94,12 @@ class ShardSet:
             it.update({key: d[key][e[b]:e[b + 1]] for key in ("d_ind", "d_dep", "d_uni")})
         return out
 
+    def _permutation(self, theta: int) -> np.ndarray:
+        """column_permutation(θ) for this set's predicates, computed once per cardinal θ."""
+        if theta not in self._perms:
+            self._perms[theta] = column_permutation(theta, self.predicates)
+        return self._perms[theta]
+
     def _item(self, i: int, theta: float, descriptors: bool) -> dict:
         """``item``; with ``descriptors=False`` a non-cardinal θ leaves d_ind / d_dep / d_uni out (see ``items``)."""
         s, j = self.index[i]
@@ -106,7 +113,7 @@ class ShardSet:
             f = CARDINAL.index(int(theta) % 360)
             d = {"d_ind": a["d_ind"][e0:e1], "d_dep": a["d_dep"][e0:e1, f], "d_uni": a["d_uni"][e0:e1, f]}
             labels = np.zeros_like(a["edge_labels"][e0:e1])
-            labels[:, column_permutation(int(theta) % 360, self.predicates)] = a["edge_labels"][e0:e1]
+            labels[:, self._permutation(int(theta) % 360)] = a["edge_labels"][e0:e1]
         else:
             d = pair_descriptors(points, edges) if descriptors else {}
             labels = a["edge_labels"][e0:e1].copy()  # directional columns are undefined off the cardinal frames
