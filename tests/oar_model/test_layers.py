@@ -60,6 +60,19 @@ def test_mlp_max_equals_mlp_then_max_in_values_and_gradients():
         assert torch.allclose(got, want, atol=1e-5)
 
 
+def test_mlp_max_without_autograd_gives_the_same_bits():
+    # No gradient to track (evaluation, prediction): amax instead of max, the same values bit for bit.
+    from oar_model.layers import mlp_max
+    torch.manual_seed(1)
+    net = mlp([3, 16, 32])
+    x = torch.randn(5, 6, 7, 3)
+    with_grad = mlp_max(net, x, dim=2)
+    assert with_grad.requires_grad
+    with torch.no_grad():
+        without = mlp_max(net, x, dim=2)
+    assert not without.requires_grad and torch.equal(without, with_grad.detach())
+
+
 def test_mlp_max_falls_back_when_the_mlp_ends_in_an_activation():
     from oar_model.layers import mlp_max
     net = mlp([3, 4], final_act=True)
