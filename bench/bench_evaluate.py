@@ -9,7 +9,7 @@ Goal: four frames over 548 sub-graphs in <= 10 s on this machine, 4 frames <= 1.
 30° sweep (12 angles) <= 2.5x one frame (``--compare`` prints those ratios, with and without sharing).
 
     PYTHONPATH=. python bench/bench_evaluate.py [--encoder fsoe|pointnet] [--batch-size 32]
-        [--georule] [--dense] [--items 548] [--threads 0] [--compare]
+        [--georule] [--dense] [--items 548] [--threads 0] [--compare [--repeat 3]]
 """
 from __future__ import annotations
 
@@ -143,19 +143,30 @@ def time_angles(model, shardset, frames, dense: bool, batch_size: int) -> float:
     return time.perf_counter() - t0
 
 
-def compare(ckpt: Path, shards: Path, batch_size: int) -> None:
-    """1 frame, 4 frames and the dense sweep, with the frame-invariant part shared and without (same run)."""
+def compare(ckpt: Path, shards: Path, batch_size: int, repeat: int = 1) -> None:
+    """1 frame, 4 frames and the dense sweep, with the frame-invariant part shared (``repeat`` rounds, medians:
+    this machine's speed drifts within minutes) and without (once; its ratios are near 4 and 12)."""
+    import statistics
+
     from oar_data.stream import ShardSet
     from pipelines.checkpoint import load_model
 
     model, _ = load_model(ckpt)
     shardset = ShardSet(shards, "validation")
-    rows = {}
-    for name, m in (("shared (forward_frames)", model), ("per frame (before)", PerFrame(model))):
+
+    def triple(m) -> tuple[float, float, float]:
         one = time_angles(m, shardset, (0,), False, batch_size)
         four = time_angles(m, shardset, (0, 90, 180, 270), False, batch_size)
         dense = time_angles(m, shardset, (0,), True, batch_size)  # 0..330 every 30 degrees: 12 angles
-        rows[name] = (one, four, dense)
+        return one, four, dense
+
+    rounds = [triple(model) for _ in range(repeat)]
+    rows = {f"shared, median of {repeat}": tuple(statistics.median(r[i] for r in rounds) for i in range(3)),
+            "per frame (before)": triple(PerFrame(model))}
+    if repeat > 1:
+        print("shared rounds (1 / 4 / 12 s): " + "; ".join(" / ".join(f"{x:.2f}" for x in r) for r in rounds)
+              + "; ratios 4/1: " + ", ".join(f"{r[1] / r[0]:.2f}" for r in rounds)
+              + "; 12/1: " + ", ".join(f"{r[2] / r[0]:.2f}" for r in rounds))
     print(f"{'path':<24} {'1 frame s':>9} {'4 frames s':>10} {'4/1':>5} {'12 angles s':>11} {'12/1':>5}")
     for name, (one, four, dense) in rows.items():
         print(f"{name:<24} {one:>9.2f} {four:>10.2f} {four / one:>5.2f} {dense:>11.2f} {dense / one:>5.2f}")
@@ -176,6 +187,7 @@ def main() -> None:
     ap.add_argument("--dense", action="store_true")
     ap.add_argument("--compare", action="store_true",
                     help="also time 1 / 4 / 12 angles with and without sharing the frame-invariant part")
+    ap.add_argument("--repeat", type=int, default=3, help="rounds of the shared path in --compare (medians)")
     args = ap.parse_args()
     shards = OUT / f"shards-{args.items}"
     if not (shards / "manifest.json").is_file():
@@ -200,7 +212,7 @@ def main() -> None:
     print(f"load average before / after: {load_before:.2f} / {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     print(f"total run(): {total:.2f} s (goal <= 10 s for the four cardinal frames)")
     if args.compare:
-        compare(ckpt, shards, args.batch_size)
+        compare(ckpt, shards, args.batch_size, args.repeat)
 
 
 if __name__ == "__main__":
