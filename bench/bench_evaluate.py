@@ -189,6 +189,8 @@ def main() -> None:
                     help="also time 1 / 4 / 12 angles with and without sharing the frame-invariant part")
     ap.add_argument("--repeat", type=int, default=3, help="rounds of the shared path in --compare (medians)")
     args = ap.parse_args()
+    if args.repeat < 1:
+        ap.error(f"--repeat: got {args.repeat}, expected at least 1")
     shards = OUT / f"shards-{args.items}"
     if not (shards / "manifest.json").is_file():
         t0 = time.perf_counter()

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -79,7 +80,7 @@ class ShardSet:
         """Sub-graph i of the split in frame θ: cardinal θ from the stored frame, any other θ recomputed."""
         return self._item(i, theta, descriptors=True)
 
-    def items(self, indices, theta: float = 0) -> list[dict]:
+    def items(self, indices: Sequence[int], theta: float = 0) -> list[dict]:
         """``[self.item(i, theta) for i in indices]``, the same arrays; off the cardinal frames the descriptors of
         all these sub-graphs are computed in one ``pair_descriptors`` call over their objects together (per
         object and per edge the same arithmetic; per sub-graph its many small numpy calls cost ~4x more)."""
@@ -90,9 +91,10 @@ class ShardSet:
         e = np.cumsum([0] + [len(it["edges"]) for it in out])
         d = pair_descriptors(np.concatenate([it["points"] for it in out]),
                              np.concatenate([it["edges"] + k[b] for b, it in enumerate(out)]))
-        for b, it in enumerate(out):
-            it.update({key: d[key][e[b]:e[b + 1]] for key in ("d_ind", "d_dep", "d_uni")})
-        return out
+        # Each item's own copy (not a view of the batch's arrays) and item()'s key order.
+        return [{**{k: v for k, v in it.items() if k in ("points", "edges")},
+                 **{key: d[key][e[b]:e[b + 1]].copy() for key in ("d_ind", "d_dep", "d_uni")},
+                 **{k: v for k, v in it.items() if k not in ("points", "edges")}} for b, it in enumerate(out)]
 
     def _permutation(self, theta: int) -> np.ndarray:
         """column_permutation(θ) for this set's predicates, computed once per cardinal θ."""

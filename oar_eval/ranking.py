@@ -11,6 +11,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+_FEW_RANKS = 8  # up to this many rank tuples, _products indexes them directly instead of gathering whole rows
 _CHUNK = 512  # queries per block: (512, ~1450) float64 products, 6 MB, stay in cache (2048: 1.7-1.9x slower)
 
 
@@ -41,8 +42,14 @@ def rank_product_grid(n: int, dims: tuple[int, ...]) -> tuple[np.ndarray, np.nda
 
 def _products(sorted_factors: Sequence[np.ndarray], rows: Sequence[np.ndarray], ranks: np.ndarray) -> np.ndarray:
     """(Q, M) products ((f0 * f1) * f2 ...) of sorted_factors[k][rows[k], ranks[:, k]]; fixed order, so a
-    threshold computed in the same order is bit-identical to its own tuple. Rows are gathered first, then the
-    ranks along axis 1 with one 1-D index (3-4x faster than one broadcast (Q, M) fancy index; same values)."""
+    threshold computed in the same order is bit-identical to its own tuple. For many ranks, rows are gathered
+    first, then the ranks along axis 1 with one 1-D index (3-4x faster than one broadcast (Q, M) fancy index);
+    for a few (the first-rank screen over all queries) the broadcast index reads only those. Same values."""
+    if len(ranks) <= _FEW_RANKS:
+        out = sorted_factors[0][rows[0][:, None], ranks[None, :, 0]]
+        for k in range(1, len(sorted_factors)):
+            out = out * sorted_factors[k][rows[k][:, None], ranks[None, :, k]]
+        return out
     out = np.take(sorted_factors[0][rows[0]], ranks[:, 0], axis=1)
     for k in range(1, len(sorted_factors)):
         out *= np.take(sorted_factors[k][rows[k]], ranks[:, k], axis=1)

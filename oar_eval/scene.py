@@ -73,8 +73,11 @@ def first_hit_position(batch: ItemBatch, scores: np.ndarray, correct: np.ndarray
 
 
 def _per_item_sum(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """(E, ...) 0/1 values (bool or float) -> (I, ...) float64 counts over each item's contiguous edges (empty
-    items give 0). One pass of integer sums (exact) with no prefix-sum array as large as ``values``."""
+    """(E, ...) bool -> (I, ...) float64 counts over each item's contiguous edges; offsets (I + 1,) with
+    offsets[-1] == E; empty items give 0. One pass of integer sums (exact), no prefix-sum array as large as values."""
+    if values.dtype != bool or offsets[-1] != len(values):
+        raise ValueError(f"_per_item_sum: got {values.dtype} values, {len(values)} rows, offsets ending at "
+                         f"{offsets[-1]}; expected bool values and offsets ending at the row count")
     out = np.zeros((len(offsets) - 1,) + values.shape[1:])
     starts = offsets[:-1]
     full = offsets[1:] > starts

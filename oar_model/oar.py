@@ -145,7 +145,8 @@ class OARModel(nn.Module):
                 z_ind = outs[-1].get("z_ind")
         return outs
 
-    def _dep_frames(self, nodes: Mapping[str, torch.Tensor], batches: list[Mapping[str, torch.Tensor]]):
+    def _dep_frames(self, nodes: Mapping[str, torch.Tensor],
+                    batches: list[Mapping[str, torch.Tensor]]) -> list[dict[str, torch.Tensor]]:
         """``forward_frames`` when z_ind is frame-invariant: per frame only the observer-dependent pathway, half of
         the merge's first Linear and what follows. That Linear on [z_ind, z_dep] is W_ind z_ind + W_dep z_dep + b,
         so its z_ind half is computed once (sums in another order than one matmul: last-bit differences)."""
@@ -155,6 +156,8 @@ class OARModel(nn.Module):
         _, z_ind = self.gnn_ind(h, self.phi_ind(self.descriptors(first, self.ind_keys)), src, dst)
         aux_ind = self.aux_ind(z_ind)
         head, tail = self.merge[0], self.merge[1:]
+        if not isinstance(head, nn.Linear) or head.in_features != 2 * z_ind.shape[1]:
+            raise TypeError(f"_dep_frames: merge starts with {head}; expected a Linear on [z_ind, z_dep]")
         w_ind, w_dep = head.weight.split(z_ind.shape[1], dim=1)
         ind_part = F.linear(z_ind, w_ind, head.bias)
         w_dep = w_dep.contiguous()

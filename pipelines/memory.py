@@ -6,7 +6,8 @@ Every such array is then paid for again: a page fault and a zeroed page per 4 Ki
 arrays of several MB per frame (predictions, candidate rankings), so on the 2-CPU machine this project is
 measured on, raising both thresholds cut the page faults of `oar evaluate` over 4 frames 2.5x and its metrics
 time 1.5x, with the same peak memory (``bench/bench_malloc.py``). The cost: memory a process freed stays
-reserved to it (up to ``TRIM_BYTES`` beyond what it uses) until it exits.
+reserved to it for reuse (its free heap top up to ``TRIM_BYTES``; freed chunks below live ones, as always), so a
+process stays near its peak heap size until it exits.
 
 Only glibc (Linux) has these knobs; elsewhere, or when the user set glibc's own MALLOC_* variables or
 GLIBC_TUNABLES, nothing is changed.
@@ -33,4 +34,5 @@ def keep_freed_memory() -> bool:
         libc = ctypes.CDLL("libc.so.6")
     except OSError:
         return False
+    libc.mallopt.argtypes, libc.mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
     return bool(libc.mallopt(M_MMAP_THRESHOLD, MMAP_BYTES)) and bool(libc.mallopt(M_TRIM_THRESHOLD, TRIM_BYTES))

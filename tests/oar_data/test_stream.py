@@ -40,7 +40,7 @@ def test_items_equal_item_by_item_in_every_frame(shards):
         batch, single = s.items(indices, t), [s.item(i, t) for i in indices]
         assert len(batch) == len(single) == 3 and len(s) == 2
         for a, b in zip(batch, single):
-            assert a.keys() == b.keys()
+            assert list(a) == list(b)
             for key in ("points", "edges", "d_ind", "d_dep", "d_uni", "rel_labels", "obj_labels"):
                 assert a[key].dtype == b[key].dtype and np.array_equal(a[key], b[key]), (t, key)
     assert s.items([], 30) == []

@@ -429,4 +429,8 @@ def test_per_item_sum_counts_each_items_edges_and_gives_zero_to_empty_items():
     assert got.dtype == np.float64
     assert got.tolist() == [[0, 0], [2, 1], [0, 0], [1, 2], [0, 0]]
     assert _per_item_sum(np.zeros((0, 3), bool), np.array([0, 0])).tolist() == [[0, 0, 0]]
-    assert _per_item_sum(np.array([1.0, 0.0, 1.0]), np.array([0, 3])).tolist() == [2.0]
+    assert _per_item_sum(np.array([True, False, True]), np.array([0, 3])).tolist() == [2.0]
+    with pytest.raises(ValueError, match="bool values"):
+        _per_item_sum(np.array([0.5, 0.7]), np.array([0, 2]))
+    with pytest.raises(ValueError, match="offsets ending at 1"):
+        _per_item_sum(values, np.array([0, 1]))

@@ -173,6 +173,21 @@ def test_forward_frames_equals_one_forward_per_frame(make_batch, rotate_yaw, enc
         assert all(t["obj_logits"] is together[0]["obj_logits"] for t in together)
 
 
+@pytest.mark.parametrize("n_frames", [1, 3])
+def test_forward_frames_with_one_relation_gnn_and_a_single_frame(make_batch, n_frames):
+    model, _ = _model(shared_relation_gnn=True)
+    model.eval()
+    batch = make_batch(n_graphs=2, n_objects=4, seed=4)
+    frames = [batch] + [dict(batch, d_dep=torch.randn_like(batch["d_dep"])) for _ in range(n_frames - 1)]
+    with torch.no_grad():
+        each, together = [model(b) for b in frames], model.forward_frames(frames)
+    assert len(together) == n_frames
+    for a, b in zip(each, together):
+        assert list(a) == list(b)
+        for key in a:
+            assert (a[key] - b[key]).abs().max().item() <= 1e-5, key
+
+
 def test_shared_relation_gnn_uses_one_set_of_weights():
     shared, _ = _model(shared_relation_gnn=True)
     separate, _ = _model()
