@@ -3,8 +3,6 @@ import platform
 import subprocess
 import sys
 
-import pytest
-
 from pipelines import memory
 
 GLIBC = platform.system() == "Linux" and platform.libc_ver()[0] == "glibc"
@@ -29,9 +27,11 @@ def faults(mode: str) -> tuple[int, int]:
     return int(applied), int(count)
 
 
-@pytest.mark.skipif(not GLIBC, reason="the thresholds are glibc's")
 def test_a_freed_large_array_is_reused_without_page_faults():
     kept, default = faults("keep"), faults("default")
+    if not GLIBC:  # the thresholds are glibc's: elsewhere nothing is applied
+        assert kept[0] == 0 and default[0] == 0
+        return
     assert kept[0] == 1 and default[0] == 0
     # By default the 64 MiB are fresh pages again: at least one fault per 2 MiB (numpy asks for huge pages),
     # 16,384 with 4 KiB pages; kept, the freed pages are reused.
