@@ -87,14 +87,17 @@ class ShardSet:
         if is_cardinal(theta) or not len(indices):
             return [self.item(i, theta) for i in indices]
         out = [self._item(i, theta, descriptors=False) for i in indices]
-        k = np.cumsum([0] + [len(it["points"]) for it in out])
-        e = np.cumsum([0] + [len(it["edges"]) for it in out])
+        obj_off = np.cumsum([0] + [len(it["points"]) for it in out])
+        edge_off = np.cumsum([0] + [len(it["edges"]) for it in out])
         d = pair_descriptors(np.concatenate([it["points"] for it in out]),
-                             np.concatenate([it["edges"] + k[b] for b, it in enumerate(out)]))
-        # Each item's own copy (not a view of the batch's arrays) and item()'s key order.
-        return [{**{k: v for k, v in it.items() if k in ("points", "edges")},
-                 **{key: d[key][e[b]:e[b + 1]].copy() for key in ("d_ind", "d_dep", "d_uni")},
-                 **{k: v for k, v in it.items() if k not in ("points", "edges")}} for b, it in enumerate(out)]
+                             np.concatenate([it["edges"] + obj_off[b] for b, it in enumerate(out)]))
+        merged = []
+        for b, it in enumerate(out):
+            # item()'s key order, and each item's own arrays (not views that keep the whole batch's alive).
+            head = {"points": it.pop("points"), "edges": it.pop("edges")}
+            own = {key: d[key][edge_off[b]:edge_off[b + 1]].copy() for key in ("d_ind", "d_dep", "d_uni")}
+            merged.append(head | own | it)
+        return merged
 
     def _permutation(self, theta: int) -> np.ndarray:
         """column_permutation(θ) for this set's predicates, computed once per cardinal θ."""

@@ -150,7 +150,8 @@ class OARModel(nn.Module):
         """``forward_frames`` when z_ind is frame-invariant: per frame only the observer-dependent pathway, half of
         the merge's first Linear and what follows. That Linear on [z_ind, z_dep] is W_ind z_ind + W_dep z_dep + b,
         so its z_ind half is computed once (sums in another order than one matmul: last-bit differences)."""
-        first = self._prepare(batches[0])
+        prepared = [self._prepare(b) for b in batches]
+        first = prepared[0]
         src, dst = first["edge_index"]
         h = nodes["h"]
         _, z_ind = self.gnn_ind(h, self.phi_ind(self.descriptors(first, self.ind_keys)), src, dst)
@@ -162,8 +163,7 @@ class OARModel(nn.Module):
         ind_part = F.linear(z_ind, w_ind, head.bias)
         w_dep = w_dep.contiguous()
         outs = []
-        for b in batches:
-            b = self._prepare(b)
+        for b in prepared:
             src, dst = b["edge_index"]
             _, z_dep = self.gnn_dep(h, self.phi_dep(self.descriptors(b, self.dep_keys)), src, dst)
             rel = self.rel_cls(tail(ind_part + F.linear(z_dep, w_dep)))
