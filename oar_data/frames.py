@@ -21,6 +21,11 @@ DIRECTIONS = dict(zip(DIRECTIONAL, ((-1.0, 0.0), (1.0, 0.0), (0.0, -1.0), (0.0, 
 _EXACT = {0: (1, 0), 90: (0, 1), 180: (-1, 0), 270: (0, -1)}
 
 
+def is_cardinal(theta: float) -> bool:
+    """θ (degrees) is one of the stored frames 0 / 90 / 180 / 270 (modulo 360)."""
+    return float(theta).is_integer() and int(theta) % 360 in CARDINAL
+
+
 def cos_sin(theta: float) -> tuple[float, float]:
     """(cos θ, sin θ) for θ in degrees, exact for multiples of 90°."""
     key = int(theta) % 360 if float(theta).is_integer() else None

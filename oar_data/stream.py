@@ -11,14 +11,9 @@ import numpy as np
 
 from oar_data.descriptors import pair_descriptors
 from oar_data.errors import ShardError
-from oar_data.frames import CARDINAL, column_permutation, rotate_points
+from oar_data.frames import CARDINAL, column_permutation, is_cardinal, rotate_points
 from oar_data.manifest import read_manifest
 from oar_data.schema import SPLITS
-
-
-def is_cardinal(theta: float) -> bool:
-    """θ (degrees) is one of the stored frames 0 / 90 / 180 / 270 (modulo 360)."""
-    return float(theta).is_integer() and int(theta) % 360 in CARDINAL
 
 
 class ShardSet:
