@@ -118,6 +118,18 @@ def untrained_checkpoint(path: Path, shards: Path, encoder: str, seed: int = 0) 
     return path
 
 
+def bench_inputs(n_items: int = 548, encoder: str = "fsoe") -> tuple[Path, Path]:
+    """(shard folder, checkpoint) under bench/out/evaluate: the synthetic shards, built once and then reused, and
+    an untrained checkpoint of ``encoder`` (written each time: cheap, and always of today's model)."""
+    shards = OUT / f"shards-{n_items}"
+    if not (shards / "manifest.json").is_file():
+        t0 = time.perf_counter()
+        shutil.rmtree(shards, ignore_errors=True)
+        synthetic_shards(shards, n_items)
+        print(f"built synthetic shards in {time.perf_counter() - t0:.1f} s: {shards}")
+    return shards, untrained_checkpoint(OUT / f"untrained-{encoder}.pt", shards, encoder)
+
+
 class PerFrame:
     """The model without ``forward_frames``: predict_batches then runs one full forward per angle (the old path)."""
 
@@ -191,13 +203,7 @@ def main() -> None:
     args = ap.parse_args()
     if args.repeat < 1:
         ap.error(f"--repeat: got {args.repeat}, expected at least 1")
-    shards = OUT / f"shards-{args.items}"
-    if not (shards / "manifest.json").is_file():
-        t0 = time.perf_counter()
-        shutil.rmtree(shards, ignore_errors=True)
-        synthetic_shards(shards, args.items)
-        print(f"built synthetic shards in {time.perf_counter() - t0:.1f} s: {shards}")
-    ckpt = untrained_checkpoint(OUT / f"untrained-{args.encoder}.pt", shards, args.encoder)
+    shards, ckpt = bench_inputs(args.items, args.encoder)
     load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as out:
         cfg = EvaluateConfig(checkpoints=(str(ckpt),), shards=str(shards), georule=args.georule, dense=args.dense,

@@ -24,7 +24,7 @@ sys.path.insert(0, str(BENCH))
 
 
 def child_evaluate() -> dict:
-    from bench_evaluate import OUT, synthetic_shards, untrained_checkpoint
+    from bench_evaluate import bench_inputs
 
     from oar_data.stream import ShardSet
     from pipelines.checkpoint import load_model
@@ -32,12 +32,7 @@ def child_evaluate() -> dict:
     from pipelines.threads import set_threads
 
     set_threads(0)
-    shards = OUT / "shards-548"
-    if not (shards / "manifest.json").is_file():
-        synthetic_shards(shards, 548)
-    ckpt = OUT / "untrained-fsoe.pt"
-    if not ckpt.is_file():
-        untrained_checkpoint(ckpt, shards, "fsoe")
+    shards, ckpt = bench_inputs()
     model, _ = load_model(ckpt)
     shardset = ShardSet(shards, "validation")
     cfg = EvaluateConfig(checkpoints=("x",), shards=str(shards), batch_size=32, progress=False)
