@@ -1,0 +1,96 @@
+"""Would bf16 matmuls (oneDNN on AVX512-BF16 / AMX CPUs) speed OAR up here? fp32 against bf16, in one process.
+
+torch >= 2.9 can run float32 matmuls and Linear layers with bf16 inputs and fp32 accumulation on the CPU
+(``torch.backends.mkldnn.matmul.fp32_precision = "bf16"``); tensors stay float32, nothing else changes. This
+script alternates the two settings round by round (this machine drifts within minutes) and prints, per setting:
+the median matmul FLOP/s of one (576 x 256) @ (256 x 256) product, the training step of bench_model.py's paper
+batch (forward + backward + fused AdamW), and an inference forward of the same batch; then the ratios and how
+far the bf16 outputs are from the fp32 ones. OAR keeps fp32: see the README's measured figures.
+
+    PYTHONPATH=. python bench/bench_precision.py [--threads 1] [--rounds 3] [--steps 10]
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench_model import paper_batch  # noqa: E402
+
+from oar_model import ModelConfig, build_model, compute_loss  # noqa: E402
+
+SETTINGS = {"fp32": "none", "bf16": "bf16"}  # our name -> torch.backends.mkldnn.matmul.fp32_precision
+
+
+def seconds(fn, repeats: int) -> float:
+    """Median seconds of ``repeats`` calls of fn, after two warm-up calls."""
+    fn(), fn()
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--steps", type=int, default=10)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    if not torch.ops.mkldnn._is_mkldnn_bf16_supported():
+        sys.exit("this CPU has no fast bf16 matmul in oneDNN (AVX512-BF16 or AMX): nothing to compare")
+    torch.manual_seed(0)
+    cfg = ModelConfig()
+    model, batch = build_model(cfg), paper_batch()
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-4, weight_decay=1e-4, fused=True)
+    a, b = torch.randn(576, 256), torch.randn(256, 256)
+
+    def step():
+        loss, _ = compute_loss(model(batch), batch, cfg)
+        model.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+
+    def forward():
+        with torch.no_grad():
+            return model(batch)
+
+    rows = {name: {"matmul": [], "step": [], "forward": []} for name in SETTINGS}
+    for _ in range(args.rounds):
+        for name, value in SETTINGS.items():
+            torch.backends.mkldnn.matmul.fp32_precision = value
+            model.train()
+            rows[name]["step"].append(seconds(step, args.steps))
+            model.eval()
+            rows[name]["forward"].append(seconds(forward, args.steps))
+            rows[name]["matmul"].append(2 * 576 * 256 * 256 / seconds(lambda: a @ b, 30))
+    model.eval()
+    outs = {}
+    for name, value in SETTINGS.items():
+        torch.backends.mkldnn.matmul.fp32_precision = value
+        outs[name] = forward()["rel_logits"].sigmoid()
+    torch.backends.mkldnn.matmul.fp32_precision = "none"
+    med = {n: {k: statistics.median(v) for k, v in r.items()} for n, r in rows.items()}
+    print(f"threads {args.threads}, {args.rounds} alternating rounds, {args.steps} timed calls each")
+    for name, m in med.items():
+        print(f"{name}: matmul {m['matmul'] / 1e9:6.0f} GFLOP/s, training step {m['step'] * 1e3:6.1f} ms, "
+              f"inference forward {m['forward'] * 1e3:6.1f} ms")
+    f, h = med["fp32"], med["bf16"]
+    print(f"bf16 / fp32 speed: matmul {h['matmul'] / f['matmul']:.2f}x, training step {f['step'] / h['step']:.2f}x, "
+          f"inference forward {f['forward'] / h['forward']:.2f}x")
+    gap = (outs["bf16"] - outs["fp32"]).abs()
+    print(f"predicate probabilities, bf16 - fp32, one batch: max {gap.max().item():.2e}, mean {gap.mean().item():.2e}")
+
+
+if __name__ == "__main__":
+    main()
