@@ -8,7 +8,7 @@ import sys
 
 import click
 
-from oar_data.registry import AUGMENTS, DEVICES, ENCODERS
+from oar_data.registry import AUGMENTS, DEVICES, ENCODERS, PRECISIONS
 from pipelines.memory import keep_freed_memory
 from pipelines.threads import passive_wait_env
 
@@ -173,8 +173,12 @@ def inspect_cmd(shards, as_json):
               help="auto: CUDA when torch sees a GPU, else the CPU.")
 @click.option("--max-steps-per-epoch", default=0, show_default=True, type=COUNT,
               help="Cap steps per epoch (smoke runs; 0: no cap).")
+@click.option("--precision", type=click.Choice(list(PRECISIONS)), default="fp32", show_default=True,
+              help="bf16: the training forward under bfloat16 autocast, where bf16 is fast (AVX512-BF16/AMX CPUs, "
+                   "CUDA); validation and evaluation stay fp32 (docs/model.md).")
 def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, encoder, specialize, oage, lambda_orth,
-          lambda_aux, bce_reduction, shared_relation_gnn, val_every, resume, threads, device, max_steps_per_epoch):
+          lambda_aux, bce_reduction, shared_relation_gnn, val_every, resume, threads, device, max_steps_per_epoch,
+          precision):
     """Train OAR (or an ablation / baseline via the switches) on the CPU, streaming the shards."""
     from oar_data.errors import OARError
     from pipelines.train import TrainConfig, model_config, run
@@ -185,7 +189,8 @@ def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, enc
                                  bce_reduction=bce_reduction)
         cfg = TrainConfig(shards=shards, out=out, epochs=epochs, seed=seed, batch_size=batch_size, lr=lr,
                           warmup_epochs=warmup_epochs, augment=augment, val_every=val_every, resume=resume,
-                          threads=threads, device=device, max_steps_per_epoch=max_steps_per_epoch)
+                          threads=threads, device=device, max_steps_per_epoch=max_steps_per_epoch,
+                          precision=precision)
         res = run(cfg, model_cfg)
     except (OARError, ValueError) as e:
         _fail(e)
@@ -322,7 +327,9 @@ def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_
 @click.option("--parallel", default=1, show_default=True, type=POSITIVE, help="Trainings side by side.")
 @click.option("--threads", default=0, show_default=True, type=COUNT,
               help="torch threads in all (0: the CPUs this process may use).")
-def experiment(work, report_work, out, rscan, ssg, plan, scale, seeds, only, parallel, threads):
+@click.option("--precision", type=click.Choice(list(PRECISIONS)), default="fp32", show_default=True,
+              help="Every training's --precision (see oar train); a work folder holds one.")
+def experiment(work, report_work, out, rscan, ssg, plan, scale, seeds, only, parallel, threads, precision):
     """The paper's protocol (Tables 1-4, several seeds) as one resumable command; --report publishes the tables."""
     from oar_data.errors import OARError
     from pipelines.experiment import ExperimentConfig, report, run
@@ -337,7 +344,7 @@ def experiment(work, report_work, out, rscan, ssg, plan, scale, seeds, only, par
         if not work:
             raise click.UsageError("--work is required (or --report WORK --out DIR)")
         run(ExperimentConfig(work=work, rscan=rscan, ssg=ssg, plan=plan, scale=scale, seeds=seeds, only=only,
-                             parallel=parallel, threads=threads))
+                             parallel=parallel, threads=threads, precision=precision))
     except (OARError, ValueError) as e:
         _fail(e)
     click.echo(f"runs and metrics in {work}; publish with: oar experiment --report {work} --out docs")

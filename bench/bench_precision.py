@@ -1,11 +1,13 @@
-"""Would bf16 matmuls (oneDNN on AVX512-BF16 / AMX CPUs) speed OAR up here? fp32 against bf16, in one process.
+"""Would bf16 (oneDNN on AVX512-BF16 / AMX CPUs) speed OAR up here? fp32, bf16 matmuls and autocast, in one process.
 
-torch >= 2.9 can run float32 matmuls and Linear layers with bf16 inputs and fp32 accumulation on the CPU
-(``torch.backends.mkldnn.matmul.fp32_precision = "bf16"``); tensors stay float32, nothing else changes. This
-script alternates the two settings round by round (this machine drifts within minutes) and prints, per setting:
+Two ways: "bf16": torch >= 2.9 runs float32 matmuls and Linear layers with bf16 inputs and fp32 accumulation
+(``torch.backends.mkldnn.matmul.fp32_precision = "bf16"``), tensors stay float32; "autocast":
+``torch.autocast("cpu", torch.bfloat16)`` around the forward, so the outputs of matmuls and Linear layers are bf16
+tensors and the ops after them run in bf16 (the loss in fp32). This script alternates the three settings round by
+round (this machine drifts within minutes) and prints, per setting:
 the median matmul FLOP/s of one (576 x 256) @ (256 x 256) product, the training step of bench_model.py's paper
 batch (forward + backward + fused AdamW), and an inference forward of the same batch; then the ratios and how
-far the bf16 outputs are from the fp32 ones. OAR keeps fp32: see the README's measured figures.
+far the bf16 outputs are from the fp32 ones. "autocast" is `oar train --precision bf16` (opt-in; fp32 is the default).
 
     PYTHONPATH=. python bench/bench_precision.py [--threads 1] [--rounds 3] [--steps 10]
 """
@@ -25,8 +27,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench_model import paper_batch  # noqa: E402
 
 from oar_model import ModelConfig, build_model, compute_loss  # noqa: E402
+from pipelines.precision import as_float, forward_context  # noqa: E402
 
-SETTINGS = {"fp32": "none", "bf16": "bf16"}  # our name -> torch.backends.mkldnn.matmul.fp32_precision
+# our name -> (torch.backends.mkldnn.matmul.fp32_precision, autocast to bf16)
+SETTINGS = {"fp32": ("none", False), "bf16": ("bf16", False), "autocast": ("none", True)}
 
 
 def seconds(fn, repeats: int) -> float:
@@ -53,43 +57,55 @@ def main() -> None:
     cfg = ModelConfig()
     model, batch = build_model(cfg), paper_batch()
     opt = torch.optim.AdamW(model.parameters(), lr=1e-4, weight_decay=1e-4, fused=True)
-    a, b = torch.randn(576, 256), torch.randn(256, 256)
+    a, b, cpu = torch.randn(576, 256), torch.randn(256, 256), torch.device("cpu")
+
+    cast = [False]
+
+    def run_model():  # as pipelines/train.py's step does
+        with forward_context("bf16" if cast[0] else "fp32", cpu):
+            out = model(batch)
+        return as_float(out)
 
     def step():
-        loss, _ = compute_loss(model(batch), batch, cfg)
+        loss, _ = compute_loss(run_model(), batch, cfg)
         model.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
 
+    def matmul():
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cast[0]):
+            return a @ b
+
     def forward():
         with torch.no_grad():
-            return model(batch)
+            return run_model()
 
     rows = {name: {"matmul": [], "step": [], "forward": []} for name in SETTINGS}
     for _ in range(args.rounds):
-        for name, value in SETTINGS.items():
+        for name, (value, cast[0]) in SETTINGS.items():
             torch.backends.mkldnn.matmul.fp32_precision = value
             model.train()
             rows[name]["step"].append(seconds(step, args.steps))
             model.eval()
             rows[name]["forward"].append(seconds(forward, args.steps))
-            rows[name]["matmul"].append(2 * 576 * 256 * 256 / seconds(lambda: a @ b, 30))
+            rows[name]["matmul"].append(2 * 576 * 256 * 256 / seconds(matmul, 30))
     model.eval()
     outs = {}
-    for name, value in SETTINGS.items():
+    for name, (value, cast[0]) in SETTINGS.items():
         torch.backends.mkldnn.matmul.fp32_precision = value
         outs[name] = forward()["rel_logits"].sigmoid()
-    torch.backends.mkldnn.matmul.fp32_precision = "none"
+    torch.backends.mkldnn.matmul.fp32_precision, cast[0] = "none", False
     med = {n: {k: statistics.median(v) for k, v in r.items()} for n, r in rows.items()}
     print(f"threads {args.threads}, {args.rounds} alternating rounds, {args.steps} timed calls each")
     for name, m in med.items():
         print(f"{name}: matmul {m['matmul'] / 1e9:6.0f} GFLOP/s, training step {m['step'] * 1e3:6.1f} ms, "
               f"inference forward {m['forward'] * 1e3:6.1f} ms")
-    f, h = med["fp32"], med["bf16"]
-    print(f"bf16 / fp32 speed: matmul {h['matmul'] / f['matmul']:.2f}x, training step {f['step'] / h['step']:.2f}x, "
-          f"inference forward {f['forward'] / h['forward']:.2f}x")
-    gap = (outs["bf16"] - outs["fp32"]).abs()
-    print(f"predicate probabilities, bf16 - fp32, one batch: max {gap.max().item():.2e}, mean {gap.mean().item():.2e}")
+    f = med["fp32"]
+    for name in ("bf16", "autocast"):
+        h, gap = med[name], (outs[name] - outs["fp32"]).abs()
+        print(f"{name} / fp32 speed: matmul {h['matmul'] / f['matmul']:.2f}x, training step "
+              f"{f['step'] / h['step']:.2f}x, inference forward {f['forward'] / h['forward']:.2f}x; "
+              f"probabilities {name} - fp32, one batch: max {gap.max().item():.2e}, mean {gap.mean().item():.2e}")
 
 
 if __name__ == "__main__":

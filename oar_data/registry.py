@@ -3,7 +3,8 @@ them as choices without loading torch. Each name is implemented where its layer 
 
 - ENCODERS: object encoders, built by ``oar_model.oar.ENCODER_BUILDERS`` (one entry each);
 - AUGMENTS: training augmentations, as the shard stream's frame option (``oar_data.stream.StreamConfig.frame``);
-- DEVICES: where a command runs the model (``pipelines.device.resolve_device``).
+- DEVICES: where a command runs the model (``pipelines.device.resolve_device``);
+- PRECISIONS: how `oar train` runs the model's forward (``pipelines.precision``).
 """
 from __future__ import annotations
 
@@ -12,3 +13,4 @@ ENCODERS = ("fsoe", "pointnet")
 # four cardinal frames per epoch (4x the steps: the paper's "(aug)" sample count).
 AUGMENTS = {"none": 0, "cardinal": "random", "cardinal4": "all"}
 DEVICES = ("auto", "cpu", "cuda")
+PRECISIONS = ("fp32", "bf16")

@@ -221,8 +221,10 @@ def model_label(model_cfg: dict, train_cfg: dict) -> str:
 
 def identity_key(ck: dict) -> str:
     """What must be equal for two checkpoints to be seeds of one configuration."""
+    from pipelines.train import without_later_defaults
+
     model = {k: v for k, v in ck["model_cfg"].items() if k != "device"}
-    train = {k: v for k, v in ck.get("train_cfg", {}).items() if k not in _NOT_IDENTITY}
+    train = {k: v for k, v in without_later_defaults(ck.get("train_cfg", {})).items() if k not in _NOT_IDENTITY}
     return json.dumps({"model": model, "train": train, "shards": ck.get("shards_config_hash")}, sort_keys=True)
 
 

@@ -37,6 +37,7 @@ from pathlib import Path
 from oar_data.atomic import write_text
 from oar_data.errors import JSONFormatError, MissingFileError, OARError
 from oar_data.ids import check_scan_id
+from oar_data.registry import PRECISIONS
 
 PLANS = Path(__file__).resolve().parent.parent / "experiments"
 SCALES = ("tiny", "small", "full")
@@ -249,6 +250,7 @@ class ExperimentConfig:
     parallel: int = 1
     threads: int = 0
     progress: bool = True
+    precision: str = "fp32"  # every training's --precision (a work folder holds one)
 
     def __post_init__(self) -> None:
         if isinstance(self.seeds, str):
@@ -268,6 +270,8 @@ class ExperimentConfig:
                              "generated benchmark)")
         if len(set(self.only)) != len(self.only):
             raise ValueError(f"experiment: only = {list(self.only)}; expected distinct row names")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"experiment: precision = {self.precision!r}; expected one of {PRECISIONS}")
         for name, low in (("parallel", 1), ("threads", 0)):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
@@ -325,14 +329,15 @@ def manifest_vocabulary(manifest: dict):
 
 
 def plan_runs(plan: Plan, scale: Scale, selection: list[tuple[Row, tuple[int, ...]]], vocab, points: int,
-              data: str) -> list[RunSpec]:
+              data: str, precision: str = "fp32") -> list[RunSpec]:
     """The runs of (row, seeds) pairs, in that order; a derived row adds its source's runs (deduplicated).
 
-    vocab: the shards' Vocabulary; points: per object; data: shards_fingerprint (all three go into the hash)."""
+    vocab: the shards' Vocabulary; points: per object; data: shards_fingerprint (all three go into the hash);
+    precision: the trainings' (in the hash unless fp32, so fp32 hashes are those from before the option)."""
     from dataclasses import asdict
 
     from oar_model import ModelConfig
-    from pipelines.train import TrainConfig
+    from pipelines.train import TrainConfig, without_later_defaults
 
     specs: dict[str, RunSpec] = {}
     for row, seeds in selection:
@@ -340,11 +345,11 @@ def plan_runs(plan: Plan, scale: Scale, selection: list[tuple[Row, tuple[int, ..
         for seed in seeds:
             model = ModelConfig.from_vocabulary(vocab, n_points=points, **source.model)
             train = TrainConfig(shards="-", out="-", epochs=scale.epochs, seed=seed, lr=scale.lr,
-                                warmup_epochs=scale.warmup_epochs, **source.train)
+                                warmup_epochs=scale.warmup_epochs, precision=precision, **source.train)
             evaluate = {"split": "validation", "frames": list(plan.frames), "dense": source.dense,
                         "dense_step": plan.dense_step, "georule": source.georule}
             model_d = {k: v for k, v in model.to_dict().items() if k != "device"}
-            train_d = {k: v for k, v in asdict(train).items() if k not in TRAIN_NOT_HASHED}
+            train_d = {k: v for k, v in without_later_defaults(asdict(train)).items() if k not in TRAIN_NOT_HASHED}
             config = {"data": data, "model": model_d, "train": train_d, "evaluate": evaluate}
             spec = RunSpec(source.name, seed, model_d, train_d, evaluate, config, digest(config))
             specs.setdefault(spec.key, spec)
@@ -453,10 +458,11 @@ def check_work(work: Path, rec: dict | None, plan: Plan, cfg: ExperimentConfig, 
         return
     same = lambda b: {k: v for k, v in b.items() if k not in ("rscan", "ssg")}  # noqa: E731  paths move
     for what, mine, theirs in (("plan", plan.name, rec["plan"]), ("scale", cfg.scale, rec["scale"]),
-                               ("benchmark", same(benchmark), same(rec["benchmark"]))):
+                               ("benchmark", same(benchmark), same(rec["benchmark"])),
+                               ("precision", cfg.precision, rec.get("precision", "fp32"))):
         if mine != theirs:
             raise ValueError(f"{work / 'experiment.json'}: {what} {theirs!r}; expected {mine!r} (a work folder holds "
-                             "one plan at one scale on one benchmark: choose another --work)")
+                             "one plan at one scale on one benchmark, trained at one precision: choose another --work)")
 
 
 def benchmark_spec(plan: Plan, scale: Scale, cfg: ExperimentConfig) -> dict:
@@ -687,6 +693,8 @@ def command_line(cfg: ExperimentConfig) -> str:
         parts.append("--only " + ",".join(cfg.only))
     if cfg.parallel != 1:
         parts.append(f"--parallel {cfg.parallel}")
+    if cfg.precision != "fp32":
+        parts.append(f"--precision {cfg.precision}")
     return " ".join(parts)
 
 
@@ -704,6 +712,11 @@ def run(cfg: ExperimentConfig) -> dict:
     bench = benchmark_spec(plan, scale, cfg)
     rec = read_record(work)
     check_work(work, rec, plan, cfg, bench)
+    if cfg.precision != "fp32":  # refused here, not in every run
+        from pipelines.device import resolve_device
+        from pipelines.precision import check_precision
+
+        check_precision(cfg.precision, resolve_device("auto"))
     ahead = projected(cfg)
     say(f"plan {plan.name}, scale {scale.name}: {ahead['runs']} runs, projected {fmt_duration(ahead['seconds'])} "
         f"({cfg.parallel} at a time) on about {ahead['subgraphs']['train']} train / "
@@ -716,13 +729,16 @@ def run(cfg: ExperimentConfig) -> dict:
     counts, points = split_counts(manifest), manifest["config"]["points"]
     rec = rec or {"format": FORMAT, "plan": plan.name, "scale": cfg.scale, "benchmark": bench, "runs": {},
                   "rows": {}, "commands": []}
+    if cfg.precision != "fp32":  # absent: fp32, as in work folders from before the option
+        rec["precision"] = cfg.precision
     for row in rows:
         rec["rows"][row.name] = sorted(set(rec["rows"].get(row.name, [])) | set(row_seeds(row, seeds)))
     rec["rows"] = {n: v for n, v in rec["rows"].items() if n in plan.rows}
     vocab, data = manifest_vocabulary(manifest), shards_fingerprint(manifest)
     # Every recorded run's hash under the plan as it is now, so that the report shows only runs of this plan.
-    recorded = plan_runs(plan, scale, [(plan.rows[n], tuple(v)) for n, v in rec["rows"].items()], vocab, points, data)
-    specs = plan_runs(plan, scale, [(r, row_seeds(r, seeds)) for r in rows], vocab, points, data)
+    recorded = plan_runs(plan, scale, [(plan.rows[n], tuple(v)) for n, v in rec["rows"].items()], vocab, points, data,
+                         cfg.precision)
+    specs = plan_runs(plan, scale, [(r, row_seeds(r, seeds)) for r in rows], vocab, points, data, cfg.precision)
     rec |= {"plan_data": json_safe(plan.data), "plan_file": plan.path.name, "runs": {s.key: s.hash for s in recorded},
             "shards": {"fingerprint": data, "subgraphs": counts, "points": points},
             "make_samples": make_command(plan, bench)}

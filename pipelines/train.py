@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from oar_data.atomic import append_line, write_text
-from oar_data.registry import AUGMENTS, DEVICES
+from oar_data.registry import AUGMENTS, DEVICES, PRECISIONS
 from pipelines.checkpoint import check_compatible, load, load_weights, lr_factor, plot_curves, save
 
 RUN_FILES = ("last.pt", "best.pt", "log.jsonl")
@@ -25,6 +25,9 @@ RUN_FILES = ("last.pt", "best.pt", "log.jsonl")
 # (epochs included: the cosine schedule spans all epochs) must be the checkpoint's.
 FREE_ON_RESUME = ("shards", "out", "resume", "threads", "device", "progress")
 FRAMES = AUGMENTS  # --augment -> the stream's frame option
+# TrainConfig fields added after runs already existed, with the value those runs had: a checkpoint without the
+# field had that value, and at that value the field stays out of identities and hashes (theirs do not change).
+LATER_FIELDS = {"precision": "fp32"}
 
 
 @dataclass(frozen=True)
@@ -44,6 +47,7 @@ class TrainConfig:
     max_steps_per_epoch: int = 0   # 0: the whole epoch (a cap is for smoke runs and benchmarks)
     device: str = "auto"           # auto: CUDA when torch sees a GPU, else the CPU
     progress: bool = True
+    precision: str = "fp32"        # bf16: the training forward under bfloat16 autocast (pipelines.precision)
 
     def __post_init__(self) -> None:
         for name, low in (("epochs", 1), ("batch_size", 1), ("val_every", 1), ("seed", 0), ("threads", 0),
@@ -60,6 +64,13 @@ class TrainConfig:
             raise ValueError(f"train: augment = {self.augment!r}; expected one of {tuple(AUGMENTS)}")
         if self.device not in DEVICES:
             raise ValueError(f"train: device = {self.device!r}; expected one of {DEVICES}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"train: precision = {self.precision!r}; expected one of {PRECISIONS}")
+
+
+def without_later_defaults(train_cfg: dict) -> dict:
+    """``train_cfg`` without the LATER_FIELDS that hold the value runs had before the field existed."""
+    return {k: v for k, v in train_cfg.items() if not (k in LATER_FIELDS and v == LATER_FIELDS[k])}
 
 
 def _dist():
@@ -124,7 +135,7 @@ def check_run_folder(cfg: TrainConfig, model_cfg, manifest: dict) -> dict | None
                               f"{manifest['config_hash']!r} of {Path(cfg.shards) / 'manifest.json'}: the run was "
                               "trained on other shards (resume on those, or start anew with another --out)")
     now = asdict(cfg)
-    saved = ck.get("train_cfg", {})
+    saved = LATER_FIELDS | ck.get("train_cfg", {})
     diff = _differences(saved, now, [n for n in now if n not in FREE_ON_RESUME])
     if diff:
         raise CheckpointError(last, "training options differ: " + "; ".join(diff),
@@ -189,11 +200,13 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
     from oar_data.types import Vocabulary
     from oar_model import build_model
     from pipelines.device import resolve_device
+    from pipelines.precision import check_precision
     from pipelines.threads import set_threads
 
     dist, rank, world = _dist()
     set_threads(cfg.threads, share=world)
     device = resolve_device(cfg.device)
+    check_precision(cfg.precision, device)
     stream = SubgraphStream(StreamConfig(cfg.shards, "train", cfg.batch_size, cfg.seed, True, FRAMES[cfg.augment],
                                          rank, world))
     if len(stream.set) == 0:
@@ -241,8 +254,10 @@ def train_epoch(run: Run, epoch: int) -> dict:
     from tqdm import tqdm
 
     from oar_model import compute_loss
+    from pipelines.precision import as_float, forward_context
 
     cfg = run.cfg
+    device = next(run.model.parameters()).device
     # Dropout draws come from (seed, epoch): a resumed run repeats an uninterrupted one exactly.
     torch.manual_seed(cfg.seed * 100003 + epoch)
     run.stream.set_epoch(epoch)
@@ -256,7 +271,9 @@ def train_epoch(run: Run, epoch: int) -> dict:
         if b >= run.steps_per_epoch:
             break
         t_data = time.perf_counter()
-        loss, parts = compute_loss(run.ddp(batch), batch, run.model_cfg)
+        with forward_context(cfg.precision, device):
+            outputs = run.ddp(batch)
+        loss, parts = compute_loss(as_float(outputs), batch, run.model_cfg)
         run.opt.zero_grad(set_to_none=True)
         loss.backward()
         loss_value = float(loss.detach())

@@ -1,0 +1,46 @@
+"""How `oar train` runs the model's forward: ``fp32`` (the default) or ``bf16``, an opt-in bfloat16 autocast.
+
+bf16 wraps the training forward in ``torch.autocast(device, torch.bfloat16)``: matmuls and Linear layers take
+bf16 inputs (fp32 accumulation) and give bf16 outputs, so the ops after them run in bf16 too; the weights, the
+optimizer and the loss stay fp32 (the outputs are cast back before the loss). Only where bf16 is fast: a CPU
+with AVX512-BF16 or AMX (oneDNN), or a CUDA GPU that supports it. Validation, evaluate, export-graphs and
+predict always run in fp32. bench/bench_precision.py measures it against fp32 (and bf16 matmuls alone).
+"""
+from __future__ import annotations
+
+from contextlib import nullcontext
+
+from oar_data.registry import PRECISIONS
+
+
+def fast_bf16(device) -> bool:
+    """Whether ``device`` (a torch.device) has fast bf16 arithmetic for autocast."""
+    import torch
+
+    if device.type == "cuda":
+        return bool(torch.cuda.is_bf16_supported())
+    if device.type != "cpu":
+        return False
+    supported = getattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", None)  # AVX512-BF16 / AMX, through oneDNN
+    return bool(supported()) if supported is not None else False
+
+
+def check_precision(name: str, device) -> None:
+    """Refuse a precision that is unknown, or bf16 where it would be emulated (slower than fp32, not faster)."""
+    if name not in PRECISIONS:
+        raise ValueError(f"precision: got {name!r}, expected one of {PRECISIONS}")
+    if name == "bf16" and not fast_bf16(device):
+        raise ValueError(f"--precision bf16: {device} has no fast bf16 arithmetic (a CPU needs AVX512-BF16 or AMX, a "
+                         "GPU bf16 support); expected --precision fp32")
+
+
+def forward_context(name: str, device):
+    """The context the training forward runs in: nothing for fp32, bfloat16 autocast for bf16."""
+    import torch
+
+    return torch.autocast(device.type, dtype=torch.bfloat16) if name == "bf16" else nullcontext()
+
+
+def as_float(outputs: dict) -> dict:
+    """The model's outputs with every floating tensor in float32 (what the losses are computed in)."""
+    return {k: v.float() if v.is_floating_point() else v for k, v in outputs.items()}

@@ -1,0 +1,110 @@
+"""`oar train --precision bf16`: the training forward under bfloat16 autocast, refused where bf16 is not fast;
+fp32 runs from before the option existed keep resuming and keep their identity."""
+import json
+
+import pytest
+import torch
+
+import pipelines.precision as precision
+from oar_model import ModelConfig
+from pipelines.checkpoint import load, save
+from pipelines.errors import CheckpointError
+from pipelines.evaluate import identity_key
+from pipelines.train import TrainConfig, check_run_folder, run, without_later_defaults
+
+SMALL = ModelConfig(hidden=32, gnn_heads=4, fsoe_dim=32, fsoe_heads=2)
+CPU = torch.device("cpu")
+
+
+def test_unknown_or_slow_precision_is_refused(monkeypatch):
+    with pytest.raises(ValueError, match="expected one of"):
+        precision.check_precision("fp16", CPU)
+    with pytest.raises(ValueError, match="precision = 'half'"):
+        TrainConfig(shards="s", out="o", precision="half")
+    monkeypatch.setattr(precision, "fast_bf16", lambda device: False)
+    with pytest.raises(ValueError, match="--precision bf16: cpu has no fast bf16"):
+        precision.check_precision("bf16", CPU)
+    precision.check_precision("fp32", CPU)  # fp32 runs anywhere
+
+
+def test_bf16_runs_the_forward_in_bfloat16_and_the_loss_gets_float32():
+    layer = torch.nn.Linear(4, 3)
+    x = torch.randn(2, 4)
+    with precision.forward_context("fp32", CPU):
+        assert layer(x).dtype == torch.float32
+    with precision.forward_context("bf16", CPU):
+        out = {"rel_logits": layer(x), "edge_index": torch.zeros(2, 1, dtype=torch.int64)}
+    assert out["rel_logits"].dtype == torch.bfloat16
+    back = precision.as_float(out)
+    assert back["rel_logits"].dtype == torch.float32 and back["edge_index"].dtype == torch.int64
+    assert torch.equal(back["rel_logits"], out["rel_logits"].float())
+
+
+def _first_losses(folder) -> list[float]:
+    rows = [json.loads(x) for x in (folder / "log.jsonl").read_text().splitlines()]
+    return [r["loss"] for r in rows if r["kind"] == "step"]
+
+
+def test_training_in_bf16_is_recorded_deterministic_and_near_fp32(tiny_shards, tmp_path):
+    base = TrainConfig(shards=str(tiny_shards), out=str(tmp_path / "fp32"), epochs=1, warmup_epochs=1,
+                       progress=False)
+    half = TrainConfig(**{**base.__dict__, "out": str(tmp_path / "bf16"), "precision": "bf16"})
+    if not precision.fast_bf16(CPU):  # a CPU without AVX512-BF16 / AMX: refused before anything is written
+        with pytest.raises(ValueError, match="no fast bf16"):
+            run(half, SMALL)
+        assert not (tmp_path / "bf16").exists()
+        return
+    run(base, SMALL)
+    run(half, SMALL)
+    run(TrainConfig(**{**half.__dict__, "out": str(tmp_path / "bf16-again")}), SMALL)
+    ck = load(tmp_path / "bf16" / "last.pt")
+    again = load(tmp_path / "bf16-again" / "last.pt")
+    assert all(torch.equal(ck["model"][k], again["model"][k]) for k in ck["model"])  # deterministic, like fp32
+    assert ck["train_cfg"]["precision"] == "bf16"
+    a, b = _first_losses(tmp_path / "fp32"), _first_losses(tmp_path / "bf16")
+    assert len(a) == len(b) and all(torch.isfinite(torch.tensor(b)))
+    assert a[0] != b[0]  # autocast was on: the same weights and batch give another rounding
+    assert abs(a[0] - b[0]) < 0.05 * abs(a[0])  # ... and nearly the same loss
+
+
+def test_a_checkpoint_from_before_the_option_resumes_as_fp32_and_keeps_its_identity(tiny_shards, tmp_path):
+    cfg = TrainConfig(shards=str(tiny_shards), out=str(tmp_path / "run"), epochs=1, warmup_epochs=1, progress=False)
+    run(cfg, SMALL)
+    last = tmp_path / "run" / "last.pt"
+    ck = load(last)
+    old = dict(ck, train_cfg={k: v for k, v in ck["train_cfg"].items() if k != "precision"})
+    save(last, old)
+    again = TrainConfig(**{**cfg.__dict__, "resume": True})
+    manifest = json.loads((tiny_shards / "manifest.json").read_text())
+    assert check_run_folder(again, SMALL, manifest)["epoch"] == 0
+    with pytest.raises(CheckpointError, match="precision: 'fp32' in the checkpoint, 'bf16' now"):
+        check_run_folder(TrainConfig(**{**again.__dict__, "precision": "bf16"}), SMALL, manifest)
+    assert identity_key(old) == identity_key(ck)
+    assert identity_key(dict(ck, train_cfg=ck["train_cfg"] | {"precision": "bf16"})) != identity_key(ck)
+    assert "precision" not in without_later_defaults(ck["train_cfg"])
+    assert without_later_defaults({"precision": "bf16"}) == {"precision": "bf16"}
+
+
+def test_an_experiment_trains_every_run_at_its_precision_and_a_work_folder_holds_one(tmp_path):
+    import pipelines.experiment as ex
+    from oar_data.vocab import bundled_vocabulary
+
+    plan = ex.load_plan("paper")
+    scale = plan.scales["small"]
+
+    def spec(prec):
+        return ex.plan_runs(plan, scale, [(plan.rows["oar"], (0,))], bundled_vocabulary(), 128, "d", prec)[0]
+
+    fp32, bf16 = spec("fp32"), spec("bf16")
+    assert "precision" not in fp32.train  # fp32 hashes are those from before the option
+    assert bf16.train["precision"] == "bf16" and bf16.hash != fp32.hash
+    assert TrainConfig(shards="s", out="o", **bf16.train).precision == "bf16"  # what execute() builds
+    cfg = ex.ExperimentConfig(work=str(tmp_path), precision="bf16")
+    assert ex.command_line(cfg).endswith("--precision bf16")
+    bench = ex.benchmark_spec(plan, scale, cfg)
+    recorded = {"plan": plan.name, "scale": "small", "benchmark": bench}  # an fp32 folder: no "precision" key
+    with pytest.raises(ValueError, match="precision 'fp32'; expected 'bf16'"):
+        ex.check_work(tmp_path, recorded, plan, cfg, bench)
+    ex.check_work(tmp_path, recorded | {"precision": "bf16"}, plan, cfg, bench)
+    with pytest.raises(ValueError, match="precision = 'fp16'"):
+        ex.ExperimentConfig(work=str(tmp_path), precision="fp16")
