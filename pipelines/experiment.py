@@ -1002,6 +1002,9 @@ def report(work: str, out: str) -> dict:
           "validation sub-graphs. Every number is on the validation split, in percent, mean ± sample std over the "
           "seeds. Published numbers are from the paper (OAR, ICCV 2025) on real 3DSSG, beside the row that stands "
           "in for the paper's row; they are a reference for the shape of the results, not a target.", ""]
+    if rec.get("precision", "fp32") != "fp32":
+        md += [f"Every training ran its forward in {rec['precision']} (`--precision {rec['precision']}`); "
+               "evaluation in fp32.", ""]
     render = {1: table1, 2: table2, 3: table3, 4: table4}
     for table in TABLES:
         names = [n for n in order if table in plan_rows[n].get("tables", [])]

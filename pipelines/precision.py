@@ -14,15 +14,16 @@ from oar_data.registry import PRECISIONS
 
 
 def fast_bf16(device) -> bool:
-    """Whether ``device`` (a torch.device) has fast bf16 arithmetic for autocast."""
+    """Whether ``device`` (a torch.device) has bf16 arithmetic in hardware: a CPU with AVX512-BF16 or AMX, or a CUDA
+    GPU with native bf16 (compute capability 8.0 on). Elsewhere torch emulates bf16, slower than fp32."""
     import torch
 
     if device.type == "cuda":
-        return bool(torch.cuda.is_bf16_supported())
+        return bool(torch.cuda.is_bf16_supported(including_emulation=False))
     if device.type != "cpu":
         return False
-    supported = getattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", None)  # AVX512-BF16 / AMX, through oneDNN
-    return bool(supported()) if supported is not None else False
+    checks = [getattr(torch.cpu, name, None) for name in ("_is_avx512_bf16_supported", "_is_amx_tile_supported")]
+    return any(bool(check()) for check in checks if check is not None)
 
 
 def check_precision(name: str, device) -> None:
@@ -30,8 +31,9 @@ def check_precision(name: str, device) -> None:
     if name not in PRECISIONS:
         raise ValueError(f"precision: got {name!r}, expected one of {PRECISIONS}")
     if name == "bf16" and not fast_bf16(device):
-        raise ValueError(f"--precision bf16: {device} has no fast bf16 arithmetic (a CPU needs AVX512-BF16 or AMX, a "
-                         "GPU bf16 support); expected --precision fp32")
+        raise ValueError(f"--precision bf16: {device} has no bf16 arithmetic in hardware (a CPU needs AVX512-BF16 or "
+                         "AMX, a GPU compute capability 8.0 or more); expected --precision fp32 (a bf16 run or work "
+                         "folder continues only where bf16 is fast)")
 
 
 def forward_context(name: str, device):

@@ -22,7 +22,7 @@ def test_unknown_or_slow_precision_is_refused(monkeypatch):
     with pytest.raises(ValueError, match="precision = 'half'"):
         TrainConfig(shards="s", out="o", precision="half")
     monkeypatch.setattr(precision, "fast_bf16", lambda device: False)
-    with pytest.raises(ValueError, match="--precision bf16: cpu has no fast bf16"):
+    with pytest.raises(ValueError, match="--precision bf16: cpu has no bf16 arithmetic in hardware"):
         precision.check_precision("bf16", CPU)
     precision.check_precision("fp32", CPU)  # fp32 runs anywhere
 
@@ -45,18 +45,26 @@ def _first_losses(folder) -> list[float]:
     return [r["loss"] for r in rows if r["kind"] == "step"]
 
 
-def test_training_in_bf16_is_recorded_deterministic_and_near_fp32(tiny_shards, tmp_path):
+def test_training_in_bf16_is_recorded_deterministic_and_near_fp32(tiny_shards, tmp_path, monkeypatch):
+    import oar_model
+
+    # On a CPU without bf16 hardware torch emulates it: the same results, slower. Allowed here so that the path
+    # runs on every machine (the refusal itself is tested above).
+    monkeypatch.setattr(precision, "fast_bf16", lambda device: True)
+    real, dtypes = oar_model.compute_loss, []
+
+    def loss_of(out, batch, cfg):
+        dtypes.append(out["rel_logits"].dtype)
+        return real(out, batch, cfg)
+
+    monkeypatch.setattr(oar_model, "compute_loss", loss_of)
     base = TrainConfig(shards=str(tiny_shards), out=str(tmp_path / "fp32"), epochs=1, warmup_epochs=1,
-                       progress=False)
+                       progress=False, device="cpu")
     half = TrainConfig(**{**base.__dict__, "out": str(tmp_path / "bf16"), "precision": "bf16"})
-    if not precision.fast_bf16(CPU):  # a CPU without AVX512-BF16 / AMX: refused before anything is written
-        with pytest.raises(ValueError, match="no fast bf16"):
-            run(half, SMALL)
-        assert not (tmp_path / "bf16").exists()
-        return
     run(base, SMALL)
     run(half, SMALL)
     run(TrainConfig(**{**half.__dict__, "out": str(tmp_path / "bf16-again")}), SMALL)
+    assert set(dtypes) == {torch.float32}  # the losses get float32 outputs in both precisions
     ck = load(tmp_path / "bf16" / "last.pt")
     again = load(tmp_path / "bf16-again" / "last.pt")
     assert all(torch.equal(ck["model"][k], again["model"][k]) for k in ck["model"])  # deterministic, like fp32
@@ -65,6 +73,9 @@ def test_training_in_bf16_is_recorded_deterministic_and_near_fp32(tiny_shards, t
     assert len(a) == len(b) and all(torch.isfinite(torch.tensor(b)))
     assert a[0] != b[0]  # autocast was on: the same weights and batch give another rounding
     assert abs(a[0] - b[0]) < 0.05 * abs(a[0])  # ... and nearly the same loss
+    manifest = json.loads((tiny_shards / "manifest.json").read_text())
+    with pytest.raises(CheckpointError, match="precision: 'bf16' in the checkpoint, 'fp32' now"):
+        check_run_folder(TrainConfig(**{**half.__dict__, "resume": True, "precision": "fp32"}), SMALL, manifest)
 
 
 def test_a_checkpoint_from_before_the_option_resumes_as_fp32_and_keeps_its_identity(tiny_shards, tmp_path):
@@ -108,3 +119,21 @@ def test_an_experiment_trains_every_run_at_its_precision_and_a_work_folder_holds
     ex.check_work(tmp_path, recorded | {"precision": "bf16"}, plan, cfg, bench)
     with pytest.raises(ValueError, match="precision = 'fp16'"):
         ex.ExperimentConfig(work=str(tmp_path), precision="fp16")
+
+
+def test_bf16_without_the_hardware_is_refused_before_anything_is_written(tiny_shards, tmp_path, monkeypatch):
+    import pipelines.experiment as ex
+
+    monkeypatch.setattr(precision, "fast_bf16", lambda device: False)
+    with pytest.raises(ValueError, match="no bf16 arithmetic in hardware"):
+        run(TrainConfig(shards=str(tiny_shards), out=str(tmp_path / "run"), precision="bf16", progress=False), SMALL)
+    with pytest.raises(ValueError, match="no bf16 arithmetic in hardware"):
+        ex.run(ex.ExperimentConfig(work=str(tmp_path / "work"), scale="tiny", precision="bf16", progress=False))
+    assert sorted(tmp_path.iterdir()) == []
+
+
+def test_a_bf16_checkpoint_is_labelled_in_evaluate_groups():
+    from pipelines.evaluate import model_label
+
+    assert model_label({}, {"precision": "bf16", "augment": "cardinal"}) == "OAR (aug) bf16"
+    assert model_label({}, {}) == model_label({}, {"precision": "fp32"}) == "OAR"
