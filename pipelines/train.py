@@ -25,6 +25,9 @@ RUN_FILES = ("last.pt", "best.pt", "log.jsonl")
 # (epochs included: the cosine schedule spans all epochs) must be the checkpoint's.
 FREE_ON_RESUME = ("shards", "out", "resume", "threads", "device", "progress")
 FRAMES = AUGMENTS  # --augment -> the stream's frame option
+# curves.png is redrawn after an epoch only when this many seconds have passed since it was last drawn, and after
+# the last epoch: one drawing takes 0.3-0.45 s, which short epochs (the demo's: ~1.3 s of steps) felt.
+CURVES_EVERY_S = 10.0
 # TrainConfig fields added after runs already existed, with the value those runs had: a checkpoint without the
 # field had that value, and at that value the field stays out of identities and hashes (theirs do not change).
 LATER_FIELDS = {"precision": "fp32"}
@@ -185,6 +188,7 @@ class Run:
     best: float = -1.0
     history: list = field(default_factory=list)
     step: int = 0
+    plotted: float = -math.inf  # time.perf_counter() of the last curves.png
 
     @property
     def log_path(self) -> Path:
@@ -296,7 +300,8 @@ def train_epoch(run: Run, epoch: int) -> dict:
 
 
 def end_epoch(run: Run, epoch: int, rec: dict) -> None:
-    """Rank 0: validate when due, log, keep best.pt (reference-frame SGCls mR@50) and last.pt, redraw the curves."""
+    """Rank 0: validate when due, log, keep best.pt (reference-frame SGCls mR@50) and last.pt, redraw the curves
+    (the first epoch of a process, then after CURVES_EVERY_S and after the last epoch)."""
     from pipelines.checkpoint import training_payload
 
     cfg = run.cfg
@@ -314,7 +319,9 @@ def end_epoch(run: Run, epoch: int, rec: dict) -> None:
             run.best = payload["best"] = score
             save(run.out / "best.pt", payload | {"best_epoch": epoch})
         save(run.out / "last.pt", payload)
-        plot_curves(run.log_path, run.out / "curves.png")
+        if epoch + 1 == cfg.epochs or time.perf_counter() - run.plotted >= CURVES_EVERY_S:
+            plot_curves(run.log_path, run.out / "curves.png")
+            run.plotted = time.perf_counter()
     if run.dist:
         run.dist.barrier()
 

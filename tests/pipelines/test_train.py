@@ -32,20 +32,19 @@ def test_resume_after_a_kill_gives_the_uninterrupted_result(tiny_shards, tmp_pat
     mc = ModelConfig(hidden=32, gnn_heads=4, fsoe_dim=32, fsoe_heads=2)
     full = TrainConfig(shards=str(tiny_shards), out=str(tmp_path / "full"), epochs=3, warmup_epochs=1, progress=False)
     run(full, mc)
-    real, calls = tr.plot_curves, []
+    real = tr.end_epoch
 
-    def killed_after_second_epoch(*a):
-        calls.append(1)
-        real(*a)
-        if len(calls) == 2:
+    def killed_after_second_epoch(r, epoch, rec):
+        real(r, epoch, rec)
+        if epoch == 1:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(tr, "plot_curves", killed_after_second_epoch)
+    monkeypatch.setattr(tr, "end_epoch", killed_after_second_epoch)
     part = TrainConfig(**{**full.__dict__, "out": str(tmp_path / "part")})
     with pytest.raises(KeyboardInterrupt):
         run(part, mc)
     assert load(tmp_path / "part" / "last.pt")["epoch"] == 1
-    monkeypatch.setattr(tr, "plot_curves", real)
+    monkeypatch.setattr(tr, "end_epoch", real)
     run(TrainConfig(**{**part.__dict__, "resume": True}), mc)
     a, b = load(tmp_path / "full" / "last.pt"), load(tmp_path / "part" / "last.pt")
     assert b["epoch"] == 2 and all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
@@ -136,3 +135,19 @@ def test_model_config_is_derived_from_the_shards_manifest(tiny_shards):
     cfg = model_config(tiny_shards, encoder="pointnet", shared_relation_gnn=True)
     assert (cfg.n_classes, cfg.n_predicates, cfg.dep_columns, cfg.n_points) == (160, 26, (1, 2, 3, 4), 128)
     assert cfg.encoder == "pointnet" and cfg.shared_relation_gnn
+
+
+def test_curves_are_redrawn_at_most_every_few_seconds_and_after_the_last_epoch(tiny_shards, tmp_path, monkeypatch):
+    import pipelines.train as tr
+
+    mc = ModelConfig(hidden=32, gnn_heads=4, fsoe_dim=32, fsoe_heads=2)
+    drawn = []
+    real = tr.plot_curves
+    monkeypatch.setattr(tr, "plot_curves", lambda log, png: (drawn.append(png), real(log, png)))
+    for every, folder in ((1e9, "rare"), (0.0, "each")):
+        monkeypatch.setattr(tr, "CURVES_EVERY_S", every)
+        drawn.clear()
+        run(TrainConfig(shards=str(tiny_shards), out=str(tmp_path / folder), epochs=3, warmup_epochs=1,
+                        progress=False), mc)
+        assert len(drawn) == (2 if every else 3), folder  # rare: the first epoch and the last
+    assert (tmp_path / "rare" / "curves.png").read_bytes() == (tmp_path / "each" / "curves.png").read_bytes()
