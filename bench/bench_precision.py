@@ -24,7 +24,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench_model import paper_batch  # noqa: E402
+from bench_model import EPOCH_SUBGRAPHS, paper_batch  # noqa: E402
 
 from oar_model import ModelConfig, build_model, compute_loss  # noqa: E402
 from pipelines.precision import as_float, forward_context  # noqa: E402
@@ -98,7 +98,8 @@ def main() -> None:
     med = {n: {k: statistics.median(v) for k, v in r.items()} for n, r in rows.items()}
     print(f"threads {args.threads}, {args.rounds} alternating rounds, {args.steps} timed calls each")
     for name, m in med.items():
-        print(f"{name}: matmul {m['matmul'] / 1e9:6.0f} GFLOP/s, training step {m['step'] * 1e3:6.1f} ms, "
+        print(f"{name}: matmul {m['matmul'] / 1e9:6.0f} GFLOP/s, training step {m['step'] * 1e3:6.1f} ms "
+              f"(epoch of {EPOCH_SUBGRAPHS} sub-graphs: {m['step'] * EPOCH_SUBGRAPHS / 8:.0f} s), "
               f"inference forward {m['forward'] * 1e3:6.1f} ms")
     f = med["fp32"]
     for name in ("bf16", "autocast"):
