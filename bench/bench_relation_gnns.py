@@ -10,28 +10,18 @@ times forward + backward of the two GNNs as the model runs them, against ONE GNN
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
-import time
 from pathlib import Path
 
 import torch
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench_precision import seconds  # noqa: E402
 
 from oar_model import ModelConfig  # noqa: E402
 from oar_model.graph import RelationGNN  # noqa: E402
-
-
-def seconds(fn, repeats: int = 15) -> float:
-    for _ in range(3):
-        fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
 
 
 def main() -> None:
@@ -61,7 +51,7 @@ def main() -> None:
         z.sum().backward()
 
     for r in range(args.rounds):
-        a, b = seconds(two), seconds(one_over_both)
+        a, b = seconds(two, 15), seconds(one_over_both, 15)
         print(f"round {r + 1}: two relation GNNs {a * 1e3:.1f} ms, one over both edge sets {b * 1e3:.1f} ms "
               f"(forward + backward, {args.threads} thread(s)): batching saves at most {(a - b) * 1e3:.1f} ms")
 
