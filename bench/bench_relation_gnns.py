@@ -18,10 +18,10 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench_model import paper_batch  # noqa: E402
 from bench_precision import seconds  # noqa: E402
 
-from oar_model import ModelConfig  # noqa: E402
-from oar_model.graph import RelationGNN  # noqa: E402
+from oar_model import ModelConfig, build_model  # noqa: E402
 
 
 def main() -> None:
@@ -32,13 +32,11 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     cfg = ModelConfig()
-    graphs, objects = 8, 9  # bench_model.py's paper batch: 72 objects, 576 directed edges
-    pairs = [(g * objects + i, g * objects + j) for g in range(graphs)
-             for i in range(objects) for j in range(objects) if i != j]
-    src, dst = torch.tensor(pairs, dtype=torch.int64).T
-    ind, dep = RelationGNN(cfg.hidden, cfg.gnn_heads), RelationGNN(cfg.hidden, cfg.gnn_heads)
-    h = torch.randn(graphs * objects, cfg.hidden, requires_grad=True)
-    e_ind, e_dep = (torch.randn(len(pairs), cfg.hidden, requires_grad=True) for _ in range(2))
+    model, batch = build_model(cfg), paper_batch()  # the model's own two GNNs; 72 objects, 576 directed edges
+    ind, dep = model.gnn_ind, model.gnn_dep
+    src, dst = batch["edge_index"]
+    h = torch.randn(len(batch["obj_batch"]), cfg.hidden, requires_grad=True)
+    e_ind, e_dep = (torch.randn(len(src), cfg.hidden, requires_grad=True) for _ in range(2))
     both_src, both_dst = torch.cat([src, src]), torch.cat([dst, dst])
 
     def two():
