@@ -58,3 +58,15 @@ class ShardError(OARDataError):
 
 class DiskFullError(OARDataError, OSError):
     """A write failed because the disk (or the user's quota) is full; the partial file was removed."""
+
+
+class MeshError(OARDataError):
+    """A mesh or point cloud file that trimesh cannot read, or one without vertices."""
+
+
+class InstanceError(OARDataError):
+    """Per-vertex instance ids missing, unreadable, of the wrong length, or naming no object."""
+
+
+class UnknownClassError(JSONFormatError):
+    """A labels file entry names a class that is not one of the checkpoint's classes."""

@@ -9,13 +9,15 @@ everything else) and only the ``max_arrows`` best-scored arrows are drawn; the f
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from oar_data.atomic import atomic_path
+from oar_data.frames import rotate_points
 from oar_data.vocab import DIRECTIONAL
+from pipelines.observer import Observer
 
 COLOURS = {"dependent": "#1f4e9c", "independent": "#d9730d", "missed": "#8c8c8c"}
 SKIPPED = ("close by",)
@@ -106,8 +108,9 @@ def spread_labels(xy: np.ndarray, lines: list[int], span: float) -> np.ndarray:
     return out
 
 
-def _draw_objects(ax, points: np.ndarray, labels: list[tuple[str, bool]]) -> np.ndarray:
-    """points: (K, P, 3) -> (K, 2) centroids; large objects (floors) drawn first so small ones stay visible."""
+def _draw_objects(ax, points: np.ndarray, labels: list[tuple[str, bool]], span: float | None = None) -> np.ndarray:
+    """points: (K, P, 3) -> (K, 2) centroids; large objects (floors) drawn first so small ones stay visible.
+    ``span``: the drawing's extent that spaces the labels (default: the points')."""
     from matplotlib import colormaps
 
     cmap = colormaps["tab10"]
@@ -119,7 +122,8 @@ def _draw_objects(ax, points: np.ndarray, labels: list[tuple[str, bool]]) -> np.
             ax.fill(*hulls[k].T, color=colour, alpha=0.12, lw=0.8, ec=colour, zorder=1 + rank * 0.01)
         ax.scatter(*points[k, :, :2].T, s=2, color=colour, alpha=0.35, lw=0, zorder=2)
     centroids = points[:, :, :2].mean(axis=1)
-    span = float(np.ptp(points[:, :, :2].reshape(-1, 2), axis=0).max()) or 1.0
+    if span is None:
+        span = float(np.ptp(points[:, :, :2].reshape(-1, 2), axis=0).max()) or 1.0
     anchors = spread_labels(centroids, [t.count("\n") + 1 for t, _ in labels], span)
     for (text, wrong), (x, y) in zip(labels, anchors):
         ax.text(x, y, text, ha="center", va="center", fontsize=8, zorder=6, color="#c00000" if wrong else "black",
@@ -188,5 +192,73 @@ def draw_subgraph(item: dict, classes: tuple[str, ...], predicates: tuple[str, .
     try:
         with atomic_path(path) as tmp:
             fig.savefig(tmp, dpi=100, format="png")  # format: the temporary name ends in .tmp
+    finally:
+        plt.close(fig)
+
+
+# ----------------------------------------------------------------------------------------------- `oar predict`
+def observer_in_frame(observer: Observer, points: np.ndarray) -> np.ndarray:
+    """(2,) the observer's floor position in frame θ: its own when known, else just behind the scene (the
+    observer looks along +y in frame θ), centred on it."""
+    if observer.position is not None:
+        return rotate_points(np.asarray([observer.position], np.float64), observer.theta)[0, :2]
+    xy = points[..., :2].reshape(-1, 2)
+    lo, hi = xy.min(0), xy.max(0)
+    span = float((hi - lo).max()) or 1.0
+    return np.array([(lo[0] + hi[0]) / 2, lo[1] - 0.12 * span])
+
+
+def _given_class_labels(item: dict, entry: dict) -> list[tuple[str, bool]]:
+    """Per object of an `oar predict` entry: the class used and id; '*' where the model's class stands in for an
+    unknown one; in red with the prediction beneath where it differs from a given class."""
+    out = []
+    for i in item["object_ids"]:
+        key = str(int(i))
+        pred, used = entry["objects"][key], entry["object_classes"][key]
+        if key in entry["predicted_class_used"]:
+            out.append((f"{pred}* [{key}]", False))
+        elif pred != used:
+            out.append((f"{used} [{key}]\npredicted: {pred}", True))
+        else:
+            out.append((f"{used} [{key}]", False))
+    return out
+
+
+def draw_view(item: dict, entry: dict, predicates: tuple[str, ...], observer: Observer, threshold: float,
+              max_arrows: int, path: Path) -> None:
+    """A top view in the observer's frame θ (forward = up, right = right): objects and the best-scored predicted
+    relations as ``draw_subgraph`` draws them, and the observer at its position and heading. ``path`` is written
+    as is (`oar predict` renames its outputs together)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    points = np.asarray(item["points"])
+    arrows, left_out = plan_arrows(item, predicates, threshold, max_arrows, show_missed=False)
+    me = observer_in_frame(observer, points)
+    span = float(np.ptp(np.vstack([points[:, :, :2].reshape(-1, 2), me[None]]), axis=0).max()) or 1.0
+    fig, ax = plt.subplots(figsize=(10, 8))
+    centroids = _draw_objects(ax, points, _given_class_labels(item, entry), span)
+    seen: dict[tuple[int, int], int] = {}
+    for a in arrows:  # no ground truth here: every predicted arrow solid (plan_arrows' `wrong` is meaningless)
+        n = seen[(a.subject, a.object)] = seen.get((a.subject, a.object), -1) + 1
+        _draw_arrow(ax, replace(a, wrong=False), centroids, 0.12 + 0.14 * n)
+    ax.annotate("", xy=me + [0, 0.08 * span], xytext=me, zorder=7,
+                arrowprops=dict(arrowstyle="-|>,head_width=0.5,head_length=0.8", color="black", lw=2.5))
+    ax.plot(*me, marker="o", ms=9, color="black", zorder=7)
+    ax.text(me[0], me[1] - 0.03 * span, f"observer (yaw {observer.yaw:g}°)", ha="center", va="top", fontsize=8,
+            zorder=7)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x in frame θ (m): the observer's right")
+    ax.set_ylabel("y in frame θ (m): the observer's forward")
+    ax.set_title(f"{item['scan']}: as seen by the observer, frame θ = {observer.theta:g}° ({len(points)} objects)",
+                 fontsize=9)
+    fig.text(0.01, 0.01, f"p > {threshold}; blue: directional, orange: observer-independent; * class predicted "
+             f"(label unknown); red: prediction differs from the given class. Not drawn: {left_out['skipped']} "
+             f"'close by', {left_out['beyond_top']} beyond the top {max_arrows}", fontsize=6.5, color="#555555")
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.08, top=0.95)
+    try:
+        fig.savefig(path, dpi=100, format="png")
     finally:
         plt.close(fig)

@@ -14,8 +14,6 @@ has been checked; the files are written under temporary names and renamed togeth
 from __future__ import annotations
 
 import json
-import os
-import re
 import time
 from contextlib import ExitStack
 from dataclasses import dataclass, field, replace
@@ -25,17 +23,12 @@ import numpy as np
 
 from oar_data.atomic import atomic_path, make_dirs, names_full_disk, remove_empty
 from oar_data.descriptors import all_pairs, pair_descriptors
-from oar_data.errors import (
-    JSONFormatError,
-    MissingFileError,
-    NonFiniteError,
-    OARDataError,
-    UnknownObjectError,
-)
+from oar_data.errors import InstanceError, MissingFileError, UnknownObjectError
 from oar_data.frames import rotate_points
-from oar_data.ids import is_scan_id
 from oar_data.layout import ALIGNED, SEMSEG, UNALIGNED
+from oar_data.mesh import MeshScan, has_object_id, mesh_scan_id, read_instances, read_labels, read_mesh
 from oar_data.vocab import N_PREDICATES
+from pipelines.graph_pictures import draw_view
 from pipelines.observer import Observer, from_heading, from_look_at, from_pose, from_yaw
 
 CONTEXTS = ("whole", "subgraphs")
@@ -44,18 +37,6 @@ RSCAN_JSON = "3RScan.json"
 DEFAULT_YAW = 90.0  # no pose given: the reference frame's implied observer (θ = 0)
 SUBGRAPH_SIZE = 9   # objects per neighbourhood with context "subgraphs": the 3DSSG sub-graphs' maximum
 SUBGRAPH_BATCH = 64
-
-
-class InstanceError(OARDataError):
-    """Per-vertex instance ids missing, unreadable, of the wrong length, or naming no object."""
-
-
-class MeshError(OARDataError):
-    """A mesh or point cloud file that trimesh cannot read, or one without vertices."""
-
-
-class UnknownClassError(JSONFormatError):
-    """A --labels entry names a class that is not one of the checkpoint's classes."""
 
 
 def _ids(value) -> tuple[int, ...] | None:
@@ -128,17 +109,6 @@ class PredictConfig:
 
 # ----------------------------------------------------------------------------------------------- the scan
 @dataclass(frozen=True)
-class MeshScan:
-    """A mesh or point cloud with per-vertex instances: vertices (N, 3) float32, faces (M, 3) int64 (M may be 0),
-    object_ids (N,) int64 (<= 0: no object). What sample_scan_objects reads of a PlyScan."""
-
-    path: str
-    vertices: np.ndarray
-    faces: np.ndarray
-    object_ids: np.ndarray
-
-
-@dataclass(frozen=True)
 class ScanSource:
     """Where the scan comes from, resolved before anything heavy is read.
 
@@ -155,12 +125,6 @@ class ScanSource:
     @property
     def to_reference(self) -> np.ndarray | None:
         return self.transforms.get(self.scan_id)
-
-
-def mesh_scan_id(path: Path) -> str:
-    """The scan name of a mesh file: its stem, with characters outside a scan id's alphabet replaced by '_'."""
-    name = re.sub(r"[^A-Za-z0-9_.-]", "_", path.stem)[:128] or "scan"
-    return name if is_scan_id(name) else ("s" + name)[:128]
 
 
 def resolve_source(cfg: PredictConfig) -> ScanSource:
@@ -186,13 +150,6 @@ def resolve_source(cfg: PredictConfig) -> ScanSource:
     return ScanSource(kind, path, scan_id, rscan_json, transforms)
 
 
-def _header_has_object_id(path: Path) -> bool:
-    """A PLY whose header declares the 3RScan ``objectId`` vertex property."""
-    with open(path, "rb") as f:
-        head = f.read(4096)
-    return head.startswith(b"ply") and b"end_header" in head and b" objectId" in head.split(b"end_header")[0]
-
-
 def load_geometry(src: ScanSource, instances: str | None):
     """The scan's labelled vertices in the reference frame: a PlyScan (3RScan) or a MeshScan."""
     from oar_data.scan import check_rigid, load_scan
@@ -206,7 +163,7 @@ def load_geometry(src: ScanSource, instances: str | None):
                                        "(give the 3RScan.json with --rscan-json)")
             check_rigid(meta, src.scan_id, src.to_reference)
         return load_scan(src.path.parent, src.scan_id, {src.scan_id: src.to_reference})
-    if src.path.suffix.lower() == ".ply" and _header_has_object_id(src.path):
+    if src.path.suffix.lower() == ".ply" and has_object_id(src.path):
         from oar_data.ply import read_ply
 
         ply = read_ply(src.path)
@@ -219,82 +176,6 @@ def load_geometry(src: ScanSource, instances: str | None):
                             "--instances FILE (one instance id per vertex, .npy or text) for a mesh without the "
                             "3RScan objectId property")
     return MeshScan(str(src.path), vertices, faces, read_instances(instances, src.path, len(vertices)))
-
-
-def read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Any mesh or point cloud trimesh reads -> vertices (N, 3) float32 in its file order (process=False, so
-    vertices are neither merged nor reordered), faces (M, 3) int64 (M = 0 for a point cloud)."""
-    import trimesh
-
-    try:
-        geom = trimesh.load(path, process=False, maintain_order=True)
-    except Exception as e:  # trimesh raises many kinds for a file it cannot read
-        raise MeshError(path, f"unreadable ({type(e).__name__}: {str(e)[:100]})",
-                            "a mesh or point cloud trimesh reads (PLY, OBJ, GLB, OFF, STL, ...)") from None
-    if isinstance(geom, trimesh.Scene):
-        geom = geom.to_geometry() if geom.geometry else None
-    vertices = np.asarray(getattr(geom, "vertices", np.zeros((0, 3))), dtype=np.float32)
-    if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) == 0:
-        what = "no geometry" if geom is None else f"a {type(geom).__name__} without vertices"
-        raise MeshError(path, what, "a mesh or point cloud with vertices")
-    if not np.all(np.isfinite(vertices)):
-        raise NonFiniteError(path, f"vertex {int(np.flatnonzero(~np.isfinite(vertices).all(1))[0])}",
-                             "finite coordinates")
-    faces = np.asarray(getattr(geom, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
-    return vertices, faces
-
-
-def read_instances(path: str | os.PathLike, mesh: Path, n_vertices: int) -> np.ndarray:
-    """--instances: one integer id per vertex (.npy of integers, or text: whitespace-separated) -> (N,) int64.
-
-    Ids <= 0 mark vertices of no object (3RScan writes 0)."""
-    path = Path(path)
-    what = f"one integer instance id per vertex of {mesh} ({n_vertices} vertices), .npy or text"
-    if not path.is_file():
-        raise MissingFileError(path, "--instances", what)
-    if path.suffix.lower() == ".npy":
-        try:
-            ids = np.load(path, allow_pickle=False)
-        except Exception as e:
-            raise InstanceError(path, f"unreadable .npy ({type(e).__name__})", what) from None
-        if ids.dtype == bool or not np.issubdtype(ids.dtype, np.integer):
-            raise InstanceError(path, f"dtype {ids.dtype}", what)
-    else:
-        tokens = path.read_bytes().split()
-        try:
-            ids = np.array([int(t) for t in tokens], dtype=np.int64)
-        except ValueError:
-            bad = next(t for t in tokens if not re.fullmatch(rb"[+-]?\d+", t))
-            raise InstanceError(path, f"value {bad[:20].decode(errors='replace')!r}", what) from None
-    if ids.ndim != 1 or len(ids) != n_vertices:
-        raise InstanceError(path, f"{ids.size} ids of shape {ids.shape}", what)
-    return ids.astype(np.int64)
-
-
-def read_labels(path: str | os.PathLike, classes: tuple[str, ...]) -> dict[int, str | None]:
-    """--labels: a JSON object instance id -> class name (one of ``classes``) or null (unknown: the model's
-    prediction is used and marked). A name outside ``classes`` is an UnknownClassError (most likely a typo)."""
-    import difflib
-
-    from oar_data.ssg import OBJECT_ID, load_json
-
-    path = Path(path)
-    data = load_json(path)
-    if not isinstance(data, dict):
-        raise JSONFormatError(path, "top level", 'an object {"<instance id>": "<class name>" or null, ...}')
-    out: dict[int, str | None] = {}
-    for key, name in data.items():
-        if not OBJECT_ID.fullmatch(key) or key == "0":
-            raise JSONFormatError(path, f"key {key!r}", "an instance id: a decimal integer >= 1")
-        if name is not None and not isinstance(name, str):
-            raise JSONFormatError(path, f'"{key}" = {name!r:.40}', "a class name string or null")
-        if name is not None and name not in classes:
-            close = difflib.get_close_matches(name, classes, n=1)
-            hint = f" (closest: {close[0]!r})" if close else ""
-            raise UnknownClassError(path, f'"{key}" = {name!r}', f"one of the checkpoint's {len(classes)} classes "
-                                    f"(classes.txt){hint}, or null for a class the model should predict")
-        out[int(key)] = name
-    return out
 
 
 def given_labels(src: ScanSource, cfg: PredictConfig, classes: tuple[str, ...]) -> dict[int, str | None]:
@@ -310,7 +191,7 @@ def given_labels(src: ScanSource, cfg: PredictConfig, classes: tuple[str, ...]) 
         if not semseg.is_file():
             raise MissingFileError(semseg, "instance labels", f"{SEMSEG} in the scan folder, or --labels FILE")
     elif not (cfg.instances is None and semseg.is_file() and src.path.suffix.lower() == ".ply"
-              and _header_has_object_id(src.path)):
+              and has_object_id(src.path)):
         return {}
     return {i: g.label for i, g in read_semseg(semseg).items()}
 
@@ -357,31 +238,29 @@ def make_observer(cfg: PredictConfig, src: ScanSource) -> Observer:
 # ----------------------------------------------------------------------------------------------- prediction
 def frame_item(points0: np.ndarray, theta: float) -> dict:
     """points0: (K, P, 3) reference-frame points -> a model item in frame θ: all ordered pairs, their descriptors
-    (the export's ``pair_descriptors`` of the rotated points), zero labels."""
+    (the export's ``pair_descriptors`` of the rotated points), zero labels, and the fields by which
+    pipelines.predict splits a batch's outputs into items (local object ids 0..K-1)."""
     points = rotate_points(points0, theta)
     edges = all_pairs(len(points))
     d = pair_descriptors(points, edges)
     return {"points": points, "edges": edges, "d_ind": d["d_ind"], "d_dep": d["d_dep"], "d_uni": d["d_uni"],
             "obj_labels": np.zeros(len(points), np.int64),
-            "rel_labels": np.zeros((len(edges), N_PREDICATES), np.float32)}
+            "rel_labels": np.zeros((len(edges), N_PREDICATES), np.float32),
+            "object_ids": np.arange(len(points)), "scan": "", "sg_number": 0, "split": "predict",
+            "cardinal": float(theta) % 90 == 0}
 
 
 def forward_items(model, items: list[dict]) -> list[tuple[np.ndarray, np.ndarray]]:
-    """[(obj_probs (K_i, C) softmax, rel_probs (E_i, R) sigmoid)] for items predicted together in one batch."""
+    """[(obj_probs (K_i, C) softmax, rel_probs (E_i, R) sigmoid)] for items predicted together in one batch: the
+    one place `oar predict` runs the model."""
     import torch
 
     from oar_data.stream import collate
+    from pipelines.predict import _items
 
     with torch.no_grad():
         out = model(collate(items))
-    obj = torch.softmax(out["obj_logits"], -1).cpu().numpy()
-    rel = torch.sigmoid(out["rel_logits"]).cpu().numpy()
-    res, k, e = [], 0, 0
-    for it in items:
-        nk, ne = len(it["points"]), len(it["edges"])
-        res.append((obj[k:k + nk], rel[e:e + ne]))
-        k, e = k + nk, e + ne
-    return res
+    return [(it["obj_probs"], it["rel_probs"]) for it in _items(items, out, None, keep_points=False)]
 
 
 def predict_whole(model, points0: np.ndarray, theta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -606,101 +485,10 @@ def write_outputs(cfg: PredictConfig, paths: dict[str, Path], entry: dict, item:
                 write_h5(tmp["graph.h5"], item, ck, cfg, observer, src)
             if "view.png" in tmp:
                 with names_full_disk(paths["view.png"]):
-                    draw_view(item, entry, tuple(ck["classes"]), relationships[1:], observer, cfg, tmp["view.png"])
+                    draw_view(item, entry, relationships[1:], observer, cfg.threshold, cfg.max_arrows,
+                              tmp["view.png"])
     except BaseException:
         remove_empty(made)
         raise
     return {"json": str(paths["graph.json"]), "h5": str(paths["graph.h5"]),
             "picture": str(paths["view.png"]) if "view.png" in paths else None}
-
-
-# ----------------------------------------------------------------------------------------------- the picture
-def observer_in_frame(observer: Observer, points: np.ndarray) -> np.ndarray:
-    """(2,) the observer's floor position in frame θ: its own when known, else just behind the scene (the
-    observer looks along +y in frame θ), centred on it."""
-    if observer.position is not None:
-        return rotate_points(np.asarray([observer.position], np.float64), observer.theta)[0, :2]
-    xy = points[..., :2].reshape(-1, 2)
-    lo, hi = xy.min(0), xy.max(0)
-    span = float((hi - lo).max()) or 1.0
-    return np.array([(lo[0] + hi[0]) / 2, lo[1] - 0.12 * span])
-
-
-def _object_labels(item: dict, entry: dict, classes) -> list[tuple[str, bool]]:
-    """Per object: the class used and id; '*' where the model's class stands in for an unknown one; in red with
-    the prediction beneath where it differs from a given class."""
-    out = []
-    for i in item["object_ids"]:
-        key = str(int(i))
-        pred, used = entry["objects"][key], entry["object_classes"][key]
-        if key in entry["predicted_class_used"]:
-            out.append((f"{pred}* [{key}]", False))
-        elif pred != used:
-            out.append((f"{used} [{key}]\npredicted: {pred}", True))
-        else:
-            out.append((f"{used} [{key}]", False))
-    return out
-
-
-def draw_view(item: dict, entry: dict, classes, predicates, observer: Observer, cfg: PredictConfig,
-              path: Path) -> None:
-    """A top view in the observer's frame θ (forward = up, right = right): objects as in the export's pictures,
-    the observer at its position and heading, the best-scored predicted relations as the export draws them."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib import colormaps
-
-    from pipelines.graph_pictures import COLOURS, convex_hull, cross2, plan_arrows, spread_labels
-
-    points = np.asarray(item["points"])
-    arrows, left_out = plan_arrows(item, predicates, cfg.threshold, cfg.max_arrows, show_missed=False)
-    fig, ax = plt.subplots(figsize=(10, 8))
-    cmap = colormaps["tab10"]
-    hulls = [convex_hull(p[:, :2]) for p in points]
-    area = [0.5 * abs(cross2(h, np.roll(h, -1, axis=0)).sum()) if len(h) > 2 else 0.0 for h in hulls]
-    for rank, k in enumerate(np.argsort(area)[::-1]):  # large objects (floors) first so small ones stay visible
-        colour = cmap(int(k) % 10)
-        if len(hulls[k]) > 2:
-            ax.fill(*hulls[k].T, color=colour, alpha=0.1, lw=0.7, ec=colour, zorder=1 + rank * 0.01)
-        ax.scatter(*points[k, :, :2].T, s=1.5, color=colour, alpha=0.35, lw=0, zorder=2)
-    centroids = points[:, :, :2].mean(axis=1)
-    me = observer_in_frame(observer, points)
-    allxy = np.vstack([points[:, :, :2].reshape(-1, 2), me[None]])
-    span = float(np.ptp(allxy, axis=0).max()) or 1.0
-    labels = _object_labels(item, entry, classes)
-    anchors = spread_labels(centroids, [t.count("\n") + 1 for t, _ in labels], span)
-    for (text, wrong), (x, y) in zip(labels, anchors):
-        ax.text(x, y, text, ha="center", va="center", fontsize=6.5, zorder=6, color="#c00000" if wrong else "black",
-                bbox=dict(boxstyle="round,pad=0.15", fc="white", alpha=0.75, lw=0))
-    seen: dict[tuple[int, int], int] = {}
-    for a in arrows:  # no ground truth here: every predicted arrow solid (the export's `wrong` is meaningless)
-        n = seen[(a.subject, a.object)] = seen.get((a.subject, a.object), -1) + 1
-        p0, p1 = centroids[a.subject], centroids[a.object]
-        ax.annotate("", xy=p1, xytext=p0, zorder=4, arrowprops=dict(
-            arrowstyle="-|>", color=COLOURS[a.kind], lw=1.3, alpha=0.9, shrinkA=12, shrinkB=12,
-            connectionstyle=f"arc3,rad={0.12 + 0.14 * n}"))
-        d, rad = p1 - p0, 0.12 + 0.14 * n
-        mid = (p0 + p1) / 2 + 0.5 * rad * np.array([d[1], -d[0]])
-        ax.text(*mid, ", ".join(a.names[:3]) + (f" +{len(a.names) - 3}" if len(a.names) > 3 else ""), fontsize=6,
-                ha="center", va="center", color=COLOURS[a.kind], zorder=5,
-                bbox=dict(boxstyle="round,pad=0.1", fc="white", alpha=0.6, lw=0))
-    ax.annotate("", xy=me + [0, 0.08 * span], xytext=me, zorder=7,
-                arrowprops=dict(arrowstyle="-|>,head_width=0.5,head_length=0.8", color="black", lw=2.5))
-    ax.plot(*me, marker="o", ms=9, color="black", zorder=7)
-    ax.text(me[0], me[1] - 0.03 * span, f"observer (yaw {observer.yaw:g}°)", ha="center", va="top", fontsize=8,
-            zorder=7)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x in frame θ (m): the observer's right")
-    ax.set_ylabel("y in frame θ (m): the observer's forward")
-    ax.set_title(f"{item['scan']}: as seen by the observer, frame θ = {observer.theta:g}° ({len(points)} objects)",
-                 fontsize=9)
-    fig.text(0.01, 0.01, f"p > {cfg.threshold}; blue: directional, orange: observer-independent; * class predicted "
-             f"(label unknown); red: prediction differs from the given class. Not drawn: {left_out['skipped']} "
-             f"'close by', {left_out['beyond_top']} beyond the top {cfg.max_arrows}", fontsize=6.5, color="#555555")
-    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.08, top=0.95)
-    try:
-        fig.savefig(path, dpi=100, format="png")
-    finally:
-        plt.close(fig)

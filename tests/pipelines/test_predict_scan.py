@@ -12,21 +12,21 @@ from tiny_dataset import OBJECTS, REF, RESCAN, RESCAN_T, scene_mesh
 
 from cli import main
 from oar_data.descriptors import all_pairs
-from oar_data.errors import DiskFullError, MissingFileError, UnknownObjectError
+from oar_data.errors import (
+    DiskFullError,
+    InstanceError,
+    MeshError,
+    MissingFileError,
+    UnknownClassError,
+    UnknownObjectError,
+)
 from oar_data.frames import rotation_z
 from oar_data.ply import read_ply, write_ply
 from oar_data.vocab import bundled_vocabulary
 from pipelines.export_graphs import ExportConfig, predicted_rows, read_h5_items
 from pipelines.export_graphs import run as export
 from pipelines.observer import PoseError
-from pipelines.predict_scan import (
-    InstanceError,
-    MeshError,
-    PredictConfig,
-    UnknownClassError,
-    neighbourhoods,
-    run,
-)
+from pipelines.predict_scan import PredictConfig, neighbourhoods, run
 
 SAMPLE = Path(__file__).resolve().parents[2] / "samples" / "3RScan" / "79b5b5a9-08a8-5d60-5bcf-f5f83ed28a09"
 ALIGNED = "labels.instances.align.annotated.v2.ply"
