@@ -267,8 +267,8 @@ def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pi
 @click.option("--scan", required=True, type=click.Path(exists=True),
               help="A 3RScan scan folder, or a mesh / point cloud file (PLY, OBJ, GLB, ...) with --instances.")
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="graph.json, graph.h5 (view.png).")
-@click.option("--yaw", default=None, type=FloatRange(-360, 360), help="Observer heading ψ in degrees, "
-              "counter-clockwise from +x (default 90: the reference frame).")
+@click.option("--yaw", default=None, type=AngleList(integers=False), help="Observer heading ψ in degrees, "
+              "counter-clockwise from +x (default 90: the reference frame); several (0,45,90): a graph per yaw.")
 @click.option("--heading", default=None, metavar="X,Y", help="Observer heading as a floor-plane direction.")
 @click.option("--observer", default=None, metavar="X,Y,Z",
               help="Observer position (with --look-at, --yaw or --heading).")
@@ -305,11 +305,12 @@ def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_
                                 threads=threads))
     except (OARError, ValueError) as e:
         _fail(e)
-    click.echo(f"{res['n_objects']} objects, {res['n_relationships']} relationships above {threshold} seen at yaw "
-               f"{res['yaw']:g}° (frame θ = {res['theta']:g}°), {res['timing']['total']:.2f} s on {res['device']}")
-    for key in ("json", "h5", "picture"):
-        if res[key]:
-            click.echo(f"  {res[key]}")
+    for f in res["frames"]:
+        click.echo(f"{res['n_objects']} objects, {f['n_relationships']} relationships above {threshold} seen at yaw "
+                   f"{f['yaw']:g}° (frame θ = {f['theta']:g}°)")
+    click.echo(f"{res['timing']['total']:.2f} s on {res['device']}")
+    for path in (res["json"], res["h5"], *res["pictures"]):
+        click.echo(f"  {path}")
 
 
 @main.command("experiment")

@@ -8,7 +8,8 @@ pair: on the whole graph at once (``context="whole"``, the default, chosen by th
 docs/observer.md) or on overlapping neighbourhoods of the training size merged per pair (``"subgraphs"``).
 
 Writes into ``out``: graph.json (the 3DSSG layout of `oar export-graphs`, with scores, given classes and the
-observer), graph.h5 (the export's dense layout), view.png with ``pictures``. Nothing is written before every input
+observer), graph.h5 (the export's dense layout), view.png with ``pictures``; with several yaws one graph per yaw in
+each file (and view_<θ>.png), the objects sampled once. Nothing is written before every input
 has been checked; the files are written under temporary names and renamed together at the end.
 """
 from __future__ import annotations
@@ -37,6 +38,7 @@ RSCAN_JSON = "3RScan.json"
 DEFAULT_YAW = 90.0  # no pose given: the reference frame's implied observer (θ = 0)
 SUBGRAPH_SIZE = 9   # objects per neighbourhood with context "subgraphs": the 3DSSG sub-graphs' maximum
 SUBGRAPH_BATCH = 64
+POINTS = "points"   # graph.h5's dataset of the sampled points
 
 
 def _ids(value) -> tuple[int, ...] | None:
@@ -53,16 +55,32 @@ def _ids(value) -> tuple[int, ...] | None:
     return ids
 
 
+def _yaws(value) -> tuple[float, ...] | None:
+    """--yaw 30 or "0,45,90" or (0, 45) -> (30.0,) / (0.0, 45.0, 90.0): finite, distinct, within ±360°."""
+    if value is None:
+        return None
+    parts = [p.strip() for p in value.split(",")] if isinstance(value, str) else (
+        list(value) if isinstance(value, (tuple, list)) else [value])
+    try:
+        yaws = tuple(float(p) for p in parts if str(p) != "")
+    except (TypeError, ValueError):
+        raise ValueError(f"--yaw: got {value!r}, expected degrees such as 30 or 0,45,90") from None
+    if not yaws or len(set(yaws)) != len(yaws) or not all(np.isfinite(yaws)) or max(map(abs, yaws)) > 360:
+        raise ValueError(f"--yaw: got {value!r}, expected one or more distinct finite angles in [-360, 360]")
+    return yaws
+
+
 @dataclass(frozen=True)
 class PredictConfig:
     """One of ``yaw`` / ``heading`` / ``look_at`` (with ``observer``) / ``pose`` gives the heading (none: yaw 90°,
     the reference frame); ``observer`` alone with ``yaw`` or ``heading`` only places the observer in the picture.
-    Vectors may be the CLI's comma-separated text. ``points`` None: the checkpoint's n_points."""
+    ``yaw`` may hold several yaws (a graph per yaw). Vectors may be the CLI's comma-separated text. ``points``
+    None: the checkpoint's n_points."""
 
     checkpoint: str
     scan: str
     out: str
-    yaw: float | None = None
+    yaw: float | tuple | str | None = None
     heading: tuple | str | None = None
     observer: tuple | str | None = None
     look_at: tuple | str | None = None
@@ -83,6 +101,7 @@ class PredictConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "objects", _ids(self.objects))
+        object.__setattr__(self, "yaw", _yaws(self.yaw))
         given = [n for n in ("yaw", "heading", "look_at", "pose") if getattr(self, n) is not None]
         if len(given) > 1:
             raise ValueError(f"--{' / --'.join(g.replace('_', '-') for g in given)}: expected at most one way "
@@ -215,9 +234,21 @@ def choose_objects(scan, wanted: tuple[int, ...] | None) -> list[int]:
 
 
 # ----------------------------------------------------------------------------------------------- the observer
+def make_observers(cfg: PredictConfig, src: ScanSource) -> list[Observer]:
+    """The observers of whichever pose option was given (one per --yaw, else one), each in a frame of its own."""
+    from pipelines.export_graphs import frame_tag
+
+    observers = [from_yaw(y, cfg.observer) for y in cfg.yaw] if cfg.yaw else [make_observer(cfg, src)]
+    tags = [frame_tag(o.theta) for o in observers]
+    if len(set(tags)) != len(tags):
+        raise ValueError(f"--yaw: got {', '.join(f'{y:g}' for y in cfg.yaw)}, expected yaws of distinct frames "
+                         f"(frames θ = 90° − ψ: {', '.join(tags)})")
+    return observers
+
+
 def make_observer(cfg: PredictConfig, src: ScanSource) -> Observer:
-    """The observer of whichever pose option was given; a pose file of a rescan is moved into the reference frame
-    with its 3RScan.json transform."""
+    """The observer of whichever pose option was given (a single --yaw); a pose file of a rescan is moved into the
+    reference frame with its 3RScan.json transform."""
     if cfg.pose is not None:
         if src.scan_id in src.transforms and src.to_reference is None:
             raise MissingFileError(src.rscan_json, f"rescan {src.scan_id} transform",
@@ -232,7 +263,7 @@ def make_observer(cfg: PredictConfig, src: ScanSource) -> Observer:
         return from_heading(cfg.heading, cfg.observer)
     if cfg.yaw is None:
         return replace(from_yaw(DEFAULT_YAW), source="default (no pose given: the reference frame)")
-    return from_yaw(cfg.yaw, cfg.observer)
+    return from_yaw(cfg.yaw[0], cfg.observer)
 
 
 # ----------------------------------------------------------------------------------------------- prediction
@@ -331,6 +362,15 @@ def predict_subgraphs(model, points0: np.ndarray, theta: float,
     return (obj_sum / obj_w[:, None]).astype(np.float32), rel, edges, covered
 
 
+def predict_frame(model, points0: np.ndarray, theta: float, context: str) -> tuple[np.ndarray, np.ndarray,
+                                                                                np.ndarray, dict]:
+    """The scan's objects in frame θ with ``context``: (obj_probs, rel_probs, edges, what graph.json adds)."""
+    if context == "whole":
+        return *predict_whole(model, points0, theta), {}
+    obj, rel, edges, covered = predict_subgraphs(model, points0, theta)
+    return obj, rel, edges, {"pairs_in_no_subgraph": int((~covered).sum())}
+
+
 # ----------------------------------------------------------------------------------------------- outputs
 def graph_entry(item: dict, given: dict[int, str | None], classes, relationships, cfg: PredictConfig,
                 observer: Observer, extra: dict) -> dict:
@@ -353,9 +393,12 @@ def graph_entry(item: dict, given: dict[int, str | None], classes, relationships
     return entry
 
 
-def write_h5(tmp: Path, item: dict, ck: dict, cfg: PredictConfig, observer: Observer, src: ScanSource) -> None:
-    """graph.h5 in the export's dense layout: /<θ>/<scan>_0/ holds the arrays; gt_obj is the given class (-1
-    where unknown), gt_rel all zeros (a user's scan has no ground-truth relationships)."""
+def write_h5(tmp: Path, frames: list[tuple[Observer, dict]], points0: np.ndarray, ck: dict, cfg: PredictConfig,
+             src: ScanSource) -> None:
+    """graph.h5 in the export's dense layout: /<θ>/<scan>_0/ holds the arrays of each frame (the group's attrs
+    its observer); gt_obj is the given class (-1 where unknown), gt_rel all zeros (a user's scan has no
+    ground-truth relationships). /points holds the sampled points in the reference frame (what `oar view` draws);
+    the root's ``observer`` is the first frame's."""
     import h5py
 
     from pipelines.export_graphs import FORMAT_VERSION, frame_tag, write_h5_item
@@ -363,14 +406,17 @@ def write_h5(tmp: Path, item: dict, ck: dict, cfg: PredictConfig, observer: Obse
     with h5py.File(tmp, "w", track_order=True) as f:
         f.attrs.update({"format_version": FORMAT_VERSION, "classes": list(ck["classes"]),
                         "relationships": list(ck["relationships"]), "set": "predict",
-                        "threshold": float(cfg.threshold), "frames": [frame_tag(observer.theta)],
+                        "threshold": float(cfg.threshold), "frames": [frame_tag(o.theta) for o, _ in frames],
                         "checkpoint": str(cfg.checkpoint), "scan": str(src.path),
-                        "model_cfg": json.dumps(ck.get("model_cfg", {})), "observer": json.dumps(observer.to_json()),
-                        "context": cfg.context})
-        group = f.create_group(frame_tag(observer.theta), track_order=True)
-        group.attrs["theta"] = float(observer.theta)
-        write_h5_item(group, item, 0)
-        group[f"{item['scan']}_0"].attrs["gt_rel"] = "none: no ground truth (all zeros)"
+                        "model_cfg": json.dumps(ck.get("model_cfg", {})),
+                        "observer": json.dumps(frames[0][0].to_json()), "context": cfg.context})
+        for observer, item in frames:
+            group = f.create_group(frame_tag(observer.theta), track_order=True)
+            group.attrs.update({"theta": float(observer.theta), "observer": json.dumps(observer.to_json())})
+            write_h5_item(group, item, 0)
+            group[f"{item['scan']}_0"].attrs["gt_rel"] = "none: no ground truth (all zeros)"
+        f.create_dataset(POINTS, data=np.asarray(points0, np.float32))
+        f[POINTS].attrs["frame"] = "reference (θ = 0): (K, P, 3), objects in the order of object_ids"
 
 
 def _check_out(out: Path, names: list[str]) -> dict[str, Path]:
@@ -410,18 +456,27 @@ class _Stages:
         self.bar.close()
 
 
+def _picture_names(observers: list[Observer]) -> list[str]:
+    """view.png for one frame; view_<θ>.png per frame for several."""
+    from pipelines.export_graphs import frame_tag
+
+    return ["view.png"] if len(observers) == 1 else [f"view_{frame_tag(o.theta)}.png" for o in observers]
+
+
 def run(cfg: PredictConfig) -> dict:
-    """Predict the scan's graph in the observer's frame and write it. Returns {"json", "h5", "picture" (or None),
-    "yaw", "theta", "n_objects", "n_relationships", "device", "timing" (seconds: setup, read, sample, predict,
-    write, total)}."""
+    """Predict the scan's graph in each observer's frame and write them. Returns {"json", "h5", "picture" (the
+    first or None), "pictures", "yaw", "theta", "n_relationships" (of the first frame), "frames" ([{"yaw",
+    "theta", "n_relationships"}] per frame), "n_objects", "device", "timing" (seconds: setup, read, sample,
+    predict, write, total)}."""
     from oar_data.convert import sample_scan_objects
     from pipelines.checkpoint import load_model
     from pipelines.threads import set_threads
 
     t0 = time.perf_counter()
     src = resolve_source(cfg)
-    observer = make_observer(cfg, src)  # a bad pose fails before the checkpoint or the mesh is read
-    paths = _check_out(Path(cfg.out), ["graph.json", "graph.h5"] + (["view.png"] if cfg.pictures else []))
+    observers = make_observers(cfg, src)  # a bad pose fails before the checkpoint or the mesh is read
+    pictures = _picture_names(observers) if cfg.pictures else []
+    paths = _check_out(Path(cfg.out), ["graph.json", "graph.h5"] + pictures)
     if cfg.threads:
         set_threads(cfg.threads)
     model, ck = load_model(cfg.checkpoint)
@@ -449,46 +504,48 @@ def run(cfg: PredictConfig) -> dict:
         pts = sample_scan_objects(scan, src.scan_id, ids, n_points, cfg.seed)
         points0 = np.stack([pts[i] for i in ids])
         stages.done("sample")
-        extra = {"context": cfg.context, "points": n_points, "seed": cfg.seed, "checkpoint": str(cfg.checkpoint)}
-        if cfg.context == "whole":
-            obj, rel, edges = predict_whole(model, points0, observer.theta)
-        else:
-            obj, rel, edges, covered = predict_subgraphs(model, points0, observer.theta)
-            extra["pairs_in_no_subgraph"] = int((~covered).sum())
+        frames = []
+        for observer in observers:
+            obj, rel, edges, extra = predict_frame(model, points0, observer.theta, cfg.context)
+            item = {"obj_probs": obj, "rel_probs": rel, "edges": edges, "object_ids": np.array(ids, np.int64),
+                    "gt_obj": np.array([classes.index(given[i]) if given.get(i) in classes else -1 for i in ids]),
+                    "gt_rel": np.zeros(rel.shape, np.uint8), "scan": src.scan_id, "sg_number": 0,
+                    "split": "predict", "theta": observer.theta, "cardinal": float(observer.theta) % 90 == 0,
+                    "points": rotate_points(points0, observer.theta)}
+            extra = {"context": cfg.context, "points": n_points, "seed": cfg.seed,
+                     "checkpoint": str(cfg.checkpoint), **extra}
+            frames.append((observer, item, graph_entry(item, given, classes, relationships, cfg, observer, extra)))
         stages.done("predict")
-        item = {"obj_probs": obj, "rel_probs": rel, "edges": edges, "object_ids": np.array(ids, np.int64),
-                "gt_obj": np.array([classes.index(given[i]) if given.get(i) in classes else -1 for i in ids]),
-                "gt_rel": np.zeros(rel.shape, np.uint8), "scan": src.scan_id, "sg_number": 0, "split": "predict",
-                "theta": observer.theta, "cardinal": float(observer.theta) % 90 == 0,
-                "points": rotate_points(points0, observer.theta)}
-        entry = graph_entry(item, given, classes, relationships, cfg, observer, extra)
-        written = write_outputs(cfg, paths, entry, item, ck, observer, src, relationships)
+        written = write_outputs(cfg, paths, frames, points0, ck, src, pictures)
         stages.done("write")
     finally:
         stages.close()
     timing = {"setup": setup, **stages.timing, "total": time.perf_counter() - t0}
-    return {**written, "yaw": observer.yaw, "theta": observer.theta, "n_objects": len(ids),
-            "n_relationships": len(entry["relationships"]), "device": device, "timing": timing}
+    per_frame = [{"yaw": o.yaw, "theta": o.theta, "n_relationships": len(e["relationships"])} for o, _, e in frames]
+    return {**written, **per_frame[0], "frames": per_frame, "n_objects": len(ids), "device": device,
+            "timing": timing}
 
 
-def write_outputs(cfg: PredictConfig, paths: dict[str, Path], entry: dict, item: dict, ck: dict,
-                  observer: Observer, src: ScanSource, relationships) -> dict:
-    """graph.json, graph.h5 (and view.png) at their temporary names, renamed together when all are complete."""
+def write_outputs(cfg: PredictConfig, paths: dict[str, Path], frames: list[tuple[Observer, dict, dict]],
+                  points0: np.ndarray, ck: dict, src: ScanSource, pictures: list[str]) -> dict:
+    """graph.json, graph.h5 (and the pictures) at their temporary names, renamed together when all are
+    complete."""
     out_dir = Path(cfg.out)
     made = make_dirs([*reversed(out_dir.parents), out_dir])
     try:
         with ExitStack() as stack:
             tmp = {n: stack.enter_context(atomic_path(p)) for n, p in paths.items()}
             with names_full_disk(paths["graph.json"]), open(tmp["graph.json"], "w", encoding="utf-8") as f:
-                json.dump({"scans": [entry]}, f)
+                json.dump({"scans": [entry for _, _, entry in frames]}, f)
             with names_full_disk(paths["graph.h5"]):
-                write_h5(tmp["graph.h5"], item, ck, cfg, observer, src)
-            if "view.png" in tmp:
-                with names_full_disk(paths["view.png"]):
-                    draw_view(item, entry, relationships[1:], observer, cfg.threshold, cfg.max_arrows,
-                              tmp["view.png"])
+                write_h5(tmp["graph.h5"], [(o, item) for o, item, _ in frames], points0, ck, cfg, src)
+            for name, (observer, item, entry) in zip(pictures, frames):
+                with names_full_disk(paths[name]):
+                    draw_view(item, entry, tuple(ck["relationships"])[1:], observer, cfg.threshold, cfg.max_arrows,
+                              tmp[name])
     except BaseException:
         remove_empty(made)
         raise
-    return {"json": str(paths["graph.json"]), "h5": str(paths["graph.h5"]),
-            "picture": str(paths["view.png"]) if "view.png" in paths else None}
+    shown = [str(paths[n]) for n in pictures]
+    return {"json": str(paths["graph.json"]), "h5": str(paths["graph.h5"]), "picture": shown[0] if shown else None,
+            "pictures": shown}

@@ -155,6 +155,28 @@ def test_outputs_json_h5_and_picture(tiny_checkpoint, rscan, tmp_path):
     assert set(res["timing"]) >= {"read", "sample", "predict", "write", "total"}
 
 
+def test_several_yaws_write_one_graph_per_frame_each_as_a_single_yaw_gives_it(tiny_checkpoint, rscan, tmp_path):
+    import h5py
+
+    yaws = (0.0, 45.0, -90.0)
+    res = predict(tiny_checkpoint, rscan / REF, tmp_path / "all", yaw=",".join(map(str, yaws)), pictures=True)
+    entries = json.loads(Path(res["json"]).read_text())["scans"]
+    assert [e["frame"] for e in entries] == [90, 45, 180] and [f["theta"] for f in res["frames"]] == [90, 45, 180]
+    assert sorted(p.name for p in (tmp_path / "all").iterdir()) == [
+        "graph.h5", "graph.json", "view_180.png", "view_45.png", "view_90.png"]
+    for yaw, entry in zip(yaws, entries):
+        one = predict(tiny_checkpoint, rscan / REF, tmp_path / f"one{yaw:g}", yaw=yaw)
+        assert entry == graph(one)  # the same objects, points and probabilities as alone
+        same_probs(read_h5_items(res["h5"], 90 - yaw if yaw != -90 else 180)[0], dense(one), atol=0)
+    with h5py.File(res["h5"], "r") as f:
+        assert list(f.attrs["frames"]) == ["90", "45", "180"]
+        assert [json.loads(f[t].attrs["observer"])["yaw_deg"] for t in ("90", "45", "180")] == list(yaws)
+        assert f["points"].shape == (len(OBJECTS), 128, 3)
+    with pytest.raises(ValueError, match="distinct frames"):
+        predict(tiny_checkpoint, rscan / REF, tmp_path / "same", yaw=(0, 360))
+    assert not (tmp_path / "same").exists()
+
+
 def write_plain_mesh(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:
     import trimesh
 
