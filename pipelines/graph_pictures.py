@@ -159,6 +159,13 @@ def _legend(ax) -> None:
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
 
 
+def subgraph_labels(item: dict, classes: tuple[str, ...]) -> list[tuple[str, bool]]:
+    """Per object of a sub-graph with ground truth: "class [id]", wrong ones with the ground truth beneath."""
+    pred = np.asarray(item["obj_probs"]).argmax(axis=1)
+    return [(f"{classes[p]} [{int(i)}]" + ("" if p == g else f"\nGT: {classes[g]}"), p != g)
+            for p, g, i in zip(pred.tolist(), np.asarray(item["gt_obj"]).tolist(), item["object_ids"])]
+
+
 def draw_subgraph(item: dict, classes: tuple[str, ...], predicates: tuple[str, ...], threshold: float,
                   path: str | os.PathLike, max_arrows: int = 12) -> None:
     """One PNG for one predict_items item (with keep_points): points (K, P, 3) in the item's frame."""
@@ -167,9 +174,7 @@ def draw_subgraph(item: dict, classes: tuple[str, ...], predicates: tuple[str, .
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    pred = np.asarray(item["obj_probs"]).argmax(axis=1)
-    labels = [(f"{classes[p]} [{int(i)}]" + ("" if p == g else f"\nGT: {classes[g]}"), p != g)
-              for p, g, i in zip(pred.tolist(), np.asarray(item["gt_obj"]).tolist(), item["object_ids"])]
+    labels = subgraph_labels(item, classes)
     arrows, left_out = plan_arrows(item, predicates, threshold, max_arrows)
     fig, ax = plt.subplots(figsize=(9, 6.5))
     centroids = _draw_objects(ax, np.asarray(item["points"]), labels)
@@ -208,7 +213,7 @@ def observer_in_frame(observer: Observer, points: np.ndarray) -> np.ndarray:
     return np.array([(lo[0] + hi[0]) / 2, lo[1] - 0.12 * span])
 
 
-def _given_class_labels(item: dict, entry: dict) -> list[tuple[str, bool]]:
+def given_class_labels(item: dict, entry: dict) -> list[tuple[str, bool]]:
     """Per object of an `oar predict` entry: the class used and id; '*' where the model's class stands in for an
     unknown one; in red with the prediction beneath where it differs from a given class."""
     out = []
@@ -239,7 +244,7 @@ def draw_view(item: dict, entry: dict, predicates: tuple[str, ...], observer: Ob
     me = observer_in_frame(observer, points)
     span = float(np.ptp(np.vstack([points[:, :, :2].reshape(-1, 2), me[None]]), axis=0).max()) or 1.0
     fig, ax = plt.subplots(figsize=(10, 8))
-    centroids = _draw_objects(ax, points, _given_class_labels(item, entry), span)
+    centroids = _draw_objects(ax, points, given_class_labels(item, entry), span)
     seen: dict[tuple[int, int], int] = {}
     for a in arrows:  # no ground truth here: every predicted arrow solid (plan_arrows' `wrong` is meaningless)
         n = seen[(a.subject, a.object)] = seen.get((a.subject, a.object), -1) + 1

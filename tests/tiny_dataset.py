@@ -19,6 +19,7 @@ RELS = [[2, 1, 15, "standing on"], [3, 1, 15, "standing on"], [4, 1, 15, "standi
         [3, 2, 2, "left"], [2, 3, 3, "right"], [3, 2, 6, "close by"],
         [4, 2, 3, "right"], [4, 2, 4, "front"], [2, 4, 2, "left"], [2, 4, 5, "behind"],
         [4, 3, 10, "higher than"], [3, 4, 11, "lower than"], [2, 3, 8, "bigger than"], [3, 2, 9, "smaller than"]]
+VIEW_YAWS = (0.0, 30.0, 90.0, -90.0)  # `oar predict --yaw` of the view tests: four distinct frames
 RESCAN_T = np.array([[0.0, -1.0, 0.0, 0.5], [1.0, 0.0, 0.0, -0.25], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
 
 

@@ -1,8 +1,10 @@
 """Shards of the literal tiny dataset and a checkpoint trained on them for one epoch (built once per session)."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
-from tiny_dataset import write_tiny_dataset
+from tiny_dataset import REF, VIEW_YAWS, write_tiny_dataset
 
 
 @pytest.fixture(scope="session")
@@ -24,3 +26,28 @@ def tiny_checkpoint(tiny_shards, tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
     run(TrainConfig(shards=str(tiny_shards), out=str(out), epochs=2, warmup_epochs=1, progress=False), ModelConfig())
     return out / "best.pt"
+
+
+@pytest.fixture(scope="session")
+def predicted(tiny_checkpoint, tiny_shards, tmp_path_factory):
+    """An `oar predict` folder of the reference scan in the frames of VIEW_YAWS."""
+    from pipelines.predict_scan import PredictConfig
+    from pipelines.predict_scan import run as predict
+
+    out = tmp_path_factory.mktemp("predicted")
+    rscan = Path(tiny_shards).parent / "3RScan"
+    predict(PredictConfig(checkpoint=str(tiny_checkpoint), scan=str(rscan / REF), out=str(out / "p"),
+                          yaw=VIEW_YAWS, progress=False))
+    return out / "p"
+
+
+@pytest.fixture(scope="session")
+def exported(tiny_checkpoint, tiny_shards, tmp_path_factory):
+    """An `oar export-graphs --format h5` folder of the tiny validation split (the rescan)."""
+    from pipelines.export_graphs import ExportConfig
+    from pipelines.export_graphs import run as export
+
+    out = tmp_path_factory.mktemp("exported")
+    export(ExportConfig(checkpoint=str(tiny_checkpoint), shards=str(tiny_shards), out=str(out), formats="h5",
+                        progress=False))
+    return out

@@ -1,0 +1,229 @@
+"""`oar view`: one predicted scene graph as a self-contained HTML file, to look at in any browser, offline.
+
+INPUT is an `oar predict` folder (graph.json + graph.h5: every object of a scan, one frame per yaw) or an
+`oar export-graphs` folder (graphs.h5) with ``scan``: the sub-graphs of that scan merged, in the exported frames,
+with their ground truth, the points read from the shards the export names. The page (pipelines/view_js/view.js
+on the vendored plotly.js gl3d bundle, both inlined) shows the objects' points in the reference frame, the
+relations as arrows with a predicate filter and a probability threshold, and the observer of the frame chosen
+with the yaw control; docs/view.md says what is where.
+
+Scores are stored as q = ceil(p · 10⁴), so that q > round(t · 10⁴) holds exactly when p > t for any threshold t
+of four decimals: the page lists, at the file's threshold, exactly the rows graph.json lists.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from oar_data.atomic import make_dirs, remove_empty, write_text
+from oar_data.errors import MissingFileError
+from oar_data.frames import rotate_points
+from oar_data.vocab import DIRECTIONAL
+from pipelines.errors import ExportFileError
+
+JS = Path(__file__).resolve().parent / "view_js"
+PAGE_FILES = ("plotly-gl3d.min.js", "view.js", "view.css")
+SCORE_SCALE = 10_000   # scores as integers ceil(p · SCORE_SCALE): see the module's docstring
+MM = 1000              # point coordinates as integer millimetres: finer than the sampled points' spacing
+
+
+@dataclass(frozen=True)
+class ViewConfig:
+    """``scan``: the scan to show from an export (required there, refused for a predict folder); ``shards``: the
+    export's shard folder when it moved (default: the one graphs.h5 names). Relations scored below ``floor`` are
+    left out of the file (the page's threshold starts there)."""
+
+    input: str
+    out: str = "view.html"
+    scan: str | None = None
+    shards: str | None = None
+    floor: float = 0.05
+
+    def __post_init__(self) -> None:
+        if not 0.0 < float(self.floor) < 1.0 or round(self.floor * 100) != self.floor * 100:
+            raise ValueError(f"--floor: got {self.floor!r}, expected a multiple of 0.01 in (0, 1)")
+
+
+def _quantise(p: np.ndarray) -> np.ndarray:
+    return np.ceil(np.asarray(p, np.float64) * SCORE_SCALE).astype(np.int64)
+
+
+def _rows(item: dict, floor: float, index_of: dict[int, int], judged: bool) -> dict[tuple[int, int, int], list]:
+    """(subject, object, column) -> [subject index, object index, column, q, in ground truth] for every predicate
+    scored at or above ``floor`` or in the ground truth (directional ground truth only where ``judged``)."""
+    probs, gt = np.asarray(item["rel_probs"]), np.asarray(item["gt_rel"]).astype(bool)
+    directional = np.array([n in DIRECTIONAL for n in item["predicates"]])
+    gt = gt & (judged | ~directional)[None]
+    ids = np.asarray(item["object_ids"]).tolist()
+    out = {}
+    for e, c in zip(*np.nonzero((probs >= floor) | gt)):
+        s, o = (index_of[ids[k]] for k in item["edges"][e])
+        out[(s, o, int(c))] = [s, o, int(c), int(_quantise(probs[e, c])), int(gt[e, c])]
+    return out
+
+
+def _merge(rows: list[dict]) -> list[list]:
+    """The rows of several sub-graphs of one scan: per (pair, column) the best score and any ground truth."""
+    merged: dict[tuple, list] = {}
+    for part in rows:
+        for key, row in part.items():
+            have = merged.setdefault(key, list(row))
+            have[3], have[4] = max(have[3], row[3]), max(have[4], row[4])
+    return sorted(merged.values())
+
+
+def _observer(observer: dict, points0: np.ndarray, theta: float) -> dict:
+    """The observer's position (its own, else just behind the scene as view.png places it) and floor heading, in
+    the reference frame."""
+    from pipelines.graph_pictures import observer_in_frame
+    from pipelines.observer import from_yaw
+
+    psi = math.radians(observer["yaw_deg"])
+    if observer.get("position") is not None:
+        position = list(observer["position"])
+    else:
+        xy = observer_in_frame(from_yaw(observer["yaw_deg"]), rotate_points(points0, theta))
+        back = rotate_points(np.array([[[*xy, 0.0]]]), -theta)[0, 0]
+        position = [float(back[0]), float(back[1]), float(points0[..., 2].min())]
+    return {"position": [round(v, 3) for v in position], "heading": [math.cos(psi), math.sin(psi)]}
+
+
+def _frame(observer: dict, theta: float, labels, rows: list[list], points0: np.ndarray, judged: bool) -> dict:
+    return {"yaw": observer["yaw_deg"], "theta": theta, "judged_directional": judged,
+            "observer": _observer(observer, points0, theta), "labels": [list(x) for x in labels], "rels": rows}
+
+
+def _objects(ids: list[int], points0: np.ndarray) -> list[dict]:
+    mm = np.rint(np.asarray(points0, np.float64) * MM).astype(np.int64)
+    return [{"id": int(i), "x": p[:, 0].tolist(), "y": p[:, 1].tolist(), "z": p[:, 2].tolist()}
+            for i, p in zip(ids, mm)]
+
+
+def predict_scene(folder: Path, floor: float) -> dict:
+    """The scene of an `oar predict` folder: its objects, and per frame its graph (no ground truth)."""
+    import h5py
+
+    from pipelines.export_graphs import frame_tag, read_h5_items
+    from pipelines.graph_pictures import given_class_labels
+    from pipelines.predict_scan import POINTS
+
+    paths = {n: folder / n for n in ("graph.json", "graph.h5")}
+    for name, path in paths.items():
+        if not path.is_file():
+            raise MissingFileError(path, name, "an `oar predict --out` folder (graph.json and graph.h5)")
+    entries = json.loads(paths["graph.json"].read_text(encoding="utf-8"))["scans"]
+    with h5py.File(paths["graph.h5"], "r") as f:
+        if POINTS not in f:
+            raise ExportFileError(paths["graph.h5"], f"dataset /{POINTS}",
+                                  "the sampled points an `oar predict` of this version writes (predict again)")
+        points0 = f[POINTS][()]
+        predicates = [str(r) for r in f.attrs["relationships"]][1:]
+        threshold = float(f.attrs["threshold"])
+    frames, ids = [], [int(i) for i in entries[0]["objects"]]
+    for entry in entries:
+        item = read_h5_items(paths["graph.h5"], entry["frame"])[0]
+        if item["object_ids"].tolist() != ids or [int(i) for i in entry["objects"]] != ids or len(points0) != len(ids):
+            raise ExportFileError(paths["graph.json"], f"frame {frame_tag(entry['frame'])} objects",
+                                  f"the {len(ids)} objects of the first frame, in the order of {paths['graph.h5']}")
+        item["predicates"] = predicates
+        rows = sorted(_rows(item, floor, {i: k for k, i in enumerate(ids)}, judged=False).values())
+        frames.append(_frame(entry["observer"], float(entry["frame"]), given_class_labels(item, entry), rows,
+                             points0, judged=False))
+    return {"scan": entries[0]["scan"], "source": "oar predict", "has_gt": False, "threshold": threshold,
+            "objects": _objects(ids, points0), "frames": frames, "predicates": predicates}
+
+
+def export_scene(folder: Path, scan: str, shards: str | None, floor: float) -> dict:
+    """The scene of one scan of an `oar export-graphs` folder: its sub-graphs merged (objects in first-seen order,
+    per pair and predicate the best score), per exported frame, with ground truth; points from the shards."""
+    import h5py
+
+    from oar_data.stream import ShardSet
+    from pipelines.export_graphs import FORMAT_VERSION, read_h5_items
+    from pipelines.graph_pictures import subgraph_labels
+    from pipelines.observer import normalize_yaw
+
+    path = folder / "graphs.h5"
+    if not path.is_file():
+        raise MissingFileError(path, "graphs.h5", "an `oar export-graphs --out` folder written with --format h5")
+    with h5py.File(path, "r") as f:
+        if f.attrs.get("format_version") != FORMAT_VERSION:
+            raise ExportFileError(path, f"format_version {f.attrs.get('format_version')}", f"{FORMAT_VERSION}")
+        classes = tuple(str(c) for c in f.attrs["classes"])
+        predicates = [str(r) for r in f.attrs["relationships"]][1:]
+        tags, threshold = [str(t) for t in f.attrs["frames"]], float(f.attrs["threshold"])
+        split, shards = str(f.attrs["set"]), shards or str(f.attrs["shards"])
+        first = f[tags[0]]
+        names = [n for n in first if str(first[n].attrs["scan"]) == scan]
+        indices = [int(first[n].attrs["index"]) for n in names]
+        scans = sorted({str(g.attrs["scan"]) for g in first.values()})
+    if not names:
+        shown = ", ".join(scans[:10]) + (", ..." if len(scans) > 10 else "")
+        raise ExportFileError(path, f"scan {scan}", f"a scan of the export: {shown}")
+    shard_items = ShardSet(shards, split).items(indices, 0)
+    ids: list[int] = []
+    points: dict[int, np.ndarray] = {}
+    for it in shard_items:
+        for i, p in zip(it["object_ids"].tolist(), it["points"]):
+            if i not in points:
+                ids.append(i)
+                points[i] = p
+    points0 = np.stack([points[i] for i in ids])
+    index_of = {i: k for k, i in enumerate(ids)}
+    frames = []
+    for tag in tags:
+        theta = float(tag)
+        items = [it for it in read_h5_items(path, theta) if it["scan"] == scan]
+        judged = bool(items[0]["cardinal"])
+        labels: dict[int, tuple[str, bool]] = {}
+        for it in items:
+            labels.update(zip(it["object_ids"].tolist(), subgraph_labels(it, classes)))
+            it["predicates"] = predicates
+        rows = _merge([_rows(it, floor, index_of, judged) for it in items])
+        observer = {"yaw_deg": normalize_yaw(90.0 - theta), "position": None}  # θ = 90° − ψ
+        frames.append(_frame(observer, theta, [labels[i] for i in ids], rows, points0, judged))
+    return {"scan": scan, "source": "oar export-graphs", "has_gt": True, "threshold": threshold,
+            "objects": _objects(ids, points0), "frames": frames, "predicates": predicates}
+
+
+def page(scene: dict) -> str:
+    """The HTML text: the scene as JSON and the page's script, style and plotly.js inlined."""
+    js = {name: (JS / name).read_text(encoding="utf-8") for name in PAGE_FILES}
+    data = json.dumps(scene, separators=(",", ":")).replace("</", "<\\/")  # no "</script>" inside the JSON
+    title = f"{scene['scan']}: {scene['source']}"
+    return (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>{title}</title>\n'
+            f'<style>{js["view.css"]}</style></head>\n<body>\n'
+            f'<script id="scene" type="application/json">{data}</script>\n'
+            f'<script>{js["plotly-gl3d.min.js"]}</script>\n<script>{js["view.js"]}</script>\n</body></html>\n')
+
+
+def run(cfg: ViewConfig) -> dict:
+    """Write the view. Returns {"html": path, "bytes", "n_objects", "n_frames", "scan"}."""
+    folder, out = Path(cfg.input), Path(cfg.out)
+    if not folder.is_dir():
+        raise MissingFileError(folder, "INPUT", "an `oar predict` or `oar export-graphs` output folder")
+    if (folder / "graph.json").is_file():
+        if cfg.scan is not None:
+            raise ValueError(f"--scan: expected none for an `oar predict` folder ({folder}): it holds one scan")
+        scene = predict_scene(folder, cfg.floor)
+    elif cfg.scan is None:
+        raise ValueError(f"{folder}: expected --scan NAME for an `oar export-graphs` folder (or an `oar predict` "
+                         "folder with graph.json)")
+    else:
+        scene = export_scene(folder, cfg.scan, cfg.shards, cfg.floor)
+    scene["floor"] = cfg.floor
+    scene["directional"] = [c for c, n in enumerate(scene["predicates"]) if n in DIRECTIONAL]
+    if out.is_dir():
+        raise ValueError(f"{out}: is a folder: expected the name of the HTML file to write")
+    made = make_dirs([*reversed(out.parent.parents), out.parent])
+    try:
+        write_text(out, page(scene))
+    except BaseException:
+        remove_empty(made)
+        raise
+    return {"html": str(out), "bytes": out.stat().st_size, "n_objects": len(scene["objects"]),
+            "n_frames": len(scene["frames"]), "scan": scene["scan"]}
