@@ -320,15 +320,13 @@ def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_
 @click.option("--scan", default=None, help="With an `oar export-graphs` folder: the scan to show.")
 @click.option("--shards", default=None, type=click.Path(exists=True, file_okay=False),
               help="With an export: its shards, if they moved (default: the folder graphs.h5 names).")
-@click.option("--floor", default=0.05, show_default=True, type=FloatRange(0, 1, min_open=True, max_open=True),
-              help="Leave relations scored below it out of the file (the page's lowest threshold).")
-def view(input_dir, out, scan, shards, floor):
+def view(input_dir, out, scan, shards):
     """One scene graph as an offline HTML page: the scan in 3D, the relations, an observer to turn."""
     from oar_data.errors import OARError
     from pipelines.view import ViewConfig, run
 
     try:
-        res = run(ViewConfig(input=input_dir, out=out, scan=scan, shards=shards, floor=floor))
+        res = run(ViewConfig(input=input_dir, out=out, scan=scan, shards=shards))
     except (OARError, ValueError) as e:
         _fail(e)
     click.echo(f"{res['scan']}: {res['n_objects']} objects, {res['n_frames']} frame(s), "

@@ -1,5 +1,5 @@
 """`oar demo`: the main job end to end on the shipped samples: preprocess -> train -> evaluate 4 frames -> export,
-then one observer view of a whole validation scan (`oar predict`)."""
+then a whole validation scan seen by an observer turned four ways (`oar predict`), as one page (`oar view`)."""
 from __future__ import annotations
 
 import time
@@ -25,19 +25,20 @@ def _step(name: str, t0: float) -> None:
     print(f"[demo] {name} done ({time.perf_counter() - t0:.0f} s so far)", flush=True)
 
 
-# One observer view: `oar predict` on the first validation scan, every object, from a non-cardinal yaw.
-OBSERVER_YAW = 30.0
+# The observer views: `oar predict` on the first validation scan, every object, from non-cardinal yaws a quarter
+# turn apart (the first one's picture is the demo's "observer view").
+OBSERVER_YAWS = (30.0, 120.0, 210.0, 300.0)
 
 
 def observer_view(ckpt: Path, samples: Path, out: Path, progress: bool) -> dict:
-    """`oar predict --yaw 30 --pictures` on the first validation sample scan (see docs/observer.md)."""
+    """`oar predict --yaw 30,120,210,300 --pictures` on the first validation sample scan (docs/observer.md)."""
     from oar_data.ssg import read_split_list
     from pipelines.predict_scan import PredictConfig
     from pipelines.predict_scan import run as predict
 
     scan = read_split_list(samples / "3DSSG_subset" / "validation_scans.txt")[0]
     return predict(PredictConfig(checkpoint=str(ckpt), scan=str(samples / "3RScan" / scan), out=str(out),
-                                 yaw=OBSERVER_YAW, pictures=True, progress=progress))
+                                 yaw=OBSERVER_YAWS, pictures=True, progress=progress))
 
 
 def run(cfg: DemoConfig) -> dict:
@@ -74,13 +75,21 @@ def run(cfg: DemoConfig) -> dict:
                                                  pictures=True, progress=cfg.progress))
     _step("export", t0)
     view = observer_view(ckpt, samples, out / "observer", cfg.progress)
-    _step(f"predict (one whole validation scan, {view['n_objects']} objects, seen at yaw {view['yaw']:g}°)", t0)
+    yaws = ", ".join(f"{f['yaw']:g}°" for f in view["frames"])
+    _step(f"predict (one whole validation scan, {view['n_objects']} objects, seen at yaws {yaws})", t0)
+    from pipelines.view import ViewConfig
+    from pipelines.view import run as write_view
+
+    page = write_view(ViewConfig(input=str(out / "observer"), out=str(out / "view.html")))["html"]
+    _step("view", t0)
     where = {"shards": shards, "inspect": f"oar inspect {shards}", "checkpoint": ckpt,
              "training log": run_dir / "log.jsonl",
              "training curves": run_dir / "curves.png", "metrics": out / "eval" / "metrics.json",
              "tables": out / "eval" / "tables.txt",
-             "graphs": out / "graphs", "observer view": view["picture"], "observer graph": view["json"]}
+             "graphs": out / "graphs", "observer view": view["picture"], "observer graph": view["json"],
+             "view page": page}
     print(f"[demo] finished in {time.perf_counter() - t0:.0f} s. Results:")
     for k, v in where.items():
         print(f"  {k:<16} {v}")
+    print(f"[demo] open {page} in a browser: the scan in 3D, its graph, and an observer to turn")
     return {k: str(v) for k, v in where.items()}

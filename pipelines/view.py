@@ -7,11 +7,13 @@ on the vendored plotly.js gl3d bundle, both inlined) shows the objects' points i
 relations as arrows with a predicate filter and a probability threshold, and the observer of the frame chosen
 with the yaw control; docs/view.md says what is where.
 
-Scores are stored as q = ceil(p · 10⁴), so that q > round(t · 10⁴) holds exactly when p > t for any threshold t
-of four decimals: the page lists, at the file's threshold, exactly the rows graph.json lists.
+Every pair's every predicate score is in the file, as q = ceil(p · 10⁴) in a base64 uint16 array per frame (a
+fixed size, whatever the model predicts): q > round(t · 10⁴) holds exactly when p > t for any threshold t of four
+decimals, so the page lists, at the file's threshold, exactly the rows graph.json lists.
 """
 from __future__ import annotations
 
+import base64
 import json
 import math
 from dataclasses import dataclass
@@ -34,46 +36,40 @@ MM = 1000              # point coordinates as integer millimetres: finer than th
 @dataclass(frozen=True)
 class ViewConfig:
     """``scan``: the scan to show from an export (required there, refused for a predict folder); ``shards``: the
-    export's shard folder when it moved (default: the one graphs.h5 names). Relations scored below ``floor`` are
-    left out of the file (the page's threshold starts there)."""
+    export's shard folder when it moved (default: the one graphs.h5 names)."""
 
     input: str
     out: str = "view.html"
     scan: str | None = None
     shards: str | None = None
-    floor: float = 0.05
-
-    def __post_init__(self) -> None:
-        if not 0.0 < float(self.floor) < 1.0 or round(self.floor * 100) != self.floor * 100:
-            raise ValueError(f"--floor: got {self.floor!r}, expected a multiple of 0.01 in (0, 1)")
 
 
-def _quantise(p: np.ndarray) -> np.ndarray:
-    return np.ceil(np.asarray(p, np.float64) * SCORE_SCALE).astype(np.int64)
+def _pairs(items: list[dict], index_of: dict[int, int]) -> dict[tuple[int, int], int]:
+    """(subject index, object index) -> row, over the ordered pairs of ``items`` in first-seen order."""
+    pairs: dict[tuple[int, int], int] = {}
+    for it in items:
+        ids = np.asarray(it["object_ids"])
+        for s, o in ids[np.asarray(it["edges"])].tolist():
+            pairs.setdefault((index_of[s], index_of[o]), len(pairs))
+    return pairs
 
 
-def _rows(item: dict, floor: float, index_of: dict[int, int], judged: bool) -> dict[tuple[int, int, int], list]:
-    """(subject, object, column) -> [subject index, object index, column, q, in ground truth] for every predicate
-    scored at or above ``floor`` or in the ground truth (directional ground truth only where ``judged``)."""
-    probs, gt = np.asarray(item["rel_probs"]), np.asarray(item["gt_rel"]).astype(bool)
-    directional = np.array([n in DIRECTIONAL for n in item["predicates"]])
-    gt = gt & (judged | ~directional)[None]
-    ids = np.asarray(item["object_ids"]).tolist()
-    out = {}
-    for e, c in zip(*np.nonzero((probs >= floor) | gt)):
-        s, o = (index_of[ids[k]] for k in item["edges"][e])
-        out[(s, o, int(c))] = [s, o, int(c), int(_quantise(probs[e, c])), int(gt[e, c])]
-    return out
-
-
-def _merge(rows: list[dict]) -> list[list]:
-    """The rows of several sub-graphs of one scan: per (pair, column) the best score and any ground truth."""
-    merged: dict[tuple, list] = {}
-    for part in rows:
-        for key, row in part.items():
-            have = merged.setdefault(key, list(row))
-            have[3], have[4] = max(have[3], row[3]), max(have[4], row[4])
-    return sorted(merged.values())
+def _scores(items: list[dict], pairs: dict[tuple[int, int], int], index_of: dict[int, int],
+            judged: bool) -> tuple[str, list[int]]:
+    """One frame's scores of every pair and predicate column, the best over ``items`` (sub-graphs sharing a pair):
+    base64 of q (pairs, columns) little-endian uint16, and the flat indices of its ground-truth entries (the
+    directional ones only where ``judged``)."""
+    n_cols = np.asarray(items[0]["rel_probs"]).shape[1]
+    q = np.zeros((len(pairs), n_cols), np.uint16)
+    gt = np.zeros((len(pairs), n_cols), bool)
+    directional = np.array([n in DIRECTIONAL for n in items[0]["predicates"]])
+    for it in items:
+        ids = np.asarray(it["object_ids"])
+        rows = [pairs[(index_of[s], index_of[o])] for s, o in ids[np.asarray(it["edges"])].tolist()]
+        score = np.ceil(np.asarray(it["rel_probs"], np.float64) * SCORE_SCALE).astype(np.uint16)
+        q[rows] = np.maximum(q[rows], score)
+        gt[rows] |= np.asarray(it["gt_rel"]).astype(bool) & (judged | ~directional)[None]
+    return base64.b64encode(q.astype("<u2").tobytes()).decode("ascii"), np.flatnonzero(gt).tolist()
 
 
 def _observer(observer: dict, points0: np.ndarray, theta: float) -> dict:
@@ -92,9 +88,16 @@ def _observer(observer: dict, points0: np.ndarray, theta: float) -> dict:
     return {"position": [round(v, 3) for v in position], "heading": [math.cos(psi), math.sin(psi)]}
 
 
-def _frame(observer: dict, theta: float, labels, rows: list[list], points0: np.ndarray, judged: bool) -> dict:
+def _frame(observer: dict, theta: float, labels, items: list[dict], pairs: dict, index_of: dict,
+           points0: np.ndarray, judged: bool) -> dict:
+    q, gt = _scores(items, pairs, index_of, judged)
     return {"yaw": observer["yaw_deg"], "theta": theta, "judged_directional": judged,
-            "observer": _observer(observer, points0, theta), "labels": [list(x) for x in labels], "rels": rows}
+            "observer": _observer(observer, points0, theta), "labels": [list(x) for x in labels], "q": q, "gt": gt}
+
+
+def _encode_pairs(pairs: dict[tuple[int, int], int]) -> str:
+    """base64 of the (pairs, 2) little-endian uint16 object indices, in row order."""
+    return base64.b64encode(np.array(list(pairs), np.dtype("<u2")).reshape(-1, 2).tobytes()).decode("ascii")
 
 
 def _objects(ids: list[int], points0: np.ndarray) -> list[dict]:
@@ -103,7 +106,7 @@ def _objects(ids: list[int], points0: np.ndarray) -> list[dict]:
             for i, p in zip(ids, mm)]
 
 
-def predict_scene(folder: Path, floor: float) -> dict:
+def predict_scene(folder: Path) -> dict:
     """The scene of an `oar predict` folder: its objects, and per frame its graph (no ground truth)."""
     import h5py
 
@@ -130,14 +133,16 @@ def predict_scene(folder: Path, floor: float) -> dict:
             raise ExportFileError(paths["graph.json"], f"frame {frame_tag(entry['frame'])} objects",
                                   f"the {len(ids)} objects of the first frame, in the order of {paths['graph.h5']}")
         item["predicates"] = predicates
-        rows = sorted(_rows(item, floor, {i: k for k, i in enumerate(ids)}, judged=False).values())
-        frames.append(_frame(entry["observer"], float(entry["frame"]), given_class_labels(item, entry), rows,
-                             points0, judged=False))
+        index_of = {i: k for k, i in enumerate(ids)}
+        pairs = _pairs([item], index_of)
+        frames.append(_frame(entry["observer"], float(entry["frame"]), given_class_labels(item, entry), [item],
+                             pairs, index_of, points0, judged=False))
     return {"scan": entries[0]["scan"], "source": "oar predict", "has_gt": False, "threshold": threshold,
-            "objects": _objects(ids, points0), "frames": frames, "predicates": predicates}
+            "objects": _objects(ids, points0), "pairs": _encode_pairs(pairs), "frames": frames,
+            "predicates": predicates}
 
 
-def export_scene(folder: Path, scan: str, shards: str | None, floor: float) -> dict:
+def export_scene(folder: Path, scan: str, shards: str | None) -> dict:
     """The scene of one scan of an `oar export-graphs` folder: its sub-graphs merged (objects in first-seen order,
     per pair and predicate the best score), per exported frame, with ground truth; points from the shards."""
     import h5py
@@ -174,20 +179,21 @@ def export_scene(folder: Path, scan: str, shards: str | None, floor: float) -> d
                 points[i] = p
     points0 = np.stack([points[i] for i in ids])
     index_of = {i: k for k, i in enumerate(ids)}
-    frames = []
+    frames, pairs = [], None
     for tag in tags:
         theta = float(tag)
         items = [it for it in read_h5_items(path, theta) if it["scan"] == scan]
-        judged = bool(items[0]["cardinal"])
+        pairs = pairs or _pairs(items, index_of)  # every frame holds the same sub-graphs
         labels: dict[int, tuple[str, bool]] = {}
         for it in items:
             labels.update(zip(it["object_ids"].tolist(), subgraph_labels(it, classes)))
             it["predicates"] = predicates
-        rows = _merge([_rows(it, floor, index_of, judged) for it in items])
         observer = {"yaw_deg": normalize_yaw(90.0 - theta), "position": None}  # θ = 90° − ψ
-        frames.append(_frame(observer, theta, [labels[i] for i in ids], rows, points0, judged))
+        frames.append(_frame(observer, theta, [labels[i] for i in ids], items, pairs, index_of, points0,
+                             bool(items[0]["cardinal"])))
     return {"scan": scan, "source": "oar export-graphs", "has_gt": True, "threshold": threshold,
-            "objects": _objects(ids, points0), "frames": frames, "predicates": predicates}
+            "objects": _objects(ids, points0), "pairs": _encode_pairs(pairs), "frames": frames,
+            "predicates": predicates}
 
 
 def page(scene: dict) -> str:
@@ -209,13 +215,12 @@ def run(cfg: ViewConfig) -> dict:
     if (folder / "graph.json").is_file():
         if cfg.scan is not None:
             raise ValueError(f"--scan: expected none for an `oar predict` folder ({folder}): it holds one scan")
-        scene = predict_scene(folder, cfg.floor)
+        scene = predict_scene(folder)
     elif cfg.scan is None:
         raise ValueError(f"{folder}: expected --scan NAME for an `oar export-graphs` folder (or an `oar predict` "
                          "folder with graph.json)")
     else:
-        scene = export_scene(folder, cfg.scan, cfg.shards, cfg.floor)
-    scene["floor"] = cfg.floor
+        scene = export_scene(folder, cfg.scan, cfg.shards)
     scene["directional"] = [c for c, n in enumerate(scene["predicates"]) if n in DIRECTIONAL]
     if out.is_dir():
         raise ValueError(f"{out}: is a folder: expected the name of the HTML file to write")

@@ -1,6 +1,6 @@
 // `oar view`'s page: the scene JSON that pipelines/view.py writes into <script id="scene">, drawn with plotly.js.
-// Scores are integers q = ceil(p * SCALE); a row is shown at threshold t when q > round(t * SCALE), which is
-// p > t exactly (graph.json's rule).
+// Scores are integers q = ceil(p * SCALE), one per pair and predicate column, base64 little-endian uint16; a row
+// is shown at threshold t when q > round(t * SCALE), which is p > t exactly (graph.json's rule).
 "use strict";
 (function () {
   const S = JSON.parse(document.getElementById("scene").textContent);
@@ -11,6 +11,19 @@
   const KIND_COLOUR = { directional: "#1f4e9c", independent: "#d9730d", wrong: "#c00000", missed: "#8c8c8c" };
   const directional = new Set(S.directional);
   const K = S.objects.length;
+  const R = S.predicates.length;
+  const uint16 = (b64) => {
+    const bytes = Uint8Array.from(atob(b64), (ch) => ch.charCodeAt(0));
+    const view = new DataView(bytes.buffer);
+    return Uint16Array.from({ length: bytes.length / 2 }, (_, i) => view.getUint16(2 * i, true));
+  };
+  const PAIRS = uint16(S.pairs);  // (pairs, 2) subject and object indices
+  for (const f of S.frames) {
+    f.scores = uint16(f.q);
+    f.inGT = new Set(f.gt);
+  }
+  const LIST_MAX = 1000;   // rows listed, best first: a 50-object scan has 63,700 pair-predicate scores a frame
+  const ARROWS_MAX = 300;  // rows drawn as arrows, best first
   const LIFT = 0.12;  // metres an arrow's midpoint rises per colour drawn before it
 
   // Frames in yaw order, so that moving the control turns the observer one way.
@@ -38,16 +51,14 @@
   yawBox.append(el("label", { for: "yaw" }, "observer yaw "), yaw, yawLabel);
 
   const thrBox = el("div", { class: "control" });
-  const thr = el("input", { id: "threshold", type: "range", min: S.floor, max: 0.99, step: 0.01,
+  const thr = el("input", { id: "threshold", type: "range", min: 0, max: 0.99, step: 0.01,
     value: S.threshold });
   const thrLabel = el("span", { id: "threshold-label" });
   thrBox.append(el("label", { for: "threshold" }, "probability > "), thr, thrLabel);
 
   const predBox = el("details", { id: "predicates", class: "control" });
   predBox.append(el("summary", {}, "predicates"));
-  const present = new Set(S.frames.flatMap((f) => f.rels.map((r) => r[2])));
   S.predicates.forEach((name, c) => {
-    if (!present.has(c)) return;
     const box = el("input", { type: "checkbox", id: `pred-${c}`, "data-column": c });
     box.checked = true;
     const lab = el("label", { for: `pred-${c}` }, name + (directional.has(c) ? " (directional)" : ""));
@@ -88,15 +99,17 @@
     const f = S.frames[state.frame];
     const t = Math.round(state.threshold * SCALE);
     const out = [];
-    for (const [s, o, c, q, gt] of f.rels) {
-      if (!state.shown.has(c)) continue;
-      const above = q > t;
+    for (let i = 0; i < f.scores.length; i++) {
+      const c = i % R, q = f.scores[i];
+      const gt = f.inGT.has(i);
+      if ((q <= t && !gt) || !state.shown.has(c)) continue;
       const j = judged(f, c);
       let st;
-      if (above) st = !j ? "predicted" : (gt ? "correct" : "wrong");
-      else if (j && gt) st = "missed";
+      if (q > t) st = !j ? "predicted" : (gt ? "correct" : "wrong");
+      else if (j) st = "missed";
       else continue;
-      out.push({ s, o, c, p: q / SCALE, state: st });
+      const e = (i - c) / R;
+      out.push({ s: PAIRS[2 * e], o: PAIRS[2 * e + 1], c, p: q / SCALE, state: st });
     }
     return out;
   }
@@ -187,10 +200,11 @@
     thrLabel.textContent = state.threshold.toFixed(2);
     const rows = shownRows();
     rows.sort((a, b) => b.p - a.p);
-    list.replaceChildren(...rows.map(item));
-    count.textContent = `${rows.length} shown`;
+    list.replaceChildren(...rows.slice(0, LIST_MAX).map(item));
+    count.textContent = `${rows.length} shown` + (rows.length > LIST_MAX ? `, the best ${LIST_MAX} listed` : "") +
+      (rows.length > ARROWS_MAX ? `, the best ${ARROWS_MAX} drawn` : "");
     showObject(rows);
-    Plotly.react(plot, traces(rows), layout, { displaylogo: false, responsive: true });
+    Plotly.react(plot, traces(rows.slice(0, ARROWS_MAX)), layout, { displaylogo: false, responsive: true });
   }
 
   yaw.addEventListener("input", () => { state.frame = order[Number(yaw.value)]; draw(); });

@@ -2,6 +2,8 @@
 import json
 from pathlib import Path
 
+from test_view import scene_of
+
 from pipelines.demo import DemoConfig, run
 
 
@@ -21,6 +23,9 @@ def test_demo_writes_every_result_it_lists(tmp_path, capsys):
     assert epochs == [0, 1]
     view = json.loads(Path(where["observer graph"]).read_text())["scans"][0]  # `oar predict`: a whole scan, yaw 30°
     assert view["frame"] == 60 and len(view["objects"]) > 9 and Path(where["observer view"]).is_file()
+    page = Path(where["view page"])  # `oar view` of the observer folder: every yaw of it, the printed path
+    assert page.name == "view.html" and f"open {page} in a browser" in printed
+    assert [f["yaw"] for f in scene_of(page.read_text())["frames"]] == [30, 120, -150, -60]
     # The same command again (README command A run twice): the finished training is reused, not refused or redone.
     before = Path(where["checkpoint"]).read_bytes()
     again = run(DemoConfig(out=str(tmp_path / "demo"), epochs=2, jobs=1, progress=False))

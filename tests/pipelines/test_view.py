@@ -1,5 +1,6 @@
 """`oar view`: the scene a page is written from (objects, frames, rows), and what it refuses; the page itself is
 tested in a browser by test_view_browser.py."""
+import base64
 import json
 import re
 from pathlib import Path
@@ -23,6 +24,15 @@ def scene_of(html: str) -> dict:
     return json.loads(m.group(1))
 
 
+def rows(scene: dict, frame: dict) -> list[tuple[int, int, int, int, int]]:
+    """A frame's (subject index, object index, column, q, in ground truth) for every pair and column."""
+    pairs = np.frombuffer(base64.b64decode(scene["pairs"]), "<u2").reshape(-1, 2)
+    q = np.frombuffer(base64.b64decode(frame["q"]), "<u2").reshape(len(pairs), -1)
+    gt = set(frame["gt"])
+    return [(int(pairs[e, 0]), int(pairs[e, 1]), c, int(q[e, c]), int(e * q.shape[1] + c in gt))
+            for e in range(len(pairs)) for c in range(q.shape[1])]
+
+
 def test_a_predict_folder_gives_every_frame_with_the_rows_of_graph_json(predicted, tmp_path):
     res = run(ViewConfig(input=str(predicted), out=str(tmp_path / "v" / "view.html")))
     html = Path(res["html"]).read_text()
@@ -35,9 +45,9 @@ def test_a_predict_folder_gives_every_frame_with_the_rows_of_graph_json(predicte
     t = round(scene["threshold"] * SCORE_SCALE)
     for frame, entry in zip(scene["frames"], entries):
         ids = [o["id"] for o in scene["objects"]]
-        above = sorted((ids[s], ids[o], c + 1) for s, o, c, q, _ in frame["rels"] if q > t)
+        above = sorted((ids[s], ids[o], c + 1) for s, o, c, q, _ in rows(scene, frame) if q > t)
         assert above == sorted((r[0], r[1], r[2]) for r in entry["relationships"])  # exactly graph.json's rows
-        assert all(q >= 0.05 * SCORE_SCALE for _, _, _, q, _ in frame["rels"])  # the floor
+        assert len(rows(scene, frame)) == len(OBJECTS) * (len(OBJECTS) - 1) * len(scene["predicates"])
         assert frame["observer"]["heading"] == pytest.approx([np.cos(np.radians(frame["yaw"])),
                                                               np.sin(np.radians(frame["yaw"]))])
     # The observer with no position given stands behind the scene, as seen from its own heading.
@@ -60,14 +70,15 @@ def test_an_export_scan_merges_its_subgraphs_with_ground_truth(exported, tmp_pat
             for e, c in zip(*np.nonzero(it["gt_rel"])):
                 s, o = (int(it["object_ids"][k]) for k in it["edges"][e])
                 want[(s, o, int(c))] = 1
-        got = {(ids[s], ids[o], c) for s, o, c, _, gt in frame["rels"] if gt}
+        got = {(ids[s], ids[o], c) for s, o, c, _, gt in rows(scene, frame) if gt}
         assert got == set(want)  # every ground-truth row is in the page, marked
         best = {}
         for it in items:
             for e, (a, b) in enumerate(it["edges"].tolist()):
                 key = (int(it["object_ids"][a]), int(it["object_ids"][b]))
                 best[key] = np.maximum(best.get(key, 0), it["rel_probs"][e])
-        for s, o, c, q, _ in frame["rels"]:
+        assert {(ids[s], ids[o]) for s, o, *_ in rows(scene, frame)} == set(best)
+        for s, o, c, q, _ in rows(scene, frame):
             assert q == int(np.ceil(float(best[(ids[s], ids[o])][c]) * SCORE_SCALE))  # the best sub-graph's score
 
 

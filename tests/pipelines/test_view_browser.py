@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_view import scene_of
+from test_view import rows, scene_of
 from tiny_dataset import RESCAN
 
 from oar_data.vocab import DIRECTIONAL
@@ -127,12 +127,12 @@ def test_the_threshold_hides_relations_below_it_and_an_object_lists_its_own(brow
     try:
         first = scene["frames"][int(np.argmin([f["yaw"] for f in scene["frames"]]))]
         at_file = p.listed()
-        assert len(at_file) == sum(q > 5000 for *_, q, _ in first["rels"])  # graph.json's threshold, 0.5
+        assert len(at_file) == sum(q > 5000 for *_, q, _ in rows(scene, first))  # graph.json's threshold, 0.5
         for t in (0.52, 0.6):
             p.set("#threshold", t)
             shown = p.listed()
             assert all(float(r["score"]) > t for r in shown)
-            assert len(shown) == sum(q > t * 10_000 for *_, q, _ in first["rels"])
+            assert len(shown) == sum(q > t * 10_000 for *_, q, _ in rows(scene, first))
         assert len(shown) < len(at_file)
         p.set("#threshold", 0.5)
         assert p.listed() == at_file
@@ -159,7 +159,7 @@ def test_an_export_page_marks_predictions_correct_wrong_and_missed(browser, expo
         frame = scene["frames"][int(np.argmin([f["yaw"] for f in scene["frames"]]))]
         t = round(scene["threshold"] * 10_000)
         want = {}
-        for s, o, c, q, gt in frame["rels"]:
+        for s, o, c, q, gt in rows(scene, frame):
             state = ("correct" if gt else "wrong") if q > t else ("missed" if gt else None)
             if state:
                 want[(str(ids[s]), str(ids[o]), scene["predicates"][c])] = state
