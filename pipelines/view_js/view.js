@@ -89,6 +89,11 @@
   // ------------------------------------------------------------------------------------------ what is shown
   const centroids = S.objects.map((o) => [o.x, o.y, o.z].map((a) => a.reduce((s, v) => s + v, 0) / a.length / 1000));
   const tops = S.objects.map((o) => Math.max(...o.z) / 1000);
+  const POINTS = { x: [], y: [], z: [], object: [], colour: [] };
+  S.objects.forEach((o, k) => o.x.forEach((_, i) => {
+    POINTS.x.push(o.x[i] / 1000); POINTS.y.push(o.y[i] / 1000); POINTS.z.push(o.z[i] / 1000);
+    POINTS.object.push(k); POINTS.colour.push(PALETTE[k % PALETTE.length]);
+  }));
 
   function judged(frame, c) {
     return S.has_gt && (frame.judged_directional || !directional.has(c));
@@ -135,15 +140,11 @@
 
   function traces(rows) {
     const f = S.frames[state.frame];
-    const out = S.objects.map((o, k) => ({
-      type: "scatter3d", mode: "markers", name: name(k), x: o.x.map((v) => v / 1000), y: o.y.map((v) => v / 1000),
-      z: o.z.map((v) => v / 1000), marker: { size: 2, color: PALETTE[k % PALETTE.length] },
-      hovertext: name(k), hoverinfo: "text", showlegend: false,
-    }));
-    out.push({ type: "scatter3d", mode: "text", x: centroids.map((c) => c[0]), y: centroids.map((c) => c[1]),
-      z: tops, text: S.objects.map((o, k) => f.labels[k][0].split("\n")[0]),
-      textfont: { size: 11, color: f.labels.map((l) => (l[1] ? "#c00000" : "#111111")) },
-      hoverinfo: "skip", showlegend: false });
+    // Trace 0: every object's points (one trace: WebGL draws it at once); customdata is the object's index.
+    // Text is laid out as the scene's SVG annotations (layoutFor): WebGL text is triangulated glyph by glyph.
+    const out = [{ type: "scatter3d", mode: "markers", x: POINTS.x, y: POINTS.y, z: POINTS.z,
+      customdata: POINTS.object, marker: { size: 2, color: POINTS.colour },
+      hovertext: POINTS.object.map((k) => name(k)), hoverinfo: "text", showlegend: false }];
     // One line trace and one cone trace per colour: the arrows subject -> object through a midpoint raised by
     // LIFT per colour (so the colours of one pair do not hide each other), heads at the object's end.
     const byColour = {};
@@ -167,9 +168,9 @@
         colorscale: [[0, colour], [1, colour]], showscale: false, hovertext: text, hoverinfo: "text" });
     });
     const ob = f.observer;
-    out.push({ type: "scatter3d", mode: "markers+text", x: [ob.position[0]], y: [ob.position[1]],
-      z: [ob.position[2]], text: [`observer ψ = ${f.yaw}°`], textposition: "bottom center",
-      marker: { size: 8, color: "#000000", symbol: "diamond" }, hoverinfo: "text", showlegend: false });
+    out.push({ type: "scatter3d", mode: "markers", x: [ob.position[0]], y: [ob.position[1]],
+      z: [ob.position[2]], hovertext: [`observer ψ = ${f.yaw}°`], marker: { size: 8, color: "#000000",
+        symbol: "diamond" }, hoverinfo: "text", showlegend: false });
     out.push({ type: "cone", x: [ob.position[0] + 0.3 * ob.heading[0]], y: [ob.position[1] + 0.3 * ob.heading[1]],
       z: [ob.position[2]], u: [ob.heading[0]], v: [ob.heading[1]], w: [0], sizemode: "raw", sizeref: 0.3,
       anchor: "tip", colorscale: [[0, "#000000"], [1, "#000000"]], showscale: false, hoverinfo: "skip" });
@@ -187,11 +188,18 @@
     objectBox.append(mine);
   }
 
-  const layout = {
-    margin: { l: 0, r: 0, t: 0, b: 0 }, uirevision: "keep", showlegend: false,
-    scene: { aspectmode: "data", xaxis: { title: { text: "x (m)" } }, yaxis: { title: { text: "y (m)" } },
-      zaxis: { title: { text: "z (m)" } } },
-  };
+  function layoutFor() {
+    const f = S.frames[state.frame];
+    const ob = f.observer.position;
+    const labels = S.objects.map((o, k) => ({ x: centroids[k][0], y: centroids[k][1], z: tops[k],
+      text: name(k), showarrow: false, yshift: 8, font: { size: 11, color: f.labels[k][1] ? "#c00000" : "#111111" },
+      bgcolor: "rgba(255,255,255,0.6)" }));
+    labels.push({ x: ob[0], y: ob[1], z: ob[2], text: `observer ψ = ${f.yaw}°`, showarrow: false, yshift: -14,
+      font: { size: 11, color: "#000000" } });
+    return { margin: { l: 0, r: 0, t: 0, b: 0 }, uirevision: "keep", showlegend: false,
+      scene: { aspectmode: "data", xaxis: { title: { text: "x (m)" } }, yaxis: { title: { text: "y (m)" } },
+        zaxis: { title: { text: "z (m)" } }, annotations: labels } };
+  }
 
   function draw() {
     const f = S.frames[state.frame];
@@ -204,7 +212,7 @@
     count.textContent = `${rows.length} shown` + (rows.length > LIST_MAX ? `, the best ${LIST_MAX} listed` : "") +
       (rows.length > ARROWS_MAX ? `, the best ${ARROWS_MAX} drawn` : "");
     showObject(rows);
-    Plotly.react(plot, traces(rows.slice(0, ARROWS_MAX)), layout, { displaylogo: false, responsive: true });
+    Plotly.react(plot, traces(rows.slice(0, ARROWS_MAX)), layoutFor(), { displaylogo: false, responsive: true });
   }
 
   yaw.addEventListener("input", () => { state.frame = order[Number(yaw.value)]; draw(); });
@@ -213,8 +221,8 @@
 
   draw();
   plot.on("plotly_click", (ev) => {
-    const n = ev.points[0].curveNumber;
-    if (n < K) { state.selected = n; pick.value = String(n); draw(); }
+    const pt = ev.points[0];
+    if (pt.curveNumber === 0) { state.selected = pt.customdata; pick.value = String(pt.customdata); draw(); }
   });
   document.body.setAttribute("data-ready", "1");
 })();
