@@ -8,9 +8,12 @@ import sys
 
 import click
 
-from oar_data.registry import AUGMENTS, DEVICES, ENCODERS, PRECISIONS
+from oar_data.registry import AUGMENTS, DEP_HEADS, DEVICES, ENCODERS, PRECISIONS
 from pipelines.memory import keep_freed_memory
 from pipelines.threads import passive_wait_env
+
+FRAME_AVERAGE_HELP = ("Average each prediction over the four cardinal turns of the input, each mapped back by "
+                      "Pi: exactly C4-equivariant for any checkpoint (docs/observer.md).")
 
 passive_wait_env()  # before any command imports torch: idle OpenMP threads sleep instead of spinning
 keep_freed_memory()  # freed arrays' pages are reused, not faulted in again (pipelines/memory.py)
@@ -164,6 +167,10 @@ def inspect_cmd(shards, as_json):
 @click.option("--bce-reduction", default="mean", show_default=True, type=click.Choice(["mean", "sum"]),
               help="Relation BCE (L_bce, L_aux) per edge: mean or sum over its predicates (docs/model.md).")
 @click.option("--shared-relation-gnn", is_flag=True, help="Both relation pathways share one set of GNN weights.")
+@click.option("--dep-head", type=click.Choice(list(DEP_HEADS)), default="plain", show_default=True,
+              help="plain: the paper's observer-dependent pathway; lifted: run on the four cardinal turns of d_dep "
+                   "so that a 90-degree turn of the observer permutes the directional outputs exactly (C_ind from "
+                   "z_ind and the turns' mean; lifted-zind: z_ind alone). docs/observer.md.")
 @click.option("--val-every", default=1, show_default=True, type=POSITIVE,
               help="Validate every N epochs (reference frame).")
 @click.option("--resume", is_flag=True, help="Continue from RUN/last.pt.")
@@ -177,8 +184,8 @@ def inspect_cmd(shards, as_json):
               help="bf16: the training forward under bfloat16 autocast, where bf16 is fast (AVX512-BF16/AMX CPUs, "
                    "CUDA); validation and evaluation stay fp32 (docs/model.md).")
 def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, encoder, specialize, oage, lambda_orth,
-          lambda_aux, bce_reduction, shared_relation_gnn, val_every, resume, threads, device, max_steps_per_epoch,
-          precision):
+          lambda_aux, bce_reduction, shared_relation_gnn, dep_head, val_every, resume, threads, device,
+          max_steps_per_epoch, precision):
     """Train OAR (or an ablation / baseline via the switches) on the CPU, streaming the shards."""
     from oar_data.errors import OARError
     from pipelines.train import TrainConfig, model_config, run
@@ -186,7 +193,7 @@ def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, enc
     try:
         model_cfg = model_config(shards, encoder=encoder, specialize=specialize, oage=oage, lambda_orth=lambda_orth,
                                  lambda_aux=lambda_aux, shared_relation_gnn=shared_relation_gnn,
-                                 bce_reduction=bce_reduction)
+                                 bce_reduction=bce_reduction, dep_head=dep_head)
         cfg = TrainConfig(shards=shards, out=out, epochs=epochs, seed=seed, batch_size=batch_size, lr=lr,
                           warmup_epochs=warmup_epochs, augment=augment, val_every=val_every, resume=resume,
                           threads=threads, device=device, max_steps_per_epoch=max_steps_per_epoch,
@@ -208,11 +215,12 @@ def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, enc
               help="Cardinal frames, comma-separated.")
 @click.option("--dense", is_flag=True, help="Also every 30 degrees, the scene rotated on the fly.")
 @click.option("--georule", is_flag=True, help="Add '<model> + GeoRule-Hybrid' rows (the paper's control).")
+@click.option("--frame-average", is_flag=True, help=FRAME_AVERAGE_HELP)
 @click.option("--out", default=None, type=click.Path(file_okay=False), help="metrics.json, CSV, PNGs.")
 @click.option("--threads", default=0, show_default=True, type=COUNT,
               help="torch threads (0: the CPUs this process may use).")
 @click.option("--device", type=click.Choice(list(DEVICES)), default="auto", show_default=True)
-def evaluate(checkpoints, shards, split, frames, dense, georule, out, threads, device):
+def evaluate(checkpoints, shards, split, frames, dense, georule, frame_average, out, threads, device):
     """The benchmark's metrics (Tables 1-3 of the paper) in each observer frame."""
     from oar_data.errors import OARError
     from pipelines.evaluate import EvaluateConfig, run
@@ -221,7 +229,8 @@ def evaluate(checkpoints, shards, split, frames, dense, georule, out, threads, d
     try:
         res = run(EvaluateConfig(checkpoints=checkpoints, shards=shards, split=split,
                            frames=frames, dense=dense,
-                           georule=georule, out=out, threads=threads, device=device))
+                           georule=georule, frame_average=frame_average, out=out, threads=threads,
+                           device=device))
     except (OARError, ValueError) as e:
         _fail(e)
     click.echo(render_tables(res))
@@ -240,18 +249,20 @@ def evaluate(checkpoints, shards, split, frames, dense, georule, out, threads, d
               help="Write predicates with probability above it.")
 @click.option("--format", "formats", default="json,h5", show_default=True, help="json, h5 or both.")
 @click.option("--pictures", is_flag=True, help="A top-down PNG per sub-graph and frame.")
+@click.option("--frame-average", is_flag=True, help=FRAME_AVERAGE_HELP)
 @click.option("--threads", default=0, show_default=True, type=COUNT,
               help="torch threads (0: the CPUs this process may use).")
 @click.option("--device", type=click.Choice(list(DEVICES)), default="auto", show_default=True)
-def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pictures, threads, device):
+def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pictures, frame_average, threads,
+                  device):
     """Write predicted scene graphs: 3DSSG-layout JSON per frame, dense HDF5, optional pictures."""
     from oar_data.errors import OARError
     from pipelines.export_graphs import ExportConfig, run
 
     try:
         res = run(ExportConfig(checkpoint=checkpoint, shards=shards, out=out, split=split, frames=frames,
-                               threshold=threshold, formats=formats, pictures=pictures, threads=threads,
-                               device=device))
+                               threshold=threshold, formats=formats, pictures=pictures,
+                               frame_average=frame_average, threads=threads, device=device))
     except (OARError, ValueError) as e:
         _fail(e)
     for tag, path in res["json"].items():

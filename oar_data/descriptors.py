@@ -17,6 +17,10 @@ import numpy as np
 
 EPS = 1e-3  # metres: floor for lengths so flat objects (floor, walls, pictures) keep finite logs
 D_IND, D_DEP, D_UNI, D_ETA = 17, 7, 11, 6
+# The (x, y) component pairs of d_dep that turn with the frame: (Δx, Δy) and (cos φ, sin φ). Δz, r^v and r^l are
+# yaw-invariant. A cardinal turn maps each pair by an integer rotation, so d_dep in frame θ + 90° is exactly
+# d_dep in frame θ with those pairs rotated (what the lifted pathway relies on).
+D_DEP_PLANAR = ((0, 1), (2, 3))
 
 
 def object_stats(points: np.ndarray) -> dict[str, np.ndarray]:

@@ -82,9 +82,15 @@ def permutation(theta: float) -> dict[str, str]:
 
 def column_permutation(theta: float, predicates: tuple[str, ...]) -> np.ndarray:
     """(26,) int: labels at θ are ``labels_θ[:, perm[c]] = labels_0[:, c]``; identity off the directional columns."""
-    perm = np.arange(len(predicates))
-    for src, dst in permutation(theta).items():
-        perm[predicates.index(src)] = predicates.index(dst)
+    return columns_permutation(theta, tuple(predicates.index(d) for d in DIRECTIONAL), len(predicates))
+
+
+def columns_permutation(theta: float, dep_columns: tuple[int, ...], n_columns: int) -> np.ndarray:
+    """``column_permutation`` from the directional columns (in the order of DIRECTIONAL) instead of the names."""
+    perm = np.arange(n_columns)
+    turned = permutation(theta)
+    for j, name in enumerate(DIRECTIONAL):
+        perm[dep_columns[j]] = dep_columns[DIRECTIONAL.index(turned[name])]
     return perm
 
 

@@ -6,13 +6,17 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from oar_data.registry import ENCODERS
+from oar_data.descriptors import D_DEP, D_IND, D_UNI
+from oar_data.registry import DEP_HEADS, ENCODERS
 from oar_data.types import Vocabulary
 from oar_data.vocab import N_CLASSES, N_PREDICATES, bundled_vocabulary
 
 # How the relation BCE terms (L_bce and both L_aux terms) reduce one edge's predicates: "mean" over them (the
 # VL-SAT convention, the default) or "sum" (the paper's 1/|E| sum_ij BCE(s_ij, y_ij) read with a summed BCE).
 BCE_REDUCTIONS = ("mean", "sum")
+# Fields added after checkpoints and published runs existed, with the value those had: at that value a field is
+# left out of ``to_dict`` (so of checkpoints, run identities and experiment hashes), and ``from_dict`` restores it.
+UNRECORDED_DEFAULTS = {"dep_head": "plain"}
 
 
 @dataclass(frozen=True)
@@ -27,6 +31,10 @@ class ModelConfig:
     bce_reduction: "mean" or "sum" over an edge's predicates in L_bce and L_aux (BCE_REDUCTIONS); L_orth and the
     object CE are unchanged, so "sum" weighs the relation BCE n_predicates times more against them.
     fsoe_*: the lean rotation-invariant encoder (patches, neighbours per patch, token width, layers, heads).
+    dep_head: the observer-dependent pathway (DEP_HEADS): "plain" (the paper's) or "lifted", which runs it on the
+    four cardinal turns of d_dep and reads each directional logit from all four, so that a 90° turn of the observer
+    permutes the directional outputs exactly; C_ind from z_ind with the turns' mean ("lifted") or z_ind alone
+    ("lifted-zind"). Needs the specialised OAGE model (see ``OARModel``).
     """
 
     hidden: int = 256
@@ -45,15 +53,16 @@ class ModelConfig:
     lambda_aux: float = 0.1
     beta: float = 1.0
     bce_reduction: str = "mean"
-    d_ind_dim: int = 17
-    d_dep_dim: int = 7
-    d_uni_dim: int = 11
+    d_ind_dim: int = D_IND
+    d_dep_dim: int = D_DEP
+    d_uni_dim: int = D_UNI
     gnn_heads: int = 8
     fsoe_patches: int = 16
     fsoe_k: int = 16
     fsoe_dim: int = 128
     fsoe_layers: int = 2
     fsoe_heads: int = 4
+    dep_head: str = "plain"
     device: str = "cpu"
 
     def __post_init__(self) -> None:
@@ -73,6 +82,11 @@ class ModelConfig:
             raise ValueError(f"ModelConfig.dropout: got {self.dropout!r}, expected 0 <= dropout < 1")
         if self.bce_reduction not in BCE_REDUCTIONS:
             raise ValueError(f"ModelConfig.bce_reduction: got {self.bce_reduction!r}, expected one of {BCE_REDUCTIONS}")
+        if self.dep_head not in DEP_HEADS:
+            raise ValueError(f"ModelConfig.dep_head: got {self.dep_head!r}, expected one of {DEP_HEADS}")
+        if self.dep_head != "plain" and not (self.specialize and self.oage):
+            raise ValueError(f"ModelConfig.dep_head: {self.dep_head!r} needs specialize=True and oage=True (it turns "
+                             "the observer-dependent pathway's d_dep)")
         if self.shared_relation_gnn and not self.specialize:
             raise ValueError("ModelConfig.shared_relation_gnn: needs specialize=True (two pathways to share weights)")
         cols = self.dep_columns
@@ -111,4 +125,4 @@ class ModelConfig:
         """Plain, JSON-ready values (tuples as lists)."""
         out = dataclasses.asdict(self)
         out["dep_columns"] = list(self.dep_columns)
-        return out
+        return {k: v for k, v in out.items() if not (k in UNRECORDED_DEFAULTS and v == UNRECORDED_DEFAULTS[k])}

@@ -21,6 +21,7 @@ from oar_eval.georule import DEFAULT_MARGIN
 from oar_eval.metrics import SCENE_KEYS
 
 GEORULE_SUFFIX = " + GeoRule-Hybrid"
+FRAME_AVERAGE_SUFFIX = " + frame average"
 # Train-config fields that do not change what a run learns (or, for seed, are what a group varies over).
 _NOT_IDENTITY = ("seed", "out", "resume", "threads", "device", "progress", "shards")
 
@@ -32,7 +33,9 @@ class EvaluateConfig:
     ``frames`` (not in the dense sweep: they differ from the model only in C_dep, which the sweep leaves out),
     the rule's margin in metres is ``georule_margin``;
     out: folder for metrics.json / metrics.csv / tables.txt / PNGs (None: write nothing); threads: torch threads
-    for the model (0: the CPUs this process may use); device: auto | cpu | cuda."""
+    for the model (0: the CPUs this process may use); device: auto | cpu | cuda; frame_average: every model's
+    predictions averaged over the four cardinal turns of the input (``pipelines.predict.average_turns``), labelled
+    "<model> + frame average"."""
 
     checkpoints: tuple[str, ...]
     shards: str
@@ -47,6 +50,7 @@ class EvaluateConfig:
     threads: int = 0
     device: str = "auto"
     progress: bool = True
+    frame_average: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "checkpoints", tuple(str(c) for c in self.checkpoints))
@@ -188,7 +192,8 @@ def evaluate_model(model, shardset, cfg: EvaluateConfig, timing: dict, bar=None)
     angles = sorted(set(cfg.frames) | set(cfg.dense_angles))
     t0 = time.perf_counter()
     items: dict[int, list[dict]] = {theta: [] for theta in angles}
-    for batch in predict_batches(model, shardset, angles, cfg.batch_size, keep_points=cfg.georule):
+    for batch in predict_batches(model, shardset, angles, cfg.batch_size, keep_points=cfg.georule,
+                                 frame_average=cfg.frame_average):
         for theta in angles:
             items[theta] += batch[theta]
         if bar is not None:
@@ -215,7 +220,8 @@ def model_label(model_cfg: dict, train_cfg: dict) -> str:
     when trained with --precision bf16."""
     parts = ([] if model_cfg.get("encoder", "fsoe") == "fsoe" else [model_cfg["encoder"]]) \
         + ([] if model_cfg.get("specialize", True) else ["no-spec"]) \
-        + ([] if model_cfg.get("oage", True) else ["no-oage"])
+        + ([] if model_cfg.get("oage", True) else ["no-oage"]) \
+        + ([] if model_cfg.get("dep_head", "plain") == "plain" else [model_cfg["dep_head"]])
     label = "OAR" if not parts else f"OAR[{', '.join(parts)}]"
     precision = train_cfg.get("precision", "fp32")
     return label + (" (aug)" if train_cfg.get("augment", "none") != "none" else "") \
@@ -231,11 +237,18 @@ def identity_key(ck: dict) -> str:
     return json.dumps({"model": model, "train": train, "shards": ck.get("shards_config_hash")}, sort_keys=True)
 
 
-def checkpoint_entries(path: str, ck: dict, res: dict) -> dict:
-    """The metrics.json entries of one checkpoint: its own and, with GeoRule, "<path> + GeoRule-Hybrid"."""
+def checkpoint_entries(path: str, ck: dict, res: dict, frame_average: bool = False) -> dict:
+    """The metrics.json entries of one checkpoint: its own and, with GeoRule, "<path> + GeoRule-Hybrid" (both
+    "<path> + frame average…" when the predictions are frame-averaged)."""
     mc, tc = ck["model_cfg"], ck.get("train_cfg", {})
-    base = {"label": model_label(mc, tc), "model": {"encoder": mc.get("encoder"), "specialize": mc.get("specialize"),
-            "oage": mc.get("oage"), "augment": tc.get("augment", "none")}, "seed": tc.get("seed"), "georule": False}
+    suffix = FRAME_AVERAGE_SUFFIX if frame_average else ""
+    model = {"encoder": mc.get("encoder"), "specialize": mc.get("specialize"), "oage": mc.get("oage"),
+             "augment": tc.get("augment", "none")}
+    # Keys of later options only where they are set: earlier metrics.json files keep their layout.
+    model |= ({"dep_head": mc["dep_head"]} if mc.get("dep_head", "plain") != "plain" else {}) \
+        | ({"frame_average": True} if frame_average else {})
+    base = {"label": model_label(mc, tc) + suffix, "model": model, "seed": tc.get("seed"), "georule": False}
+    path += suffix
     out = {path: base | {"frames": res["frames"], "delta": deltas(res["frames"])}}
     if res["dense"] is not None:
         out[path]["dense"] = res["dense"]
@@ -319,9 +332,11 @@ def run(cfg: EvaluateConfig) -> dict:
     bar = tqdm(total=len(cfg.checkpoints) * len(shardset), desc="evaluate", unit="sub-graph", disable=not cfg.progress)
     for path, ck in checkpoints.items():
         model = models.pop(path)
-        for name, entry in checkpoint_entries(path, ck, evaluate_model(model, shardset, cfg, timing, bar)).items():
+        res = evaluate_model(model, shardset, cfg, timing, bar)
+        for name, entry in checkpoint_entries(path, ck, res, cfg.frame_average).items():
             entries[name] = entry
-            keys[name] = identity_key(ck) + ("|georule" if entry["georule"] else "")
+            keys[name] = identity_key(ck) + ("|fa" if cfg.frame_average else "") \
+                + ("|georule" if entry["georule"] else "")
     bar.close()
     timing["wall"] = time.perf_counter() - t_start
     result = {"split": cfg.split, "shards": str(cfg.shards), "n_subgraphs": len(shardset), "frames": list(cfg.frames),

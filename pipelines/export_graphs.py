@@ -60,6 +60,7 @@ class ExportConfig:
     threads: int = 0               # torch threads (0: the CPUs this process may use)
     device: str = "auto"           # auto | cpu | cuda
     progress: bool = True
+    frame_average: bool = False    # each frame's predictions averaged over its four cardinal turns
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "frames", _numbers(self.frames, "frames"))
@@ -236,7 +237,8 @@ def _open_h5(stack: ExitStack, path: Path, cfg: ExportConfig, ck: dict):
                         "relationships": list(ck["relationships"]), "set": cfg.split,
                         "threshold": float(cfg.threshold), "frames": [frame_tag(t) for t in cfg.frames],
                         "checkpoint": str(cfg.checkpoint), "shards": str(cfg.shards),
-                        "model_cfg": json.dumps(ck.get("model_cfg", {}))})
+                        "model_cfg": json.dumps(ck.get("model_cfg", {})),
+                        "frame_average": bool(cfg.frame_average)})
     return f
 
 
@@ -257,7 +259,8 @@ def _export_items(model, shardset, names: list[str], cfg: ExportConfig, ck: dict
                 groups[tag] = h5.create_group(tag, track_order=True)
                 groups[tag].attrs["theta"] = float(theta)
     entries: dict[str, list[dict]] = {tag: [] for tag in tags.values()}
-    for batch in predict_batches(model, shardset, cfg.frames, cfg.batch_size, keep_points=cfg.pictures):
+    for batch in predict_batches(model, shardset, cfg.frames, cfg.batch_size, keep_points=cfg.pictures,
+                                 frame_average=cfg.frame_average):
         for theta, tag in tags.items():
             for item in batch[theta]:
                 index = len(entries[tag])

@@ -5,15 +5,40 @@ from collections.abc import Iterator
 
 import numpy as np
 
+from oar_data.frames import CARDINAL, column_permutation
 from oar_data.stream import ShardSet, collate
+
+
+def probabilities(res: dict) -> tuple[np.ndarray, np.ndarray]:
+    """A forward's outputs -> (object softmax (K, n_classes), predicate sigmoid (E, n_predicates)) as numpy."""
+    import torch
+
+    return torch.softmax(res["obj_logits"], -1).cpu().numpy(), torch.sigmoid(res["rel_logits"]).cpu().numpy()
+
+
+def turns_of(theta: float) -> tuple[float, ...]:
+    """The four frames a frame average at θ reads: θ, θ + 90°, θ + 180°, θ + 270° (modulo 360)."""
+    return tuple((theta + t) % 360 for t in CARDINAL)
+
+
+def average_turns(turns: list[tuple[np.ndarray, np.ndarray]], predicates: tuple[str, ...]) -> tuple[np.ndarray,
+                                                                                                     np.ndarray]:
+    """The C4 frame average: ``turns[k]`` = probabilities of the input turned by 90k° more (``turns_of``), each
+    mapped back to frame θ by Π_90k (its column c at θ is column Π_90k(c) of turn k), then the mean.
+
+    The result at θ + 90° is exactly Π_90 of the result at θ, for any model: both average the same four turns.
+    """
+    obj = np.mean([o for o, _ in turns], axis=0)
+    rel = np.mean([r[:, column_permutation(t, predicates)] for t, (_, r) in zip(CARDINAL, turns)], axis=0)
+    return obj, rel
 
 
 def _items(raw: list[dict], res: dict, theta, keep_points: bool) -> list[dict]:
     """Split one batch's outputs back into per-sub-graph dicts (see ``predict_items``)."""
-    import torch
+    return _split(raw, *probabilities(res), theta, keep_points)
 
-    obj = torch.softmax(res["obj_logits"], -1).cpu().numpy()
-    rel = torch.sigmoid(res["rel_logits"]).cpu().numpy()
+
+def _split(raw: list[dict], obj: np.ndarray, rel: np.ndarray, theta, keep_points: bool) -> list[dict]:
     out, k, e = [], 0, 0
     for it in raw:
         nk, ne = len(it["obj_labels"]), len(it["edges"])
@@ -28,31 +53,40 @@ def _items(raw: list[dict], res: dict, theta, keep_points: bool) -> list[dict]:
     return out
 
 
-def predict_batches(model, shardset: ShardSet, thetas, batch_size: int = 8,
-                    keep_points: bool = False) -> Iterator[dict]:
+def predict_batches(model, shardset: ShardSet, thetas, batch_size: int = 8, keep_points: bool = False,
+                    frame_average: bool = False) -> Iterator[dict]:
     """Per batch of ``batch_size`` sub-graphs (in shard order), ``{θ: [item, ...]}`` for every θ in ``thetas``.
 
     The sub-graphs of a batch are predicted in all frames together (``OARModel.forward_frames``), so what the
     model's switches make frame-invariant (object encoding, node GNN, the observer-independent pathway) is
-    computed once per batch instead of once per frame.
+    computed once per batch instead of once per frame. ``frame_average``: each θ's predictions are the
+    ``average_turns`` of the four turns of θ (for cardinal θ those are the cardinal frames: no extra pass).
     """
     import torch
 
     thetas = tuple(thetas)
+    angles = tuple(dict.fromkeys(a for t in thetas for a in turns_of(t))) if frame_average else thetas
     model.eval()
     with torch.no_grad():
         for start in range(0, len(shardset), batch_size):
             idx = range(start, min(start + batch_size, len(shardset)))
-            raws = [shardset.items(idx, t) for t in thetas]
-            batches = [collate(r) for r in raws]
+            raws = dict(zip(angles, (shardset.items(idx, a) for a in angles)))
+            batches = [collate(r) for r in raws.values()]
             # Any nn.Module with the model's outputs works (tests use oracles); only OARModel shares work.
-            outs = model.forward_frames(batches) if hasattr(model, "forward_frames") else [model(b) for b in batches]
-            yield {t: _items(r, o, t, keep_points) for t, r, o in zip(thetas, raws, outs)}
+            outs = model.forward_frames(batches, angles) if hasattr(model, "forward_frames") \
+                else [model(b) for b in batches]
+            if not frame_average:
+                yield {t: _items(raws[t], o, t, keep_points) for t, o in zip(thetas, outs)}
+                continue
+            probs = {a: probabilities(o) for a, o in zip(angles, outs)}
+            averaged = {t: average_turns([probs[a] for a in turns_of(t)], shardset.predicates) for t in thetas}
+            yield {t: _split(raws[turns_of(t)[0]], *averaged[t], t, keep_points) for t in thetas}
 
 
 def predict_items(model, shardset: ShardSet, theta: float = 0, batch_size: int = 8,
-                  keep_points: bool = False) -> list[dict]:
+                  keep_points: bool = False, frame_average: bool = False) -> list[dict]:
     """One dict per sub-graph, in shard order: obj_probs (K, 160) softmax, rel_probs (E, 26) sigmoid, edges (E, 2)
     local, gt_obj (K,), gt_rel (E, 26) re-indexed for θ, object_ids, scan, sg_number, split, theta, cardinal
-    (and points (K, P, 3) in frame θ with ``keep_points``)."""
-    return [it for b in predict_batches(model, shardset, (theta,), batch_size, keep_points) for it in b[theta]]
+    (and points (K, P, 3) in frame θ with ``keep_points``; frame-averaged predictions with ``frame_average``)."""
+    return [it for b in predict_batches(model, shardset, (theta,), batch_size, keep_points, frame_average)
+            for it in b[theta]]

@@ -1,0 +1,101 @@
+"""--frame-average: any checkpoint's predictions averaged over the four cardinal turns of the input are exactly
+C4-equivariant: at θ + 90° they are Π_90 of those at θ, objects unchanged; evaluate reports Δ = 0 at every
+cardinal frame and export writes what predict_items gives."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from oar_data.frames import column_permutation
+from oar_data.stream import ShardSet
+from oar_model import ModelConfig, build_model
+from pipelines.evaluate import EvaluateConfig, evaluate_model
+from pipelines.export_graphs import ExportConfig, read_h5_items, run
+from pipelines.predict import predict_items
+
+SMALL = dict(hidden=32, gnn_heads=4, fsoe_dim=32, fsoe_heads=2)
+MODELS = {"oar": {}, "baseline": dict(encoder="pointnet", specialize=False, oage=False)}
+
+
+@pytest.fixture(scope="module")
+def val_set(tiny_shards):
+    return ShardSet(tiny_shards, "validation")
+
+
+def model_of(name: str):
+    torch.manual_seed(0)
+    return build_model(ModelConfig(**SMALL, **MODELS[name])).eval()
+
+
+def worst_turn_error(model, shardset, theta: float, frame_average: bool) -> tuple[float, float]:
+    """Largest |p(θ + 90) - Π_90 p(θ)| over the split, for predicates and for objects."""
+    a = predict_items(model, shardset, theta, frame_average=frame_average)
+    b = predict_items(model, shardset, theta + 90, frame_average=frame_average)
+    perm = column_permutation(90, shardset.predicates)
+    rel = max(np.abs(y["rel_probs"][:, perm] - x["rel_probs"]).max() for x, y in zip(a, b))
+    obj = max(np.abs(y["obj_probs"] - x["obj_probs"]).max() for x, y in zip(a, b))
+    return float(rel), float(obj)
+
+
+@pytest.mark.parametrize("name", list(MODELS))
+@pytest.mark.parametrize("theta", [0, 90, 180, 270, 15])
+def test_frame_averaged_predictions_turn_exactly(val_set, name, theta):
+    rel, obj = worst_turn_error(model_of(name), val_set, theta, frame_average=True)
+    assert rel <= 1e-6 and obj <= 1e-6
+
+
+def test_without_averaging_the_baseline_does_not_turn_exactly(val_set):
+    """The check above can fail: a PointNet baseline's predictions are not equivariant."""
+    rel, obj = worst_turn_error(model_of("baseline"), val_set, 0, frame_average=False)
+    assert rel > 1e-4 and obj > 1e-4
+
+
+def test_the_average_is_the_mean_of_the_turns_mapped_back(val_set):
+    model = model_of("baseline")
+    averaged = predict_items(model, val_set, 0, frame_average=True)
+    turns = {t: predict_items(model, val_set, t) for t in (0, 90, 180, 270)}
+    for i, item in enumerate(averaged):
+        rel = np.mean([turns[t][i]["rel_probs"][:, column_permutation(t, val_set.predicates)] for t in turns], axis=0)
+        obj = np.mean([turns[t][i]["obj_probs"] for t in turns], axis=0)
+        assert np.allclose(item["rel_probs"], rel, atol=1e-7) and np.allclose(item["obj_probs"], obj, atol=1e-7)
+        assert np.array_equal(item["gt_rel"], turns[0][i]["gt_rel"])
+
+
+class FrameBound(torch.nn.Module):
+    """Reads the answers from the batch, blurred by the frame's Δx: good, and not equivariant."""
+
+    def forward(self, batch):
+        obj = torch.nn.functional.one_hot(batch["obj_labels"], 160).float() * 3
+        return {"obj_logits": obj + batch["points"][:, :1, 0],
+                "rel_logits": (batch["rel_labels"] * 2 - 1) * 2 + 3 * batch["d_dep"][:, :1]}
+
+
+def test_evaluate_reports_no_change_across_cardinal_frames(val_set):
+    keys = ("predcls", "sgcls", "object", "predicate", "triplet", "dep_mR@50", "ind_mR@50")
+    cfg = EvaluateConfig(checkpoints=("-",), shards="-", frame_average=True, progress=False)
+    res = evaluate_model(FrameBound(), val_set, cfg, {})
+    assert res["frames"]["0"]["predcls"]["R@50"] > 0
+    for theta in ("90", "180", "270"):
+        for key in keys:
+            assert res["frames"][theta][key] == res["frames"]["0"][key], (theta, key)
+    plain = evaluate_model(FrameBound(), val_set, EvaluateConfig(checkpoints=("-",), shards="-", progress=False), {})
+    assert any(plain["frames"]["90"][key] != plain["frames"]["0"][key] for key in keys)
+
+
+def test_export_writes_the_frame_averaged_predictions(tiny_checkpoint, tiny_shards, val_set, tmp_path):
+    from pipelines.checkpoint import load_model
+
+    cfg = ExportConfig(checkpoint=str(tiny_checkpoint), shards=str(tiny_shards), out=str(tmp_path), formats="h5",
+                       frames="0,90", frame_average=True, progress=False)
+    res = run(cfg)
+    model, _ = load_model(tiny_checkpoint)
+    want = predict_items(model, val_set, 90, frame_average=True)
+    got = read_h5_items(res["h5"], 90)
+    assert len(got) == len(want)
+    for g, w in zip(got, want):
+        assert np.allclose(g["rel_probs"], w["rel_probs"], atol=1e-7)
+    import h5py
+
+    with h5py.File(res["h5"]) as f:
+        assert bool(f.attrs["frame_average"])
