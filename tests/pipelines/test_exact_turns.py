@@ -99,3 +99,41 @@ def test_export_writes_the_frame_averaged_predictions(tiny_checkpoint, tiny_shar
 
     with h5py.File(res["h5"]) as f:
         assert bool(f.attrs["frame_average"])
+
+
+@pytest.fixture(scope="module")
+def lifted_run(tiny_shards, tmp_path_factory):
+    from pipelines.train import TrainConfig
+    from pipelines.train import run as train
+
+    out = tmp_path_factory.mktemp("lifted")
+    train(TrainConfig(shards=str(tiny_shards), out=str(out), epochs=1, warmup_epochs=0, progress=False),
+          ModelConfig(**SMALL, dep_head="lifted"))
+    return out
+
+
+def test_a_trained_lifted_run_turns_exactly(lifted_run, tiny_shards, val_set):
+    from pipelines.checkpoint import load_model
+    from pipelines.evaluate import run as evaluate
+
+    model, _ = load_model(lifted_run / "best.pt")
+    for theta in (0, 90, 180, 270):
+        assert max(worst_turn_error(model, val_set, theta, frame_average=False)) <= 1e-6
+
+    res = evaluate(EvaluateConfig(checkpoints=(str(lifted_run / "best.pt"),), shards=str(tiny_shards),
+                                  progress=False))
+    (group,) = res["groups"].values()
+    (entry,) = res["checkpoints"].values()
+    assert entry["label"] == "OAR[lifted]" and entry["model"]["dep_head"] == "lifted"
+    for theta in ("90", "180", "270"):
+        assert set(group["mean"]["delta"][theta].values()) == {0.0}, theta
+
+
+def test_resume_refuses_the_other_head(lifted_run, tiny_shards):
+    from oar_data.errors import OARError
+    from pipelines.train import TrainConfig
+    from pipelines.train import run as train
+
+    with pytest.raises(OARError, match="dep_head"):
+        train(TrainConfig(shards=str(tiny_shards), out=str(lifted_run), epochs=1, warmup_epochs=0, resume=True,
+                          progress=False), ModelConfig(**SMALL))
