@@ -8,7 +8,7 @@ import sys
 
 import click
 
-from oar_data.registry import AUGMENTS, DEVICES, ENCODERS, PRECISIONS
+from oar_data.registry import AUGMENTS, DEVICES, ENCODERS, PRECISIONS, SCALES
 from pipelines.memory import keep_freed_memory
 from pipelines.threads import passive_wait_env
 
@@ -317,11 +317,16 @@ def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_
 @click.option("--report", "report_work", type=click.Path(exists=True, file_okay=False),
               help="Write the tables of a work folder instead of running (with --out).")
 @click.option("--out", type=click.Path(file_okay=False), help="With --report: results.md and results/ go here.")
+@click.option("--restore", "restore_from", type=click.Path(exists=True, file_okay=False), metavar="RESULTS",
+              help="Start --work from a published OUT/results folder (docs/results): the next `oar experiment "
+              "--work` skips its runs and runs only what is missing.")
+@click.option("--project", is_flag=True, help="Print the projected time of --scale (with --plan, --only, --seeds, "
+              "--parallel, --threads) from the plan's measured times, and run nothing.")
 @click.option("--rscan", type=click.Path(exists=True, file_okay=False), help="A 3RScan folder instead of the "
               "scale's generated benchmark (with --ssg).")
 @click.option("--ssg", type=click.Path(exists=True, file_okay=False), help="Its 3DSSG_subset folder.")
 @click.option("--plan", default="paper", show_default=True, help="A plan name in experiments/ or a .toml file.")
-@click.option("--scale", type=click.Choice(["tiny", "small", "full"]), default="small", show_default=True)
+@click.option("--scale", type=click.Choice(list(SCALES)), default="small", show_default=True)
 @click.option("--seeds", default=None, help="Comma-separated training seeds (default: the scale's).")
 @click.option("--only", default="", help="Comma-separated row names to run.")
 @click.option("--parallel", default=1, show_default=True, type=POSITIVE, help="Trainings side by side.")
@@ -329,10 +334,12 @@ def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_
               help="torch threads in all (0: the CPUs this process may use).")
 @click.option("--precision", type=click.Choice(list(PRECISIONS)), default="fp32", show_default=True,
               help="Every training's --precision (see oar train); a work folder holds one.")
-def experiment(work, report_work, out, rscan, ssg, plan, scale, seeds, only, parallel, threads, precision):
+def experiment(work, report_work, out, restore_from, project, rscan, ssg, plan, scale, seeds, only, parallel, threads,
+               precision):
     """The paper's protocol (Tables 1-4, several seeds) as one resumable command; --report publishes the tables."""
     from oar_data.errors import OARError
-    from pipelines.experiment import ExperimentConfig, report, run
+    from pipelines.experiment import ExperimentConfig, projected, report, restore, run
+    from pipelines.experiment.estimates import fmt_duration
 
     try:
         if report_work:
@@ -341,10 +348,24 @@ def experiment(work, report_work, out, rscan, ssg, plan, scale, seeds, only, par
             res = report(report_work, out)
             click.echo(f"tables, pictures and summary.json in {out}")
             return res
+        if restore_from:
+            if not work:
+                raise click.UsageError("--restore needs --work (the new work folder)")
+            keys = restore(restore_from, work)
+            click.echo(f"restored {len(keys)} finished runs into {work}; continue with: oar experiment --work {work}")
+            return keys
+        cfg = ExperimentConfig(work=work or "-", rscan=rscan, ssg=ssg, plan=plan, scale=scale, seeds=seeds, only=only,
+                               parallel=parallel, threads=threads, precision=precision)
+        if project:
+            p = projected(cfg)
+            click.echo(f"{scale}: {p['runs']} runs on {p['subgraphs']['train']} train / "
+                       f"{p['subgraphs']['validation']} validation sub-graphs: about {fmt_duration(p['seconds'])} "
+                       f"({fmt_duration(p['prepare_s'])} to prepare the data, {fmt_duration(p['runs_s'])} of runs, "
+                       f"{parallel} at a time)")
+            return p
         if not work:
-            raise click.UsageError("--work is required (or --report WORK --out DIR)")
-        run(ExperimentConfig(work=work, rscan=rscan, ssg=ssg, plan=plan, scale=scale, seeds=seeds, only=only,
-                             parallel=parallel, threads=threads, precision=precision))
+            raise click.UsageError("--work is required (or --report WORK --out DIR, or --project)")
+        run(cfg)
     except (OARError, ValueError) as e:
         _fail(e)
     click.echo(f"runs and metrics in {work}; publish with: oar experiment --report {work} --out docs")

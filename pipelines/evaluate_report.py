@@ -12,23 +12,24 @@ from pathlib import Path
 
 from oar_data.atomic import atomic_path, write_text
 from oar_eval.metrics import SCENE_KEYS
+from pipelines.paper_tables import (
+    TABLE1,
+    TABLE2,
+    TABLE2_K,
+    TABLE3,
+    TABLE4,
+    cell,
+    column_values,
+    signed,
+    switches,
+    table3_value,
+)
 
 _FAMILIES = (("predcls", SCENE_KEYS), ("sgcls", SCENE_KEYS), ("object", ("R@1", "R@5")),
              ("predicate", ("R@1", "R@3")), ("triplet", ("R@50", "R@100")))
 
 
 # ----------------------------------------------------------------------------------------------- text tables
-def cell(mean, std, digits: int = 1) -> str:
-    """"86.0", "86.0±0.3" for a seed group, "-" when undefined."""
-    if mean is None:
-        return "-"
-    return f"{mean:.{digits}f}" + (f"±{std:.{digits}f}" if std is not None else "")
-
-
-def signed(mean) -> str:
-    return "-" if mean is None else f"{mean:+.1f}"
-
-
 def text_table(title: str, spans: list[tuple[str, int]], columns: list[str], rows: list[list[str]]) -> str:
     """A plain-text table: a spanning header (name, number of columns), column names, then the rows."""
     widths = [max(len(columns[c]), *(len(r[c]) for r in rows)) for c in range(len(columns))]
@@ -57,8 +58,8 @@ def table1(result: dict) -> str:
     f = reference_frame(result)
     rows = []
     for label, g in result["groups"].items():
-        m, s = g["mean"]["frames"][f], g["std"]["frames"][f]
-        rows.append([label] + [cell(m[fam][k], s[fam][k], 2) for fam, ks in _FAMILIES[2:] for k in ks])
+        rows.append([label] + [cell(m, s, c.digits) for m, s, c in zip(column_values(g, "mean", TABLE1, f),
+                                                                         column_values(g, "std", TABLE1, f), TABLE1)])
     return text_table(f"Table 1: standard 3DSGG ({f}°)", [("", 1), ("Object", 2), ("Predicate", 2), ("Triplet", 2)],
                       ["Model", "R@1", "R@5", "R@1", "R@3", "R@50", "R@100"], rows)
 
@@ -68,22 +69,11 @@ def table2(result: dict) -> str:
     f = reference_frame(result)
     rows = []
     for label, g in result["groups"].items():
-        m, s = g["mean"]["frames"][f], g["std"]["frames"][f]
-        row = [label]
-        for fam in ("sgcls", "predcls"):
-            for kind in ("R", "mR"):
-                row.append("/".join(cell(m[fam][f"{kind}@{k}"], s[fam][f"{kind}@{k}"]) for k in (20, 50, 100)))
-        rows.append(row)
+        m, s = column_values(g, "mean", TABLE2, f), column_values(g, "std", TABLE2, f)
+        n = len(TABLE2_K)
+        rows.append([label] + ["/".join(cell(m[i + j], s[i + j]) for j in range(n)) for i in range(0, len(m), n)])
     return text_table(f"Table 2: SGCls and PredCls, graph constraint ({f}°)", [("", 1), ("SGCls", 2), ("PredCls", 2)],
                       ["Method", "R@{20/50/100}", "mR@{20/50/100}", "R@{20/50/100}", "mR@{20/50/100}"], rows)
-
-
-TABLE3_KEYS = (("R@50", "Overall R@50"), ("dep_mR@50", "Observer-Dependent mR@50"),
-               ("ind_mR@50", "Observer-Independent mR@50"))
-
-
-def _table3_values(frame: dict, key: str):
-    return frame["predcls"]["R@50"] if key == "R@50" else frame[key]
 
 
 def table3(result: dict) -> str:
@@ -92,7 +82,7 @@ def table3(result: dict) -> str:
     Δ is taken from the unrounded means, so it can differ by 0.1 from the difference of the printed cells
     (79.96 → "80.0", 68.24 → "68.2", Δ "-11.7")."""
     frames = [str(t) for t in result["frames"]]
-    keys = TABLE3_KEYS
+    keys = TABLE3
     columns = ["Model"]
     for _ in keys:
         columns += [c for t in frames for c in ([f"{t}°"] if t == "0" or "0" not in frames else [f"{t}°", f"Δ{t}°"])]
@@ -101,8 +91,7 @@ def table3(result: dict) -> str:
         row = [label]
         for key, _ in keys:
             for t in frames:
-                row.append(cell(_table3_values(g["mean"]["frames"][t], key),
-                                _table3_values(g["std"]["frames"][t], key)))
+                row.append(cell(table3_value(g["mean"]["frames"][t], key), table3_value(g["std"]["frames"][t], key)))
                 if t != "0" and "0" in frames:
                     row.append(signed(g["mean"]["delta"][t][key]))
         rows.append(row)
@@ -111,42 +100,15 @@ def table3(result: dict) -> str:
                       [("", 1)] + [(name, per) for _, name in keys], columns, rows)
 
 
-TABLE4_COLUMNS = ("Triplet R@50", "Triplet mR@50", "SGCls R@50", "SGCls mR@50", "PredCls R@50", "PredCls mR@50",
-                  "90° PredCls R@50", "90° PredCls mR@50", "90° Triplet mR@50")
-
-
-def table4_values(result: dict, group: dict, part: str) -> list:
-    """One Table-4 row of ``group[part]`` ("mean" or "std"), in TABLE4_COLUMNS order; None where undefined.
-
-    The reference frame's Triplet R@50 / mR@50, SGCls and PredCls R@50 / mR@50, then PredCls R@50 / mR@50 and
-    Triplet mR@50 at 90° (None when 90° was not evaluated). Triplet mR@50 is None in metrics that predate it."""
-    frames = group[part]["frames"]
-    ref, r90 = frames.get(reference_frame(result)), frames.get("90")
-
-    def pick(f, fam, key):
-        return None if f is None else f[fam].get(key)
-    return [pick(ref, "triplet", "R@50"), pick(ref, "triplet", "mR@50"), pick(ref, "sgcls", "R@50"),
-            pick(ref, "sgcls", "mR@50"), pick(ref, "predcls", "R@50"), pick(ref, "predcls", "mR@50"),
-            pick(r90, "predcls", "R@50"), pick(r90, "predcls", "mR@50"), pick(r90, "triplet", "mR@50")]
-
-
-def switches(model: dict) -> list[str]:
-    """The paper's Table-4 check marks: FSOE (the frame-stable encoder), Spec. (two specialised relation
-    pathways), OAGE (observer-aware descriptors)."""
-    mark = lambda on: "✓" if on else ""  # noqa: E731
-    return [mark(model.get("encoder") == "fsoe"), mark(model.get("specialize")), mark(model.get("oage"))]
-
-
 def table4(result: dict) -> str:
     """Ablation of components, laid out as the paper's Table 4 (plus 90° Triplet mR@50): the switches, then
     Triplet / SGCls / PredCls R@50 and mR@50 in the reference frame and PredCls at 90° (two decimals for Triplet,
     one otherwise, as the paper)."""
+    f = reference_frame(result)
     rows = []
     for label, g in result["groups"].items():
-        means, stds = table4_values(result, g, "mean"), table4_values(result, g, "std")
-        digits = [2, 2, 1, 1, 1, 1, 1, 1, 2]
-        rows.append([label] + switches(g["model"]) + [cell(m, s, d) for m, s, d in zip(means, stds, digits)])
-    f = reference_frame(result)
+        means, stds = column_values(g, "mean", TABLE4, f), column_values(g, "std", TABLE4, f)
+        rows.append([label] + switches(g["model"]) + [cell(m, s, c.digits) for m, s, c in zip(means, stds, TABLE4)])
     return text_table(f"Table 4: ablation of components ({f}°; and 90° PredCls)",
                       [("", 4), ("Triplet", 2), ("SGCls", 2), ("PredCls", 2), ("90° PredCls", 2), ("90° Triplet", 1)],
                       ["Model", "FSOE", "Spec.", "OAGE", "R@50", "mR@50", "R@50", "mR@50", "R@50", "mR@50", "R@50",
@@ -267,9 +229,9 @@ def plot_frames(path: Path, frames: list[str], panels: list[tuple[str, str]], se
 def plot_overall(result: dict, path: Path) -> None:
     """PredCls Overall R@50, dep mR@50 and ind mR@50 per frame, one line (mean ± std) per model compared."""
     frames = [str(t) for t in result["frames"]]
-    panels = [(key, f"PredCls {name}") for key, name in TABLE3_KEYS]
-    series = {label: {key: [(_table3_values(g["mean"]["frames"][t], key), _table3_values(g["std"]["frames"][t], key))
-                            for t in frames] for key, _ in TABLE3_KEYS} for label, g in result["groups"].items()}
+    panels = [(key, f"PredCls {name}") for key, name in TABLE3]
+    series = {label: {key: [(table3_value(g["mean"]["frames"][t], key), table3_value(g["std"]["frames"][t], key))
+                            for t in frames] for key, _ in TABLE3} for label, g in result["groups"].items()}
     plot_frames(path, frames, panels, series)
 
 

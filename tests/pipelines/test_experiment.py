@@ -9,7 +9,14 @@ from pathlib import Path
 import pytest
 
 import pipelines.experiment as ex
+import pipelines.experiment.schedule as schedule
 from oar_data.errors import DiskFullError, JSONFormatError
+from pipelines.experiment.estimates import Progress, predicted_seconds
+from pipelines.experiment.plan import PLANS, PlanError, load_plan, row_seeds
+from pipelines.experiment.publish import portable
+from pipelines.experiment.report import READING
+from pipelines.experiment.runs import plan_runs
+from pipelines.experiment.work import prepare_run_folder, read_record
 
 SUMMARY_FRAME_KEYS = {"predcls_R@50", "predcls_R@50_std", "dep_mR@50", "ind_mR@50", "sgcls_mR@50"}
 
@@ -49,7 +56,7 @@ def test_tiny_scale_writes_every_table_the_summary_and_the_metrics_files(tiny_wo
             assert set(f) == SUMMARY_FRAME_KEYS and f["predcls_R@50_std"] is None  # one seed: no std
             assert all(isinstance(f[k], float) and 0 <= f[k] <= 100 for k in SUMMARY_FRAME_KEYS - {"predcls_R@50_std"})
     m = json.loads((work / "metrics" / "baseline" / "seed0.json").read_text())
-    assert m["config_hash"] == ex.read_record(work)["runs"]["baseline/seed0"] and m["georule"] is not None
+    assert m["config_hash"] == read_record(work)["runs"]["baseline/seed0"] and m["georule"] is not None
     assert m["model"]["encoder"] == "pointnet" and list(m["result"]["dense"]) == [str(a) for a in range(0, 360, 30)]
     assert summary["rows"]["georule_hybrid"]["frames"]["90"]["dep_mR@50"] == m["georule"]["frames"]["90"]["dep_mR@50"]
     assert summary["rows"]["oar"]["frames"]["0"]["predcls_R@50"] == \
@@ -64,7 +71,7 @@ def test_a_second_invocation_skips_the_finished_runs(tiny_work, monkeypatch, cap
 
     def no_training(*a, **k):
         raise AssertionError("a finished run was run again")
-    monkeypatch.setattr(ex, "execute", no_training)
+    monkeypatch.setattr(schedule, "execute", no_training)
     res = ex.run(tiny(work))
     assert res["ran"] == [] and res["skipped"] == ["oar/seed0", "baseline/seed0"]
     assert {p: p.read_bytes() for p in (work / "metrics").rglob("*.json")} == before
@@ -103,11 +110,11 @@ def test_a_run_folder_killed_before_its_first_last_pt_is_cleared_and_started_ane
     for name in ("log.jsonl", "best.pt", "curves.png"):
         (out / name).write_text("partial\n")
     (out / "notes.txt").write_text("mine\n")
-    assert ex.prepare_run_folder(out) is False
+    assert prepare_run_folder(out) is False
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
     (out / "last.pt").write_text("a checkpoint\n")
     (out / "log.jsonl").write_text("kept\n")
-    assert ex.prepare_run_folder(out) is True and (out / "log.jsonl").read_text() == "kept\n"
+    assert prepare_run_folder(out) is True and (out / "log.jsonl").read_text() == "kept\n"
 
 
 # ----------------------------------------------------------------------------------------------- the report
@@ -122,7 +129,7 @@ def test_report_from_the_metrics_files_alone_and_a_full_disk(tiny_work, tmp_path
         (work / "report" / "results" / "summary.json").read_bytes()
     assert res["rows"] == ["oar", "baseline", "georule_hybrid"]
     # A hand-written reading beside the report ends results.md, and survives a new report.
-    (tmp_path / "docs" / ex.READING).write_text("## Reading\n\nThe numbers say this.\n")
+    (tmp_path / "docs" / READING).write_text("## Reading\n\nThe numbers say this.\n")
     ex.report(str(copy), str(tmp_path / "docs"))
     assert (tmp_path / "docs" / "results.md").read_text().endswith("## Reading\n\nThe numbers say this.\n")
 
@@ -183,7 +190,7 @@ def test_table4_is_rendered_with_the_switches_and_triplet_mean_recall():
 
 # ----------------------------------------------------------------------------------------------- the plan
 def test_the_paper_plan_has_every_row_of_the_issue():
-    plan = ex.load_plan("paper")
+    plan = load_plan("paper")
     assert list(plan.rows) == ["oar", "baseline", "baseline_aug", "fsoe_baseline", "fsoe_baseline_aug",
                                "georule_hybrid", "fsoe_spec", "spec_oage", "no_orth", "no_aux", "shared_gnn",
                                "bce_sum"]
@@ -204,7 +211,7 @@ def test_the_paper_plan_has_every_row_of_the_issue():
 
 
 def write_plan(tmp_path, text: str) -> str:
-    base = (ex.PLANS / "paper.toml").read_text()
+    base = (PLANS / "paper.toml").read_text()
     path = tmp_path / "bad.toml"
     path.write_text(base + text)
     return str(path)
@@ -218,8 +225,8 @@ def write_plan(tmp_path, text: str) -> str:
     ('[rows.x]\ntables = [3]\nmax_seeds = true\n', "rows.x.max_seeds = True: expected an integer"),
 ])
 def test_a_bad_plan_is_named_with_its_key(tmp_path, extra, item):
-    with pytest.raises(ex.PlanError, match=r"bad\.toml: " + item):
-        ex.load_plan(write_plan(tmp_path, extra))
+    with pytest.raises(PlanError, match=r"bad\.toml: " + item):
+        load_plan(write_plan(tmp_path, extra))
 
 
 def test_bad_options_are_refused_before_anything_is_written(tiny_work, tmp_path):
@@ -240,10 +247,10 @@ def test_bad_options_are_refused_before_anything_is_written(tiny_work, tmp_path)
 
 
 def test_seeds_rows_and_the_time_estimate():
-    plan = ex.load_plan("paper")
-    assert ex.row_seeds(plan.rows["oar"], (0, 1, 2)) == (0, 1, 2) and ex.row_seeds(plan.rows["no_aux"], (4, 5)) == (4,)
+    plan = load_plan("paper")
+    assert row_seeds(plan.rows["oar"], (0, 1, 2)) == (0, 1, 2) and row_seeds(plan.rows["no_aux"], (4, 5)) == (4,)
     from oar_data.vocab import bundled_vocabulary
-    specs = ex.plan_runs(plan, plan.scales["small"], [(plan.rows["georule_hybrid"], (0, 1)),
+    specs = plan_runs(plan, plan.scales["small"], [(plan.rows["georule_hybrid"], (0, 1)),
                                                       (plan.rows["baseline"], (1, 2))], bundled_vocabulary(), 128, "d")
     assert [s.key for s in specs] == ["baseline/seed0", "baseline/seed1", "baseline/seed2"]  # derived, deduplicated
     a, b = specs[:2]
@@ -257,23 +264,23 @@ def test_seeds_rows_and_the_time_estimate():
         predict = t["cpu_predict_s"]["pointnet"] / fast
         epoch = 13 * step + 10 * predict + t["epoch_s"]
         want = plan.scales["small"].epochs * epoch + 12 * 10 * predict + t["run_s"]
-        assert ex.predicted_seconds(plan, a, 100, 10, threads) == pytest.approx(want)
-    aug = ex.plan_runs(plan, plan.scales["small"], [(plan.rows["baseline_aug"], (0,))], bundled_vocabulary(), 128,
+        assert predicted_seconds(plan, a, 100, 10, threads) == pytest.approx(want)
+    aug = plan_runs(plan, plan.scales["small"], [(plan.rows["baseline_aug"], (0,))], bundled_vocabulary(), 128,
                        "d")[0]
     assert aug.views == 4 and a.views == 1  # cardinal4: 4 x 100 items -> 50 batches
-    assert ex.predicted_seconds(plan, aug, 100, 10, 1) == pytest.approx(
+    assert predicted_seconds(plan, aug, 100, 10, 1) == pytest.approx(
         plan.scales["small"].epochs * (50 * t["cpu_step_s"]["pointnet_unspecialised"] + 10 * t["cpu_predict_s"][
             "pointnet"] + t["epoch_s"]) + 4 * 10 * t["cpu_predict_s"]["pointnet"] + t["run_s"])
-    p = ex.Progress(total=4, done=1, parallel=2)
+    p = Progress(total=4, done=1, parallel=2)
     assert p.left(100.0) == 50.0  # nothing measured yet: the plan's seconds, two at a time
     p.finished(predicted=10.0, seconds=30.0)  # three times slower than planned
     assert p.done == 2 and p.left(100.0) == pytest.approx(150.0)
 
 
 def test_published_commands_name_no_machine_folder():
-    assert ex.portable("oar experiment --work /home/me/w --plan paper --scale small --parallel 2") == \
+    assert portable("oar experiment --work /home/me/w --plan paper --scale small --parallel 2") == \
         "oar experiment --work WORK --plan paper --scale small --parallel 2"
-    assert ex.portable("oar experiment --rscan /data/3RScan --ssg /data/3DSSG --work runs/x --plan paper") == \
+    assert portable("oar experiment --rscan /data/3RScan --ssg /data/3DSSG --work runs/x --plan paper") == \
         "oar experiment --rscan RSCAN --ssg SSG --work runs/x --plan paper"
 
 
@@ -290,6 +297,27 @@ def test_a_published_report_restores_into_a_new_work_folder_that_skips_its_runs(
 
     def no_training(*a, **k):
         raise AssertionError("a published run was run again")
-    monkeypatch.setattr(ex, "execute", no_training)
+    monkeypatch.setattr(schedule, "execute", no_training)
     res = ex.run(tiny(other))
     assert res["ran"] == [] and sorted(res["skipped"]) == ["baseline/seed0", "oar/seed0"]
+
+
+def test_the_command_projects_a_scale_and_restores_a_published_report(tiny_work, tmp_path):
+    from click.testing import CliRunner
+
+    from cli import main
+
+    work, _ = tiny_work
+    p = ex.projected(ex.ExperimentConfig(work="-", scale="small", parallel=2))
+    res = CliRunner().invoke(main, ["experiment", "--project", "--scale", "small", "--parallel", "2"])
+    assert res.exit_code == 0, res.output
+    assert res.output.startswith(f"small: {p['runs']} runs on {p['subgraphs']['train']} train / ") and \
+        "2 at a time" in res.output
+    assert not list(tmp_path.iterdir())  # --project runs nothing
+    published = work / "report" / "results"
+    res = CliRunner().invoke(main, ["experiment", "--restore", str(published)])
+    assert res.exit_code == 2 and "--restore needs --work" in res.output
+    res = CliRunner().invoke(main, ["experiment", "--restore", str(published), "--work", str(tmp_path / "w")])
+    assert res.exit_code == 0 and "restored 2 finished runs" in res.output, res.output
+    assert read_record(tmp_path / "w")["runs"] == read_record(work)["runs"]
+    assert sorted(p.name for p in (tmp_path / "w" / "metrics").iterdir()) == ["baseline", "oar"]

@@ -99,24 +99,28 @@ def test_a_checkpoint_from_before_the_option_resumes_as_fp32_and_keeps_its_ident
 def test_an_experiment_trains_every_run_at_its_precision_and_a_work_folder_holds_one(tmp_path):
     import pipelines.experiment as ex
     from oar_data.vocab import bundled_vocabulary
+    from pipelines.experiment.config import command_line
+    from pipelines.experiment.plan import load_plan
+    from pipelines.experiment.runs import plan_runs
+    from pipelines.experiment.work import benchmark_spec, check_work
 
-    plan = ex.load_plan("paper")
+    plan = load_plan("paper")
     scale = plan.scales["small"]
 
     def spec(prec):
-        return ex.plan_runs(plan, scale, [(plan.rows["oar"], (0,))], bundled_vocabulary(), 128, "d", prec)[0]
+        return plan_runs(plan, scale, [(plan.rows["oar"], (0,))], bundled_vocabulary(), 128, "d", prec)[0]
 
     fp32, bf16 = spec("fp32"), spec("bf16")
     assert "precision" not in fp32.train  # fp32 hashes are those from before the option
     assert bf16.train["precision"] == "bf16" and bf16.hash != fp32.hash
     assert TrainConfig(shards="s", out="o", **bf16.train).precision == "bf16"  # what execute() builds
     cfg = ex.ExperimentConfig(work=str(tmp_path), precision="bf16")
-    assert ex.command_line(cfg).endswith("--precision bf16")
-    bench = ex.benchmark_spec(plan, scale, cfg)
+    assert command_line(cfg).endswith("--precision bf16")
+    bench = benchmark_spec(plan, scale, cfg)
     recorded = {"plan": plan.name, "scale": "small", "benchmark": bench}  # an fp32 folder: no "precision" key
     with pytest.raises(ValueError, match="precision 'fp32'; expected 'bf16'"):
-        ex.check_work(tmp_path, recorded, plan, cfg, bench)
-    ex.check_work(tmp_path, recorded | {"precision": "bf16"}, plan, cfg, bench)
+        check_work(tmp_path, recorded, plan, cfg, bench)
+    check_work(tmp_path, recorded | {"precision": "bf16"}, plan, cfg, bench)
     with pytest.raises(ValueError, match="precision = 'fp16'"):
         ex.ExperimentConfig(work=str(tmp_path), precision="fp16")
 

@@ -1,0 +1,263 @@
+"""`oar experiment --report`: Tables 1-4 in markdown beside the paper's numbers, one PNG per table, the dense
+sweep, summary.json and copies of the per-run metrics files, from WORK/experiment.json and WORK/metrics alone.
+The columns and cells are those of pipelines.paper_tables, which `oar evaluate`'s text tables use too."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from oar_data.atomic import write_text
+from oar_data.errors import JSONFormatError, MissingFileError
+from pipelines.experiment.plan import TABLES
+from pipelines.experiment.publish import portable, published_record
+from pipelines.experiment.work import metrics_path, read_metrics, read_record
+from pipelines.paper_tables import (
+    CARDINAL_FRAMES,
+    MARKDOWN,
+    TABLE1,
+    TABLE2,
+    TABLE2_K,
+    TABLE3,
+    TABLE4,
+    cell,
+    column_values,
+    signed,
+    switches,
+    table3_value,
+)
+
+READING = "results-reading.md"  # in the report folder: a hand-written reading that results.md ends with
+
+
+def collect(work: Path, rec: dict) -> tuple[dict, list[str]]:
+    """{row: [metrics of its finished runs, by seed]} for the rows of the record; and the runs not finished.
+
+    A derived row's entries are its source runs' GeoRule entries."""
+    rows = rec["plan_data"].get("rows", {})
+    finished, missing = {}, []
+    for row, seeds in rec["rows"].items():
+        source = rows.get(row, {}).get("derive") or row
+        got = []
+        for seed in seeds:
+            key = f"{source}/seed{seed}"
+            path = metrics_path(work, source, seed)
+            m = read_metrics(path) if key in rec["runs"] and path.exists() else None
+            if m is not None and m["config_hash"] == rec["runs"][key]:
+                if source != row:
+                    if m.get("georule") is None:
+                        raise JSONFormatError(path, "georule", f"GeoRule-Hybrid metrics (row {row} derives from it)")
+                    m = m | {"result": m["georule"], "row": row}
+                got.append(m)
+            else:
+                missing.append(f"{row}/seed{seed}")
+        if got:
+            finished[row] = got
+    return finished, missing
+
+
+def group_of(row: str, label: str, runs: list[dict]) -> dict:
+    """evaluate's seed-group shape (members, seeds, model, n, mean, std) for one row's runs."""
+    from pipelines.evaluate import aggregate
+
+    return {"members": [m.get("run_dir", m["row"]) for m in runs], "seeds": [m["seed"] for m in runs],
+            "model": runs[0]["model"], "georule": False, "n": len(runs), "label": label,
+            **aggregate([m["result"] for m in runs])}
+
+
+def result_for(groups: dict, runs: dict, names: list[str]) -> dict:
+    """An evaluate-shaped result of the named rows (what the evaluate_report tables and plots take)."""
+    first = next(iter(runs.values()))[0]
+    return {"split": first.get("split", "validation"), "n_subgraphs": first["n_subgraphs"], "shards": "shards",
+            "frames": [int(f) for f in first["result"]["frames"]], "dense_angles": first.get("dense_angles", []),
+            "groups": {n: groups[n] for n in names if n in groups}}
+
+
+def summary(scale: str, groups: dict) -> dict:
+    """docs/results/summary.json: per row its seeds and, per frame, PredCls R@50 mean and std, Observer-Dependent
+    and -Independent mR@50 and SGCls mR@50 (percent, means over seeds; std null for one seed)."""
+    out = {}
+    for name, g in groups.items():
+        frames = {}
+        for t, m in g["mean"]["frames"].items():
+            s = g["std"]["frames"][t]
+            frames[t] = {"predcls_R@50": m["predcls"]["R@50"], "predcls_R@50_std": s["predcls"]["R@50"],
+                         "dep_mR@50": m["dep_mR@50"], "ind_mR@50": m["ind_mR@50"], "sgcls_mR@50": m["sgcls"]["mR@50"]}
+        out[name] = {"seeds": g["seeds"], "frames": frames}
+    return {"scale": scale, "rows": out}
+
+
+def _nan_to_none(values: list) -> list:
+    return [None if v is None or (isinstance(v, float) and math.isnan(v)) else v for v in values]
+
+
+def _md(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
+
+
+COLUMNS = {1: TABLE1, 2: TABLE2, 4: TABLE4}  # Table 3 is its keys at every cardinal frame
+TABLE3_FRAMES = len(CARDINAL_FRAMES)
+
+
+def table_values(g: dict, table: int, part: str, ref: str = "0") -> list:
+    """One row of a table as numbers (mean or std), in the column order of the table's published values."""
+    if table == 3:
+        frames = g[part]["frames"]
+        return [table3_value(frames[t], key) if t in frames else None for key, _ in TABLE3 for t in CARDINAL_FRAMES]
+    return column_values(g, part, COLUMNS[table], ref)
+
+
+def published_row(plan_data: dict, table: int, row: str) -> dict | None:
+    """{"name", "values"} the paper publishes for ``row`` in ``table`` (NaN -> None), or None."""
+    entry = plan_data.get("published", {}).get(f"table{table}", {}).get(row)
+    if not isinstance(entry, dict):
+        return None
+    return {"name": entry.get("name", row), "values": _nan_to_none(list(entry.get("values", [])))}
+
+
+def markdown_table(table: int, groups: dict, plan_data: dict) -> str:
+    """Our rows (mean ± std over seeds) with the paper's published numbers for the same rows beneath them."""
+    source = plan_data.get("published", {}).get("source", "the paper")
+    per = len(TABLE2_K)
+    if table == 2:
+        head = [f"{c.name}/{'/'.join(map(str, TABLE2_K[1:]))}" for c in TABLE2[::per]]
+    elif table == 3:
+        short = {"R@50": "R@50", "dep_mR@50": "dep mR@50", "ind_mR@50": "ind mR@50"}
+        head = [f"{short[key]} {t}°" + ("" if t == "0" else " (Δ)") for key, _ in TABLE3 for t in CARDINAL_FRAMES]
+    else:
+        head = (["FSOE", "Spec.", "OAGE"] if table == 4 else []) + [c.name for c in COLUMNS[table]]
+
+    def cells(mean: list, std: list | None) -> list[str]:
+        std = std or [None] * len(mean)
+        if table == 2:
+            return ["/".join(cell(mean[i + j], std[i + j], style=MARKDOWN) for j in range(per))
+                    for i in range(0, len(TABLE2), per)]
+        if table == 3:
+            out = []
+            for i in range(0, len(TABLE3) * TABLE3_FRAMES, TABLE3_FRAMES):
+                base = mean[i]
+                for j in range(TABLE3_FRAMES):
+                    v = mean[i + j]
+                    delta = "" if j == 0 else \
+                        f" ({signed(None if v is None or base is None else v - base, MARKDOWN)})"
+                    out.append(cell(v, std[i + j], style=MARKDOWN) + delta)
+            return out
+        return [cell(m, s, c.digits, MARKDOWN) for m, s, c in zip(mean, std, COLUMNS[table])]
+
+    rows = []
+    for name, g in groups.items():
+        pre = switches(g["model"]) if table == 4 else []
+        rows.append([f"`{name}` ({g['n']} seed{'s' if g['n'] > 1 else ''})", *pre,
+                     *cells(table_values(g, table, "mean"), table_values(g, table, "std") if g["n"] > 1 else None)])
+        pub = published_row(plan_data, table, name)
+        if pub is not None:
+            values = (pub["values"] + [None] * len(head))[:len(head) - len(pre)] if table != 2 else pub["values"]
+            rows.append([f"↳ {source}: {pub['name']}", *[""] * len(pre), *cells(values, None)])
+    return _md(["row", *head], rows)
+
+
+def plot_for(table: int, groups: dict, plan_data: dict, path: Path) -> None:
+    """The table's picture: Table 3 per frame (evaluate_report.plot_frames), the others as grouped bars
+    (evaluate_report.plot_table); the paper's numbers for the same rows as markers."""
+    from pipelines.evaluate_report import plot_frames, plot_table
+
+    def ref(name: str) -> list | None:
+        pub = published_row(plan_data, table, name)
+        return None if pub is None else pub["values"]
+
+    if table == 3:
+        def per_key(values: list) -> dict:
+            return {key: values[i * TABLE3_FRAMES:(i + 1) * TABLE3_FRAMES] for i, (key, _) in enumerate(TABLE3)}
+
+        series = {n: {k: list(zip(m, s)) for (k, m), s in zip(per_key(table_values(g, 3, "mean")).items(),
+                                                              per_key(table_values(g, 3, "std")).values())}
+                  for n, g in groups.items()}
+        reference = {n: per_key(ref(n)) for n in groups if ref(n)}
+        plot_frames(path, list(CARDINAL_FRAMES), [(k, f"PredCls {name}") for k, name in TABLE3], series, reference)
+        return
+    series = {n: list(zip(table_values(g, table, "mean"), table_values(g, table, "std"))) for n, g in groups.items()}
+    plot_table(path, f"Table {table}", [c.name for c in COLUMNS[table]], series,
+               {n: ref(n) for n in groups if ref(n)})
+
+
+TABLE_TITLES = {1: "Table 1: standard 3DSGG (reference frame)",
+                2: "Table 2: SGCls and PredCls with graph constraint (reference frame)",
+                3: "Table 3: PredCls under cardinal observer-frame reorientation",
+                4: "Table 4: ablation of components"}
+
+
+def report(work: str, out: str) -> dict:
+    """Tables 1-4 (text and markdown beside the paper's numbers), one PNG per table, the dense sweep plot,
+    summary.json and copies of the per-run metrics files, from WORK/experiment.json and WORK/metrics alone.
+
+    Writes OUT/results.md and OUT/results/{summary.json, tables.txt, table1..4.png, dense.png, runs/*.json}; the
+    text of OUT/results-reading.md (the reading of the numbers, written by hand), if there, ends results.md.
+    Returns {"rows", "missing", "files"}."""
+    from pipelines.evaluate_report import plot_dense, table1, table2, table3, table4, table_dense
+
+    work_p, out_p = Path(work), Path(out)
+    rec = read_record(work_p)
+    if rec is None:
+        raise MissingFileError(work_p / "experiment.json", "experiment record",
+                               "a work folder of `oar experiment` (it writes experiment.json first)")
+    runs, missing = collect(work_p, rec)
+    if not runs:
+        raise ValueError(f"{work_p / 'metrics'}: no finished run of {', '.join(rec['rows'])}; expected at least one "
+                         "(run `oar experiment` first)")
+    plan_rows = rec["plan_data"].get("rows", {})
+    order = [n for n in plan_rows if n in runs]
+    groups = {n: group_of(n, plan_rows[n].get("label", n), runs[n]) for n in order}
+    res_dir = out_p / "results"
+    res_dir.mkdir(parents=True, exist_ok=True)
+    files = []
+    texts = []
+    md = [f"# Results: the paper's Tables 1-4 with `oar experiment` ({rec['scale']} scale)", "",
+          "Reproduce with:", "", "```bash", *map(portable, rec["commands"]), "```", "",
+          f"Benchmark: `{rec.get('make_samples', '')}`, then `oar preprocess` ({rec['shards']['points']} points per "
+          f"object): {rec['shards']['subgraphs']['train']} train / {rec['shards']['subgraphs']['validation']} "
+          "validation sub-graphs. Every number is on the validation split, in percent, mean ± sample std over the "
+          "seeds. Published numbers are from the paper (OAR, ICCV 2025) on real 3DSSG, beside the row that stands "
+          "in for the paper's row; they are a reference for the shape of the results, not a target.", ""]
+    if rec.get("precision", "fp32") != "fp32":
+        md += [f"Every training ran its forward in {rec['precision']} (`--precision {rec['precision']}`); "
+               "evaluation in fp32.", ""]
+    render = {1: table1, 2: table2, 3: table3, 4: table4}
+    for table in TABLES:
+        names = [n for n in order if table in plan_rows[n].get("tables", [])]
+        if not names:
+            continue
+        result = result_for(groups, runs, names)
+        texts.append(render[table](result))
+        png = res_dir / f"table{table}.png"
+        plot_for(table, result["groups"], rec["plan_data"], png)
+        files.append(png)
+        md += [f"## {TABLE_TITLES[table]}", "", markdown_table(table, result["groups"], rec["plan_data"]), "",
+               f"![{TABLE_TITLES[table]}](results/{png.name})", ""]
+    dense = [n for n in order if plan_rows[n].get("dense") and runs[n][0]["result"].get("dense")]
+    if dense:
+        result = result_for(groups, runs, dense)
+        texts.append(table_dense(result))
+        plot_dense(result, res_dir / "dense.png")
+        files.append(res_dir / "dense.png")
+        md += ["## Dense sweep: observer-independent PredCls every 30°", "",
+               "![dense sweep](results/dense.png)", ""]
+    md += ["## Rows", ""] + [f"- `{n}`: {plan_rows[n].get('label', n)}; seeds {groups[n]['seeds']}" for n in order]
+    if missing:
+        md += ["", f"Not finished yet (not in the tables): {', '.join(missing)}."]
+    reading = out_p / READING
+    if reading.is_file():  # written by hand, kept across reports: what the numbers say
+        md += ["", reading.read_text(encoding="utf-8").strip()]
+    write_text(res_dir / "tables.txt", "\n\n".join(texts) + "\n")
+    write_text(res_dir / "summary.json", json.dumps(summary(rec["scale"], groups), indent=1, allow_nan=False))
+    (res_dir / "runs").mkdir(exist_ok=True)
+    for name in order:
+        for m in runs[name]:
+            src = metrics_path(work_p, plan_rows[name].get("derive") or name, m["seed"])
+            dst = res_dir / "runs" / f"{src.parent.name}-{src.stem}.json"
+            write_text(dst, src.read_text(encoding="utf-8"))
+    write_text(res_dir / "experiment.json", json.dumps(published_record(rec), indent=1, allow_nan=False))
+    write_text(out_p / "results.md", "\n".join(md) + "\n")
+    files += [res_dir / "tables.txt", res_dir / "summary.json", res_dir / "experiment.json", out_p / "results.md"]
+    return {"rows": order, "missing": missing, "files": [str(f) for f in files]}
+

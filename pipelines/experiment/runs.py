@@ -1,0 +1,79 @@
+"""A run (one row at one seed) and its identity: the config hash that says whether a finished run is still the
+one the plan asks for. The hash digests the shards' contents, every model and training option that changes what
+the run computes, and the evaluation options, so the same run hashes the same on any machine."""
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+
+from pipelines.experiment.plan import Plan, Row, Scale
+
+# TrainConfig fields that do not change what a run computes: left out of its config hash.
+TRAIN_NOT_HASHED = ("shards", "out", "resume", "threads", "device", "progress")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One training + evaluation: a row's switches at one seed. ``config`` is what ``hash`` digests."""
+
+    row: str
+    seed: int
+    model: dict
+    train: dict
+    evaluate: dict
+    config: dict
+    hash: str
+
+    @property
+    def key(self) -> str:
+        return f"{self.row}/seed{self.seed}"
+
+    @property
+    def views(self) -> int:
+        """Sub-graph views per item and epoch: 4 for the "(aug)" rows (cardinal4), else 1."""
+        return 4 if self.train.get("augment") == "cardinal4" else 1
+
+
+def digest(obj) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def shards_fingerprint(manifest: dict) -> str:
+    """The shards' contents: their config hash and every shard's checksum (the same on any machine)."""
+    return digest({"config_hash": manifest["config_hash"], "shards": [s.get("checksum") for s in manifest["shards"]]})
+
+
+def manifest_vocabulary(manifest: dict):
+    from oar_data.types import Vocabulary
+
+    return Vocabulary(classes=tuple(manifest["classes"]), relationships=tuple(manifest["relationships"]))
+
+
+def plan_runs(plan: Plan, scale: Scale, selection: list[tuple[Row, tuple[int, ...]]], vocab, points: int,
+              data: str, precision: str = "fp32") -> list[RunSpec]:
+    """The runs of (row, seeds) pairs, in that order; a derived row adds its source's runs (deduplicated).
+
+    vocab: the shards' Vocabulary; points: per object; data: shards_fingerprint (all three go into the hash);
+    precision: the trainings' (in the hash unless fp32, so fp32 hashes are those from before the option)."""
+    from dataclasses import asdict
+
+    from oar_model import ModelConfig
+    from pipelines.train import TrainConfig, without_later_defaults
+
+    specs: dict[str, RunSpec] = {}
+    for row, seeds in selection:
+        source = plan.rows[row.derive] if row.derive else row
+        for seed in seeds:
+            model = ModelConfig.from_vocabulary(vocab, n_points=points, **source.model)
+            train = TrainConfig(shards="-", out="-", epochs=scale.epochs, seed=seed, lr=scale.lr,
+                                warmup_epochs=scale.warmup_epochs, precision=precision, **source.train)
+            evaluate = {"split": "validation", "frames": list(plan.frames), "dense": source.dense,
+                        "dense_step": plan.dense_step, "georule": source.georule}
+            model_d = {k: v for k, v in model.to_dict().items() if k != "device"}
+            train_d = {k: v for k, v in without_later_defaults(asdict(train)).items() if k not in TRAIN_NOT_HASHED}
+            config = {"data": data, "model": model_d, "train": train_d, "evaluate": evaluate}
+            spec = RunSpec(source.name, seed, model_d, train_d, evaluate, config, digest(config))
+            specs.setdefault(spec.key, spec)
+    return list(specs.values())
+

@@ -1,0 +1,130 @@
+"""Running the runs: one run trained (resumed from its last.pt when there is one) and evaluated into its metrics
+file, and the runs of a plan one after another or side by side in worker processes."""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from oar_data.atomic import write_text
+from pipelines.experiment.config import ExperimentConfig
+from pipelines.experiment.estimates import Progress, announce, fmt_duration, predicted_seconds
+from pipelines.experiment.plan import Plan
+from pipelines.experiment.runs import RunSpec
+from pipelines.experiment.work import FORMAT, metrics_path, prepare_run_folder, run_dir
+
+
+def best_epoch(history: list) -> int | None:
+    """The epoch best.pt was kept at: the first with the highest validation SGCls mR@50 (train's rule)."""
+    best, epoch = -1.0, None
+    for rec in history:
+        score = rec.get("sgcls_mR@50")
+        if score is not None and score > best:
+            best, epoch = score, rec["epoch"]
+    return epoch
+
+
+def execute(work: str, spec: RunSpec, threads: int, progress: bool) -> dict:
+    """Train (resuming from last.pt when there is one) and evaluate one run, then write its metrics file.
+    Returns {"key", "seconds"}. Runs in this process, or in a worker process with --parallel."""
+    from oar_model import ModelConfig
+    from pipelines.evaluate import GEORULE_SUFFIX, EvaluateConfig
+    from pipelines.evaluate import run as evaluate
+    from pipelines.train import TrainConfig
+    from pipelines.train import run as train
+
+    t0 = time.perf_counter()
+    work_p = Path(work)
+    out = run_dir(work_p, spec)
+    resume = prepare_run_folder(out)
+    shards = str(work_p / "shards")
+    train_cfg = TrainConfig(shards=shards, out=str(out), resume=resume, threads=threads, progress=progress,
+                            **spec.train)
+    trained = train(train_cfg, ModelConfig(**spec.model))
+    t1 = time.perf_counter()
+    ev = spec.evaluate
+    ckpt = str(out / "best.pt")
+    res = evaluate(EvaluateConfig(checkpoints=(ckpt,), shards=shards, split=ev["split"], frames=tuple(ev["frames"]),
+                                  dense=ev["dense"], dense_step=ev["dense_step"], georule=ev["georule"], out=None,
+                                  threads=threads, progress=progress))
+    entry = res["checkpoints"][ckpt]
+    rule = res["checkpoints"].get(ckpt + GEORULE_SUFFIX)
+    switches = {k: spec.model[k] for k in ("encoder", "specialize", "oage", "shared_relation_gnn", "lambda_orth",
+                                           "lambda_aux")}
+    record = {"format": FORMAT, "row": spec.row, "seed": spec.seed, "config_hash": spec.hash, "config": spec.config,
+              "split": res["split"], "n_subgraphs": res["n_subgraphs"], "frames": res["frames"],
+              "dense_angles": res["dense_angles"], "model": entry["model"] | switches,
+              "result": {k: entry[k] for k in ("frames", "delta", "dense") if k in entry},
+              "georule": None if rule is None else {k: rule[k] for k in ("frames", "delta")},
+              "train": {"epochs": spec.train["epochs"], "best_epoch": best_epoch(trained["history"]),
+                        "best_sgcls_mR@50": trained["best_sgcls_mR@50"],
+                        "epoch_seconds": sum(r.get("seconds", 0.0) for r in trained["history"]),
+                        "resumed": resume, "wall_s": t1 - t0},
+              "evaluate": {"wall_s": time.perf_counter() - t1}, "run_dir": str(out.relative_to(work_p))}
+    path = metrics_path(work_p, spec.row, spec.seed)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_text(path, json.dumps(record, indent=1, allow_nan=False))
+    return {"key": spec.key, "seconds": time.perf_counter() - t0}
+
+
+def _execute_in_worker(work: str, spec: RunSpec, threads: int) -> dict:
+    from pipelines.memory import keep_freed_memory
+    from pipelines.threads import passive_wait_env
+
+    passive_wait_env()
+    keep_freed_memory()
+    return execute(work, spec, threads, False)
+
+
+def run_all(work: Path, todo: list[RunSpec], cfg: ExperimentConfig, plan: Plan, counts: dict, progress: Progress,
+            threads: int) -> None:
+    """The runs of ``todo``: one after another in this process, or ``cfg.parallel`` at once in worker processes
+    (longest first). A failing run stops the experiment after the runs already started have ended."""
+    predicted = {s.key: predicted_seconds(plan, s, counts["train"], counts["validation"], threads) for s in todo}
+    left = sum(predicted.values())
+
+    def started(k: int, spec: RunSpec) -> None:
+        announce(f"run {k} of {progress.total}: {spec.key} ({spec.train['epochs']} epochs, "
+                 f"{spec.train.get('augment', 'none')} augmentation); about {fmt_duration(progress.left(left))} left")
+
+    def ended(spec: RunSpec, seconds: float) -> None:
+        nonlocal left
+        left -= predicted[spec.key]
+        progress.finished(predicted[spec.key], seconds)
+        announce(f"finished {spec.key} in {fmt_duration(seconds)} ({progress.done} of {progress.total} done); "
+                 f"about {fmt_duration(progress.left(left))} left")
+
+    if cfg.parallel == 1:
+        for spec in todo:
+            started(progress.done + 1, spec)
+            ended(spec, execute(str(work), spec, threads, cfg.progress)["seconds"])
+        return
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    queue = sorted(todo, key=lambda s: -predicted[s.key])
+    failure = None
+    with ProcessPoolExecutor(max_workers=cfg.parallel, mp_context=multiprocessing.get_context("spawn")) as pool:
+        running = {}
+        k = progress.done
+        while queue or running:
+            while queue and len(running) < cfg.parallel and failure is None:
+                spec = queue.pop(0)
+                k += 1
+                started(k, spec)
+                running[pool.submit(_execute_in_worker, str(work), spec, threads)] = spec
+            if not running:
+                break
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for fut in done:
+                spec = running.pop(fut)
+                try:
+                    ended(spec, fut.result()["seconds"])
+                except Exception as e:  # noqa: BLE001  reported once the started runs have ended
+                    announce(f"{spec.key} failed: {e}")
+                    failure = failure or e
+            if failure is not None:
+                queue.clear()
+    if failure is not None:
+        raise failure
+

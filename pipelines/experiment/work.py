@@ -1,0 +1,158 @@
+"""The work folder of `oar experiment` (see pipelines/experiment/__init__.py for its layout): its record
+(experiment.json), the prepared data, the per-run metrics files and run folders, and whether a run is finished."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from oar_data.atomic import write_text
+from oar_data.errors import JSONFormatError
+from pipelines.experiment.estimates import announce
+from pipelines.experiment.plan import Plan, Scale
+from pipelines.experiment.runs import RunSpec
+
+if TYPE_CHECKING:
+    from pipelines.experiment.config import ExperimentConfig
+
+FORMAT = 1
+RUN_PARTIALS = ("best.pt", "log.jsonl", "curves.png")  # what a run killed before its first last.pt leaves
+
+
+def _read_json(path: Path, what: str) -> dict:
+    try:
+        value = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise JSONFormatError(path, "JSON", f"{what} ({e})") from None
+    if not isinstance(value, dict):
+        raise JSONFormatError(path, "top level", f"{what} (an object)")
+    return value
+
+
+def read_record(work: Path) -> dict | None:
+    path = work / "experiment.json"
+    if not path.exists():
+        return None
+    rec = _read_json(path, "the record of an oar experiment work folder")
+    for key, kind in (("format", int), ("plan", str), ("scale", str), ("plan_data", dict), ("runs", dict),
+                      ("rows", dict), ("benchmark", dict), ("commands", list)):
+        if not isinstance(rec.get(key), kind):
+            raise JSONFormatError(path, key, f"a {kind.__name__} as `oar experiment` writes it")
+    return rec
+
+
+def check_work(work: Path, rec: dict | None, plan: Plan, cfg: ExperimentConfig, benchmark: dict) -> None:
+    """A work folder holds one plan at one scale on one benchmark (a generated one, or a dataset wherever its
+    folders are now: the shards' fingerprint in each run's hash tells if its contents changed): refuse another
+    (nothing is written)."""
+    if rec is None:
+        if work.exists() and not work.is_dir():
+            raise ValueError(f"{work}: not a folder; expected a work folder for `oar experiment`")
+        return
+    same = lambda b: {k: v for k, v in b.items() if k not in ("rscan", "ssg")}  # noqa: E731  paths move
+    for what, mine, theirs in (("plan", plan.name, rec["plan"]), ("scale", cfg.scale, rec["scale"]),
+                               ("benchmark", same(benchmark), same(rec["benchmark"])),
+                               ("precision", cfg.precision, rec.get("precision", "fp32"))):
+        if mine != theirs:
+            raise ValueError(f"{work / 'experiment.json'}: {what} {theirs!r}; expected {mine!r} (a work folder holds "
+                             "one plan at one scale on one benchmark, trained at one precision: choose another --work)")
+
+
+def benchmark_spec(plan: Plan, scale: Scale, cfg: ExperimentConfig) -> dict:
+    if cfg.rscan is not None:
+        return {"kind": "dataset", "rscan": str(Path(cfg.rscan).resolve()), "ssg": str(Path(cfg.ssg).resolve())}
+    return {"kind": "generated", "scans": scale.scans, "seed": scale.seed, "density": scale.density}
+
+
+def make_command(plan: Plan, bench: dict, out: str = "WORK/benchmark") -> str:
+    if bench["kind"] != "generated":
+        return f"(the dataset at --rscan {bench['rscan']} --ssg {bench['ssg']})"
+    return plan.command.format(out=out, scans=bench["scans"], seed=bench["seed"], density=bench["density"])
+
+
+def prepare_data(work: Path, plan: Plan, bench: dict, cfg: ExperimentConfig, jobs: int) -> dict:
+    """Generate the benchmark (unless a dataset is given) and preprocess it, each once; returns the manifest."""
+    from oar_data.manifest import read_manifest
+    from pipelines.preprocess import PreprocessConfig
+    from pipelines.preprocess import run as preprocess
+
+    stamp = work / "prepared.json"
+    want = {"benchmark": bench, "points": plan.points}
+    if stamp.exists() and (work / "shards" / "manifest.json").exists() and \
+            _read_json(stamp, "the data stamp of oar experiment").get("prepared") == want:
+        return read_manifest(work / "shards")
+    if bench["kind"] == "generated":
+        rscan, ssg = work / "benchmark" / "3RScan", work / "benchmark" / "3DSSG_subset"
+        made = work / "benchmark" / "benchmark.json"
+        if not made.exists() or _read_json(made, "the benchmark stamp of oar experiment") != bench:
+            from oar_data.samplegen import SampleConfig
+            from pipelines.make_samples import run as make_samples
+
+            announce(f"generating the benchmark: {make_command(plan, bench, str(work / 'benchmark'))}")
+            made.unlink(missing_ok=True)
+            make_samples(SampleConfig(out=str(work / "benchmark"), scans=bench["scans"], seed=bench["seed"],
+                                      density=bench["density"], overwrite=True, progress=cfg.progress))
+            write_text(made, json.dumps(bench))
+    else:
+        rscan, ssg = Path(bench["rscan"]), Path(bench["ssg"])
+    announce(f"preprocessing into {work / 'shards'} ({plan.points} points per object)")
+    preprocess(PreprocessConfig(rscan=str(rscan), ssg=str(ssg), out=str(work / "shards"), points=plan.points,
+                                jobs=jobs, progress=cfg.progress))
+    write_text(stamp, json.dumps({"prepared": want}))
+    return read_manifest(work / "shards")
+
+
+def split_counts(manifest: dict) -> dict:
+    return {split: sum(s["split_counts"].get(split, 0) for s in manifest["shards"])
+            for split in ("train", "validation")}
+
+
+def metrics_path(work: Path, row: str, seed: int) -> Path:
+    return work / "metrics" / row / f"seed{seed}.json"
+
+
+def run_dir(work: Path, spec: RunSpec) -> Path:
+    return work / "runs" / spec.row / f"seed{spec.seed}-{spec.hash[:8]}"
+
+
+def read_metrics(path: Path) -> dict:
+    """A per-run metrics file, checked for the keys the report reads (JSONFormatError naming the file and key)."""
+    m = _read_json(path, "a per-run metrics file written by `oar experiment` (delete it to redo the run)")
+    for key, kind in (("format", int), ("row", str), ("seed", int), ("config_hash", str), ("result", dict),
+                      ("model", dict), ("n_subgraphs", int)):
+        if not isinstance(m.get(key), kind):
+            raise JSONFormatError(path, key, f"a {kind.__name__} (a metrics file written by `oar experiment`; delete "
+                                  "it to redo the run)")
+    if not isinstance(m["result"].get("frames"), dict):
+        raise JSONFormatError(path, "result.frames", "the evaluated frames")
+    return m
+
+
+def is_finished(work: Path, spec: RunSpec) -> bool:
+    path = metrics_path(work, spec.row, spec.seed)
+    return path.exists() and read_metrics(path)["config_hash"] == spec.hash
+
+
+def prepare_run_folder(out: Path) -> bool:
+    """Whether the run in ``out`` resumes: True when last.pt is there. Without it the folder holds at most what a
+    run killed during its first epoch leaves (RUN_PARTIALS), which is removed: there is nothing to resume, and
+    train refuses a folder that holds a run. Other files are left alone."""
+    if (out / "last.pt").is_file():
+        return True
+    for name in RUN_PARTIALS:
+        (out / name).unlink(missing_ok=True)
+    return False
+
+
+
+def json_safe(value):
+    """TOML's nan (a number the paper does not publish) as None, recursively: experiment.json is strict JSON."""
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [json_safe(v) for v in value]
+    return value
+
