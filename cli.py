@@ -80,7 +80,12 @@ def main() -> None:
               help="Share of scans in validation (whole environments go to one split).")
 @click.option("--overwrite", is_flag=True, help="Replace an existing sample set in OUT.")
 def make_samples(out, scans, seed, density, axis_aligned, heading, val_fraction, overwrite):
-    """Write synthetic scans in the real 3RScan v2 + 3DSSG layout (for demos, tests and benchmarks)."""
+    """Write synthetic scans in the real 3RScan v2 + 3DSSG layout (for demos, tests and benchmarks).
+
+    Environments with rescans in their own frame, multi-part meshes of the 160 classes, relationships derived from
+    the geometry; scans start from the door looking in, as the real rescan headings measure. Deterministic by
+    seed. samples/ holds a light set made this way (samples/README.md); its statistics against the real
+    validation file: docs/sample-statistics.md."""
     from oar_data.samplegen import SampleConfig
     from pipelines.make_samples import run
 
@@ -106,7 +111,20 @@ def make_samples(out, scans, seed, density, axis_aligned, heading, val_fraction,
 @click.option("--compressor", type=click.Choice(["zstd", "lz4", "none"]), default="zstd", show_default=True)
 @click.option("--tolerate-failures", is_flag=True, help="Exit 0 even if some scans failed (they are still recorded).")
 def preprocess(rscan, ssg, out, split, points, jobs, seed, shard_size_mb, compressor, tolerate_failures):
-    """Convert 3RScan + 3DSSG into zarr shards (points, OAGE descriptors for 0/90/180/270°, labels)."""
+    """Convert 3RScan + 3DSSG into zarr shards (points, OAGE descriptors for 0/90/180/270°, labels).
+
+    Reads the folders as downloaded (docs/formats.md); the shard schema is oar_data/schema.py, the descriptors
+    docs/descriptors.md. manifest.json holds the config hash, the vocabularies, Π_θ from the convention and from
+    the data, label consistency per frame, per-shard counts, bytes and sha256, the failed scans and the time split.
+
+    Scans with only the unaligned labels.instances.annotated.v2.ply are moved into their reference frame with the
+    3RScan.json transform. Objects whose raw label is not exactly one of the 160 classes are dropped and counted;
+    objects without vertices are skipped and recorded; the known bad scan fa79392f-7766-2d5c-869a-f5d6cfb62fc6 is
+    skipped, as the anchor codebases do. A scan that fails is recorded with its reason and the run goes on (exit
+    status 1 at the end unless --tolerate-failures).
+
+    Writes are atomic and the shards byte-identical whatever --jobs. Rerun the same command to resume after a
+    kill, or after fixing failed scans or editing the JSON: finished shards whose inputs are unchanged are kept."""
     from oar_data.errors import OARError
     from pipelines.inspect_shards import render, summary
     from pipelines.preprocess import PreprocessConfig, run
@@ -179,7 +197,15 @@ def inspect_cmd(shards, as_json):
 def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, encoder, specialize, oage, lambda_orth,
           lambda_aux, bce_reduction, shared_relation_gnn, val_every, resume, threads, device, max_steps_per_epoch,
           precision):
-    """Train OAR (or an ablation / baseline via the switches) on the CPU, streaming the shards."""
+    """Train OAR (or an ablation / baseline via the switches) on the CPU, streaming the shards.
+
+    AdamW, a linear warm-up then cosine decay; the model config comes from the shards' vocabulary. RUN/best.pt is
+    the epoch with the best reference-frame validation SGCls mR@50; RUN/last.pt resumes (--resume) to the
+    uninterrupted result and refuses other switches, shards or options; a run folder is never overwritten.
+    log.jsonl and curves.png (redrawn at most every 10 s, and after the last epoch) follow the run.
+
+    The baseline is --encoder pointnet --no-specialize --no-oage. Where the model differs from the paper:
+    docs/model.md. Several processes: torchrun --standalone --nproc_per_node=2 cli.py train ... (gloo)."""
     from oar_data.errors import OARError
     from pipelines.train import TrainConfig, model_config, run
 
@@ -213,7 +239,12 @@ def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, enc
               help="torch threads (0: the CPUs this process may use).")
 @click.option("--device", type=click.Choice(list(DEVICES)), default="auto", show_default=True)
 def evaluate(checkpoints, shards, split, frames, dense, georule, out, threads, device):
-    """The benchmark's metrics (Tables 1-3 of the paper) in each observer frame."""
+    """The benchmark's metrics (Tables 1-3 of the paper) in each observer frame.
+
+    Prints the tables (checkpoints that differ only by seed aggregated as mean ± std) and writes metrics.json,
+    metrics.csv and PNGs with --out. Every metric and quirk: docs/metrics.md. All frames of a batch are predicted
+    together, so what the model makes frame-invariant (with FSOE the object encoding, node GNN and
+    observer-independent pathway) runs once."""
     from oar_data.errors import OARError
     from pipelines.evaluate import EvaluateConfig, run
     from pipelines.evaluate_report import render_tables
@@ -244,7 +275,9 @@ def evaluate(checkpoints, shards, split, frames, dense, georule, out, threads, d
               help="torch threads (0: the CPUs this process may use).")
 @click.option("--device", type=click.Choice(list(DEVICES)), default="auto", show_default=True)
 def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pictures, threads, device):
-    """Write predicted scene graphs: 3DSSG-layout JSON per frame, dense HDF5, optional pictures."""
+    """Write predicted scene graphs: 3DSSG-layout JSON per frame, dense HDF5, optional pictures.
+
+    The formats: docs/export-format.md. All outputs appear together when the export is complete."""
     from oar_data.errors import OARError
     from pipelines.export_graphs import ExportConfig, run
 
@@ -293,7 +326,10 @@ def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pi
 @click.option("--threads", default=0, show_default=True, type=COUNT, help="torch threads (0: torch's default).")
 def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_json, instances, labels, objects,
             threshold, points, seed, context, pictures, device, threads):
-    """The scene graph of one scan as an observer at a given pose sees it (every object, every pair)."""
+    """The scene graph of one scan as an observer at a given pose sees it (every object, every pair).
+
+    The pose is one of --yaw, --heading, --observer with --look-at, or --pose; any mesh with --instances. Poses,
+    frames and the outputs: docs/observer.md."""
     from oar_data.errors import OARError
     from pipelines.predict_scan import PredictConfig, run
 
@@ -336,7 +372,12 @@ def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_
               help="Every training's --precision (see oar train); a work folder holds one.")
 def experiment(work, report_work, out, restore_from, project, rscan, ssg, plan, scale, seeds, only, parallel, threads,
                precision):
-    """The paper's protocol (Tables 1-4, several seeds) as one resumable command; --report publishes the tables."""
+    """The paper's protocol (Tables 1-4, several seeds) as one resumable command; --report publishes the tables.
+
+    The plan (experiments/paper.toml) holds the rows, their switches and seeds, and the scales. A second
+    invocation skips the finished runs and resumes a killed one. The published small scale is docs/results.md; to
+    continue it elsewhere, --restore docs/results --work WORK, then the same oar experiment --work WORK ...: the
+    benchmark is regenerated and the published runs are skipped."""
     from oar_data.errors import OARError
     from pipelines.experiment import ExperimentConfig, projected, report, restore, run
     from pipelines.experiment.estimates import fmt_duration
@@ -380,7 +421,9 @@ def experiment(work, report_work, out, restore_from, project, rscan, ssg, plan, 
               help="Higher than the paper's 1e-4: the demo run is short.")
 @click.option("--jobs", default=2, show_default=True, type=click.IntRange(min=-1))
 def demo(out, samples, epochs, lr, jobs):
-    """End to end on the shipped samples: preprocess -> train -> evaluate 4 frames -> export."""
+    """End to end on the shipped samples: preprocess -> train -> evaluate 4 frames -> export.
+
+    Run it again into the same folder and it reuses what is finished."""
     from oar_data.errors import OARError
     from pipelines.demo import DemoConfig, run
 
