@@ -374,6 +374,9 @@ def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_
 @click.option("--ssg", type=click.Path(exists=True, file_okay=False), help="Its 3DSSG_subset folder.")
 @click.option("--plan", default="paper", show_default=True, help="A plan name in experiments/ or a .toml file.")
 @click.option("--scale", type=click.Choice(list(SCALES)), default="small", show_default=True)
+@click.option("--benchmark-seed", default=None, type=COUNT,
+              help="Generate the scale's benchmark with this make-samples seed instead of the plan's (a second "
+                   "benchmark made by the same command).")
 @click.option("--seeds", default=None, help="Comma-separated training seeds (default: the scale's).")
 @click.option("--only", default="", help="Comma-separated row names to run.")
 @click.option("--parallel", default=1, show_default=True, type=POSITIVE, help="Trainings side by side.")
@@ -381,8 +384,8 @@ def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_
               help="torch threads in all (0: the CPUs this process may use).")
 @click.option("--precision", type=click.Choice(list(PRECISIONS)), default="fp32", show_default=True,
               help="Every training's --precision (see oar train); a work folder holds one.")
-def experiment(work, report_work, out, restore_from, project, rscan, ssg, plan, scale, seeds, only, parallel, threads,
-               precision):
+def experiment(work, report_work, out, restore_from, project, rscan, ssg, plan, scale, benchmark_seed, seeds, only,
+               parallel, threads, precision):
     """The paper's protocol (Tables 1-4, several seeds) as one resumable command; --report publishes the tables.
 
     The plan (experiments/paper.toml) holds the rows, their switches and seeds, and the scales. A second
@@ -407,7 +410,7 @@ def experiment(work, report_work, out, restore_from, project, rscan, ssg, plan, 
             click.echo(f"restored {len(keys)} finished runs into {work}; continue with: oar experiment --work {work}")
             return keys
         cfg = ExperimentConfig(work=work or "-", rscan=rscan, ssg=ssg, plan=plan, scale=scale, seeds=seeds, only=only,
-                               parallel=parallel, threads=threads, precision=precision)
+                               parallel=parallel, threads=threads, precision=precision, benchmark_seed=benchmark_seed)
         if project:
             p = projected(cfg)
             click.echo(f"{scale}: {p['runs']} runs on {p['subgraphs']['train']} train / "

@@ -17,4 +17,4 @@ AUGMENTS = {"none": 0, "cardinal": "random", "cardinal4": "all"}
 DEVICES = ("auto", "cpu", "cuda")
 PRECISIONS = ("fp32", "bf16")
 DEP_HEADS = ("plain", "lifted", "lifted-zind")
-SCALES = ("tiny", "small", "full")
+SCALES = ("tiny", "small", "medium", "full")

@@ -335,4 +335,4 @@ def run(cfg: TrainConfig, model_cfg) -> dict:
         save(r.out / "best.pt", load(r.out / "last.pt"))
     if r.dist:
         r.dist.destroy_process_group()
-    return {"out": str(r.out), "best_sgcls_mR@50": r.best, "history": r.history, "rank": r.rank}
+    return {"out": str(r.out), "best_sgcls_mR@50": r.best, "history": r.history, "rank": r.rank, "steps": r.step}

@@ -32,6 +32,7 @@ class ExperimentConfig:
     threads: int = 0
     progress: bool = True
     precision: str = "fp32"  # every training's --precision (a work folder holds one)
+    benchmark_seed: int | None = None  # make-samples seed of the generated benchmark instead of the scale's
 
     def __post_init__(self) -> None:
         if isinstance(self.seeds, str):
@@ -46,6 +47,10 @@ class ExperimentConfig:
                 raise ValueError(f"experiment: seeds = {list(self.seeds)}; expected distinct integers >= 0")
         if self.scale not in SCALES:
             raise ValueError(f"experiment: scale = {self.scale!r}; expected one of {SCALES}")
+        if self.benchmark_seed is not None and (self.rscan is not None or isinstance(self.benchmark_seed, bool)
+                                                or not isinstance(self.benchmark_seed, int) or self.benchmark_seed < 0):
+            raise ValueError(f"experiment: benchmark_seed = {self.benchmark_seed!r}; expected an integer >= 0, for "
+                             "a generated benchmark (not with --rscan / --ssg)")
         if (self.rscan is None) != (self.ssg is None):
             raise ValueError("experiment: --rscan and --ssg go together (a dataset), or neither (the scale's "
                              "generated benchmark)")
@@ -66,6 +71,8 @@ def command_line(cfg: ExperimentConfig) -> str:
     if cfg.rscan is not None:
         parts += [f"--rscan {cfg.rscan}", f"--ssg {cfg.ssg}"]
     parts += [f"--work {cfg.work}", f"--plan {cfg.plan}", f"--scale {cfg.scale}"]
+    if cfg.benchmark_seed is not None:
+        parts.append(f"--benchmark-seed {cfg.benchmark_seed}")
     if cfg.seeds is not None:
         parts.append("--seeds " + ",".join(map(str, cfg.seeds)))
     if cfg.only:

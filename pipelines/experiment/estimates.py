@@ -17,8 +17,10 @@ def encoder_of(spec_model: dict) -> str:
 
 
 def model_kind(model: dict) -> str:
-    """The [timing] key of a model: its encoder, "_unspecialised" with one relation pathway."""
-    return encoder_of(model) + ("" if model.get("specialize", True) else "_unspecialised")
+    """The [timing] key of a model: its encoder, "_unspecialised" with one relation pathway, "_lifted" with a
+    lifted observer-dependent pathway."""
+    return encoder_of(model) + ("" if model.get("specialize", True) else "_unspecialised") \
+        + ("" if model.get("dep_head", "plain") == "plain" else "_lifted")
 
 
 def speed(plan: Plan, threads: int) -> float:
@@ -29,7 +31,8 @@ def speed(plan: Plan, threads: int) -> float:
 def predicted_seconds(plan: Plan, spec: RunSpec, n_train: int, n_val: int, threads: int = 2) -> float:
     """A run's seconds from the plan's measured times, alone on the machine with ``threads`` torch threads:
     per epoch its training steps, one validation pass and timing.epoch_s (checkpoints, curves); then the evaluation
-    passes (the frames, and the dense angles of a row with the sweep) and timing.run_s (model, shards, imports).
+    passes (the frames, and the dense angles of a row with the sweep) and timing.run_s (model, shards, imports);
+    an evaluation-only run (``RunSpec.source``) only the latter.
     timing.cpu_step_s[model_kind]: CPU seconds of one training step (batch of 8) with one thread;
     timing.cpu_predict_s[encoder]: CPU seconds to predict and score one sub-graph in one frame."""
     t = plan.timing
@@ -40,7 +43,8 @@ def predicted_seconds(plan: Plan, spec: RunSpec, n_train: int, n_val: int, threa
     angles = len(set(spec.evaluate["frames"]) | (set(range(0, 360, spec.evaluate["dense_step"]))
                                                  if spec.evaluate["dense"] else set()))
     epoch = batches * step + n_val * predict + t.get("epoch_s", 0.0)
-    return spec.train["epochs"] * epoch + angles * n_val * predict + t.get("run_s", 0.0)
+    training = 0 if spec.source else spec.train["epochs"] * epoch  # an evaluation-only run trains nothing
+    return training + angles * n_val * predict + t.get("run_s", 0.0)
 
 
 def prepare_seconds(plan: Plan, scale: Scale) -> float:

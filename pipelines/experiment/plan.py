@@ -15,7 +15,7 @@ PLANS = Path(__file__).resolve().parents[2] / "experiments"
 TABLES = (1, 2, 3, 4)
 # ModelConfig fields a plan row may set (the others come from the shards: vocabulary, points; or are not switches).
 MODEL_SWITCHES = ("encoder", "specialize", "oage", "shared_relation_gnn", "lambda_obj", "lambda_rel", "lambda_orth",
-                  "lambda_aux", "beta", "bce_reduction", "hidden", "dropout")
+                  "lambda_aux", "beta", "bce_reduction", "hidden", "dropout", "dep_head")
 # TrainConfig fields a plan row may set (epochs, lr and warm-up belong to the scale).
 TRAIN_SWITCHES = ("augment", "batch_size", "weight_decay")
 
@@ -28,7 +28,8 @@ class PlanError(OARError):
 @dataclass(frozen=True)
 class Row:
     """One table row: ``model`` / ``train`` switches, the tables it feeds, its evaluation options. ``derive``: the
-    row whose checkpoints it evaluates instead of training its own (GeoRule-Hybrid on the baseline)."""
+    row whose checkpoints it evaluates instead of training its own: its GeoRule-Hybrid predictions (``georule`` on
+    that row), or, with ``frame_average``, its predictions averaged over the four cardinal turns."""
 
     name: str
     label: str
@@ -39,6 +40,7 @@ class Row:
     dense: bool = False
     georule: bool = False
     derive: str | None = None
+    frame_average: bool = False
 
 
 @dataclass(frozen=True)
@@ -57,6 +59,8 @@ class Scale:
     rows: tuple[str, ...]
     expect: dict
     note: str = ""
+    equal_steps: bool = False       # the "(aug)" rows (4 views per item) train a quarter of the epochs
+    dense_step: int | None = None   # the dense sweep's step at this scale (None: the benchmark's)
 
 
 @dataclass(frozen=True)
@@ -129,7 +133,8 @@ def _parse_row(path: Path, name: str, t: dict) -> Row:
     return Row(name=name, label=_get(path, t, "label", str, where, "a string", name), tables=tables, model=model,
                train=train, max_seeds=max_seeds, dense=_get(path, t, "dense", bool, where, "true or false", False),
                georule=_get(path, t, "georule", bool, where, "true or false", False),
-               derive=_get(path, t, "derive", str, where, "the name of another row", None))
+               derive=_get(path, t, "derive", str, where, "the name of another row", None),
+               frame_average=_get(path, t, "frame_average", bool, where, "true or false", False))
 
 
 def _parse_scale(path: Path, name: str, t: dict, rows: dict) -> Scale:
@@ -151,9 +156,17 @@ def _parse_scale(path: Path, name: str, t: dict, rows: dict) -> Scale:
     if unknown:
         raise PlanError(path, f"{where}.rows: {unknown[0]!r}", f"a row of the plan ({', '.join(rows)})")
     expect = _get(path, t, "expect", dict, where, "a table {train = N, validation = N}", {})
+    equal_steps = _get(path, t, "equal_steps", bool, where, "true or false", False)
+    if equal_steps and epochs % 4:
+        raise PlanError(path, f"{where}.epochs = {epochs}", "a multiple of 4 with equal_steps (the (aug) rows train "
+                        "a quarter of them)")
+    dense_step = _get(path, t, "dense_step", int, where, "a divisor of 360", None)
+    if dense_step is not None and (dense_step < 1 or 360 % dense_step):
+        raise PlanError(path, f"{where}.dense_step = {dense_step}", "a divisor of 360")
     return Scale(name=name, scans=scans, seed=_get(path, t, "seed", int, where, "an integer >= 0"),
                  density=float(density), epochs=epochs, warmup_epochs=float(warmup), lr=float(lr), seeds=seeds,
-                 rows=names, expect=expect, note=_get(path, t, "note", str, where, "a string", ""))
+                 rows=names, expect=expect, note=_get(path, t, "note", str, where, "a string", ""),
+                 equal_steps=equal_steps, dense_step=dense_step)
 
 
 def load_plan(plan: str) -> Plan:
@@ -171,9 +184,10 @@ def load_plan(plan: str) -> Plan:
     rows = {name: _parse_row(path, name, t) for name, t in raw_rows.items()}
     for row in rows.values():
         src = rows.get(row.derive) if row.derive else None
-        if row.derive and (src is None or src.derive or not src.georule):
+        if row.derive and (src is None or src.derive or not (src.georule or row.frame_average)):
             raise PlanError(path, f"rows.{row.name}.derive = {row.derive!r}",
-                            "a row that trains its own runs and is evaluated with georule = true")
+                            "a row that trains its own runs (evaluated with georule = true, or this row with "
+                            "frame_average = true)")
     raw_scales = _get(path, data, "scales", dict, "plan", "[scales.tiny], [scales.small], [scales.full]")
     missing = [s for s in SCALES if s not in raw_scales]
     if missing:

@@ -30,14 +30,21 @@ from pipelines.paper_tables import (
 READING = "results-reading.md"  # in the report folder: a hand-written reading that results.md ends with
 
 
+def metrics_row(plan_rows: dict, row: str) -> str:
+    """The row whose metrics files hold ``row``'s results: a GeoRule row's source, else the row itself (a
+    frame-average row has evaluation-only runs of its own)."""
+    t = plan_rows.get(row, {})
+    return row if t.get("frame_average") else t.get("derive") or row
+
+
 def collect(work: Path, rec: dict) -> tuple[dict, list[str]]:
     """{row: [metrics of its finished runs, by seed]} for the rows of the record; and the runs not finished.
 
-    A derived row's entries are its source runs' GeoRule entries."""
+    A GeoRule row's entries are its source runs' GeoRule entries."""
     rows = rec["plan_data"].get("rows", {})
     finished, missing = {}, []
     for row, seeds in rec["rows"].items():
-        source = rows.get(row, {}).get("derive") or row
+        source = metrics_row(rows, row)
         got = []
         for seed in seeds:
             key = f"{source}/seed{seed}"
@@ -73,9 +80,11 @@ def result_for(groups: dict, runs: dict, names: list[str]) -> dict:
             "groups": {n: groups[n] for n in names if n in groups}}
 
 
-def summary(scale: str, groups: dict) -> dict:
-    """docs/results/summary.json: per row its seeds and, per frame, PredCls R@50 mean and std, Observer-Dependent
-    and -Independent mR@50 and SGCls mR@50 (percent, means over seeds; std null for one seed)."""
+def summary(scale: str, groups: dict, runs: dict, rec: dict) -> dict:
+    """docs/results/summary.json: per row its seeds, epochs and optimiser steps per run and, per frame, PredCls R@50
+    mean and std, Observer-Dependent and -Independent mR@50 and SGCls mR@50 (percent, means over seeds; std null
+    for one seed); "cardinal": the mean and the worst of those over the cardinal frames; "dense" (rows with the
+    sweep): the sweep's values per angle and, per key, the worst angle and its value."""
     out = {}
     for name, g in groups.items():
         frames = {}
@@ -83,8 +92,52 @@ def summary(scale: str, groups: dict) -> dict:
             s = g["std"]["frames"][t]
             frames[t] = {"predcls_R@50": m["predcls"]["R@50"], "predcls_R@50_std": s["predcls"]["R@50"],
                          "dep_mR@50": m["dep_mR@50"], "ind_mR@50": m["ind_mR@50"], "sgcls_mR@50": m["sgcls"]["mR@50"]}
-        out[name] = {"seeds": g["seeds"], "frames": frames}
+        row = {"seeds": g["seeds"], "epochs": _same(r["train"].get("epochs") for r in runs[name] if "train" in r),
+               "steps": _same(_steps(r, rec) for r in runs[name]), "frames": frames,
+               "cardinal": _mean_and_worst(frames, ("predcls_R@50", "dep_mR@50", "ind_mR@50", "sgcls_mR@50"))}
+        if "dense" in g["mean"]:
+            row["dense"] = {"angles": g["mean"]["dense"],
+                            "worst": _mean_and_worst(g["mean"]["dense"], _dense_keys(g["mean"]["dense"]))["worst"]}
+        out[name] = row
     return {"scale": scale, "rows": out}
+
+
+def _same(values):
+    """The one value all runs of a row share (None when they differ or none is known)."""
+    values = set(v for v in values if v is not None)
+    return values.pop() if len(values) == 1 else None
+
+
+def _steps(run: dict, rec: dict) -> int | None:
+    """Optimiser steps of a run: recorded by the trainer, or for records from before that, its epochs times the
+    batches of one epoch on one process (world size 1, as `oar experiment` trains)."""
+    train = run.get("train", {})
+    if "steps" in train:
+        return train["steps"]
+    from oar_data.registry import AUGMENTS
+    from oar_data.stream import StreamConfig, views_per_item
+
+    views = views_per_item(StreamConfig(root="-", frame=AUGMENTS[run.get("model", {}).get("augment", "none")]))
+    batch = run.get("config", {}).get("train", {}).get("batch_size", 8)
+    n = rec.get("shards", {}).get("subgraphs", {}).get("train")
+    return None if n is None or "epochs" not in train else train["epochs"] * math.ceil(n * views / batch)
+
+
+def _dense_keys(dense: dict) -> tuple[str, ...]:
+    first = next(iter(dense.values()), {})
+    return tuple(k for k in first if isinstance(first[k], (int, float)) or first[k] is None)
+
+
+def _mean_and_worst(by_angle: dict, keys: tuple[str, ...]) -> dict:
+    """{"mean": {key: mean over the angles}, "worst": {key: {"angle", "value"}}} (angles without the key skipped)."""
+    mean, worst = {}, {}
+    for key in keys:
+        values = {a: v[key] for a, v in by_angle.items() if v.get(key) is not None}
+        if values:
+            mean[key] = sum(values.values()) / len(values)
+            angle = min(values, key=lambda a: values[a])
+            worst[key] = {"angle": int(angle), "value": values[angle]}
+    return {"mean": mean, "worst": worst}
 
 
 def _nan_to_none(values: list) -> list:
@@ -249,11 +302,12 @@ def report(work: str, out: str) -> dict:
     if reading.is_file():  # written by hand, kept across reports: what the numbers say
         md += ["", reading.read_text(encoding="utf-8").strip()]
     write_text(res_dir / "tables.txt", "\n\n".join(texts) + "\n")
-    write_text(res_dir / "summary.json", json.dumps(summary(rec["scale"], groups), indent=1, allow_nan=False))
+    write_text(res_dir / "summary.json",
+               json.dumps(summary(rec["scale"], groups, runs, rec), indent=1, allow_nan=False))
     (res_dir / "runs").mkdir(exist_ok=True)
     for name in order:
         for m in runs[name]:
-            src = metrics_path(work_p, plan_rows[name].get("derive") or name, m["seed"])
+            src = metrics_path(work_p, metrics_row(plan_rows, name), m["seed"])
             dst = res_dir / "runs" / f"{src.parent.name}-{src.stem}.json"
             write_text(dst, src.read_text(encoding="utf-8"))
     write_text(res_dir / "experiment.json", json.dumps(published_record(rec), indent=1, allow_nan=False))

@@ -24,6 +24,7 @@ class RunSpec:
     evaluate: dict
     config: dict
     hash: str
+    source: tuple[str, str] | None = None  # an evaluation-only run: the (row, hash) of the run it evaluates
 
     @property
     def key(self) -> str:
@@ -32,7 +33,10 @@ class RunSpec:
     @property
     def views(self) -> int:
         """Sub-graph views per item and epoch: 4 for the "(aug)" rows (cardinal4), else 1."""
-        return 4 if self.train.get("augment") == "cardinal4" else 1
+        from oar_data.registry import AUGMENTS
+        from oar_data.stream import StreamConfig, views_per_item
+
+        return views_per_item(StreamConfig(root="-", frame=AUGMENTS[self.train.get("augment", "none")]))
 
 
 def digest(obj) -> str:
@@ -52,28 +56,44 @@ def manifest_vocabulary(manifest: dict):
 
 def plan_runs(plan: Plan, scale: Scale, selection: list[tuple[Row, tuple[int, ...]]], vocab, points: int,
               data: str, precision: str = "fp32") -> list[RunSpec]:
-    """The runs of (row, seeds) pairs, in that order; a derived row adds its source's runs (deduplicated).
+    """The runs of (row, seeds) pairs, in that order; a derived row adds its source's runs (deduplicated), and a
+    frame-average row also its own evaluation-only run of each (after it: ``RunSpec.source``).
 
     vocab: the shards' Vocabulary; points: per object; data: shards_fingerprint (all three go into the hash);
-    precision: the trainings' (in the hash unless fp32, so fp32 hashes are those from before the option)."""
-    from dataclasses import asdict
-
-    from oar_model import ModelConfig
-    from pipelines.train import TrainConfig, without_later_defaults
-
+    precision: the trainings' (in the hash unless fp32, so fp32 hashes are those from before the option).
+    With ``scale.equal_steps`` a row that shows each item in 4 frames per epoch trains a quarter of the epochs
+    (and of the warm-up): every row makes the same number of optimiser steps."""
     specs: dict[str, RunSpec] = {}
     for row, seeds in selection:
         source = plan.rows[row.derive] if row.derive else row
         for seed in seeds:
-            model = ModelConfig.from_vocabulary(vocab, n_points=points, **source.model)
-            train = TrainConfig(shards="-", out="-", epochs=scale.epochs, seed=seed, lr=scale.lr,
-                                warmup_epochs=scale.warmup_epochs, precision=precision, **source.train)
-            evaluate = {"split": "validation", "frames": list(plan.frames), "dense": source.dense,
-                        "dense_step": plan.dense_step, "georule": source.georule}
-            model_d = {k: v for k, v in model.to_dict().items() if k != "device"}
-            train_d = {k: v for k, v in without_later_defaults(asdict(train)).items() if k not in TRAIN_NOT_HASHED}
-            config = {"data": data, "model": model_d, "train": train_d, "evaluate": evaluate}
-            spec = RunSpec(source.name, seed, model_d, train_d, evaluate, config, digest(config))
+            spec = _spec(plan, scale, source, seed, vocab, points, data, precision)
             specs.setdefault(spec.key, spec)
+            if row.frame_average:
+                config = spec.config | {"evaluate": spec.evaluate | {"frame_average": True}}
+                specs.setdefault(f"{row.name}/seed{seed}", RunSpec(row.name, seed, spec.model, spec.train,
+                                                                   config["evaluate"], config, digest(config),
+                                                                   (spec.row, spec.hash)))
     return list(specs.values())
+
+
+def _spec(plan: Plan, scale: Scale, row: Row, seed: int, vocab, points: int, data: str, precision: str) -> RunSpec:
+    from dataclasses import asdict
+
+    from oar_data.registry import AUGMENTS
+    from oar_data.stream import StreamConfig, views_per_item
+    from oar_model import ModelConfig
+    from pipelines.train import TrainConfig, without_later_defaults
+
+    model = ModelConfig.from_vocabulary(vocab, n_points=points, **row.model)
+    views = views_per_item(StreamConfig(root="-", frame=AUGMENTS[row.train.get("augment", "none")])) \
+        if scale.equal_steps else 1
+    train = TrainConfig(shards="-", out="-", epochs=scale.epochs // views, seed=seed, lr=scale.lr,
+                        warmup_epochs=scale.warmup_epochs / views, precision=precision, **row.train)
+    evaluate = {"split": "validation", "frames": list(plan.frames), "dense": row.dense,
+                "dense_step": scale.dense_step or plan.dense_step, "georule": row.georule}
+    model_d = {k: v for k, v in model.to_dict().items() if k != "device"}
+    train_d = {k: v for k, v in without_later_defaults(asdict(train)).items() if k not in TRAIN_NOT_HASHED}
+    config = {"data": data, "model": model_d, "train": train_d, "evaluate": evaluate}
+    return RunSpec(row.name, seed, model_d, train_d, evaluate, config, digest(config))
 

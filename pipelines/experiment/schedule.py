@@ -11,7 +11,9 @@ from pipelines.experiment.config import ExperimentConfig
 from pipelines.experiment.estimates import Progress, announce, fmt_duration, predicted_seconds
 from pipelines.experiment.plan import Plan
 from pipelines.experiment.runs import RunSpec
-from pipelines.experiment.work import FORMAT, metrics_path, prepare_run_folder, run_dir
+from pipelines.experiment.work import FORMAT, metrics_path, prepare_run_folder, read_metrics, run_dir
+
+CONVERGED_WITHIN = 0.3  # SGCls mR@50 points: the medium scale's convergence rule
 
 
 def best_epoch(history: list) -> int | None:
@@ -24,29 +26,69 @@ def best_epoch(history: list) -> int | None:
     return epoch
 
 
-def execute(work: str, spec: RunSpec, threads: int, progress: bool) -> dict:
-    """Train (resuming from last.pt when there is one) and evaluate one run, then write its metrics file.
-    Returns {"key", "seconds"}. Runs in this process, or in a worker process with --parallel."""
+def converged(curve: list, within: float = CONVERGED_WITHIN) -> bool | None:
+    """Whether validation SGCls mR@50 stopped improving: its best over the last quarter of the epochs is less than
+    ``within`` points above its best before them (None for a curve of under 4 epochs)."""
+    values = [v for v in curve if v is not None]
+    if len(values) < 4:
+        return None
+    cut = len(values) - len(values) // 4
+    return max(values[cut:]) - max(values[:cut]) < within
+
+
+def _training(work: Path, spec: RunSpec, threads: int, progress: bool) -> tuple[Path, dict]:
+    """Train (resuming from last.pt when there is one): (run folder, the metrics record's "train" entry)."""
     from oar_model import ModelConfig
-    from pipelines.evaluate import GEORULE_SUFFIX, EvaluateConfig
-    from pipelines.evaluate import run as evaluate
     from pipelines.train import TrainConfig
     from pipelines.train import run as train
 
     t0 = time.perf_counter()
-    work_p = Path(work)
-    out = run_dir(work_p, spec)
+    out = run_dir(work, spec)
     resume = prepare_run_folder(out)
-    shards = str(work_p / "shards")
-    train_cfg = TrainConfig(shards=shards, out=str(out), resume=resume, threads=threads, progress=progress,
-                            **spec.train)
+    train_cfg = TrainConfig(shards=str(work / "shards"), out=str(out), resume=resume, threads=threads,
+                            progress=progress, **spec.train)
     trained = train(train_cfg, ModelConfig(**spec.model))
+    curve = [r.get("sgcls_mR@50") for r in trained["history"]]
+    return out, {"epochs": spec.train["epochs"], "steps": trained["steps"],
+                 "best_epoch": best_epoch(trained["history"]), "best_sgcls_mR@50": trained["best_sgcls_mR@50"],
+                 "val_sgcls_mR@50": curve, "converged": converged(curve),
+                 "epoch_seconds": sum(r.get("seconds", 0.0) for r in trained["history"]),
+                 "resumed": resume, "wall_s": time.perf_counter() - t0}
+
+
+def _trained_source(work: Path, spec: RunSpec) -> tuple[Path, dict]:
+    """An evaluation-only run's source: its run folder and the "train" entry of its metrics file (it has run)."""
+    row, digest_ = spec.source
+    path = metrics_path(work, row, spec.seed)
+    if not path.exists() or read_metrics(path)["config_hash"] != digest_:
+        raise ValueError(f"{path}: missing or of another run; {spec.key} evaluates the finished run {row}/seed"
+                         f"{spec.seed} (run the experiment with that row)")
+    out = run_dir(work, RunSpec(row, spec.seed, spec.model, spec.train, {}, {}, digest_))
+    return out, read_metrics(path).get("train", {}) | {"evaluates": f"{row}/seed{spec.seed}"}
+
+
+def execute(work: str, spec: RunSpec, threads: int, progress: bool) -> dict:
+    """Train (resuming from last.pt when there is one; an evaluation-only run takes its source's checkpoint) and
+    evaluate one run, then write its metrics file. Returns {"key", "seconds"}. Runs in this process, or in a
+    worker process with --parallel."""
+    from pipelines.evaluate import FRAME_AVERAGE_SUFFIX, GEORULE_SUFFIX, EvaluateConfig
+    from pipelines.evaluate import run as evaluate
+
+    t0 = time.perf_counter()
+    work_p = Path(work)
+    shards = str(work_p / "shards")
+    if spec.source:
+        out, trained = _trained_source(work_p, spec)
+    else:
+        out, trained = _training(work_p, spec, threads, progress)
     t1 = time.perf_counter()
     ev = spec.evaluate
     ckpt = str(out / "best.pt")
+    fa = ev.get("frame_average", False)
     res = evaluate(EvaluateConfig(checkpoints=(ckpt,), shards=shards, split=ev["split"], frames=tuple(ev["frames"]),
                                   dense=ev["dense"], dense_step=ev["dense_step"], georule=ev["georule"], out=None,
-                                  threads=threads, progress=progress))
+                                  threads=threads, progress=progress, frame_average=fa))
+    ckpt += FRAME_AVERAGE_SUFFIX if fa else ""
     entry = res["checkpoints"][ckpt]
     rule = res["checkpoints"].get(ckpt + GEORULE_SUFFIX)
     switches = {k: spec.model[k] for k in ("encoder", "specialize", "oage", "shared_relation_gnn", "lambda_orth",
@@ -56,10 +98,7 @@ def execute(work: str, spec: RunSpec, threads: int, progress: bool) -> dict:
               "dense_angles": res["dense_angles"], "model": entry["model"] | switches,
               "result": {k: entry[k] for k in ("frames", "delta", "dense") if k in entry},
               "georule": None if rule is None else {k: rule[k] for k in ("frames", "delta")},
-              "train": {"epochs": spec.train["epochs"], "best_epoch": best_epoch(trained["history"]),
-                        "best_sgcls_mR@50": trained["best_sgcls_mR@50"],
-                        "epoch_seconds": sum(r.get("seconds", 0.0) for r in trained["history"]),
-                        "resumed": resume, "wall_s": t1 - t0},
+              "train": trained,
               "evaluate": {"wall_s": time.perf_counter() - t1}, "run_dir": str(out.relative_to(work_p))}
     path = metrics_path(work_p, spec.row, spec.seed)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -82,6 +121,7 @@ def run_all(work: Path, todo: list[RunSpec], cfg: ExperimentConfig, plan: Plan, 
     (longest first). A failing run stops the experiment after the runs already started have ended."""
     predicted = {s.key: predicted_seconds(plan, s, counts["train"], counts["validation"], threads) for s in todo}
     left = sum(predicted.values())
+    todo = sorted(todo, key=lambda s: -predicted[s.key]) if cfg.parallel > 1 else todo
 
     def started(k: int, spec: RunSpec) -> None:
         announce(f"run {k} of {progress.total}: {spec.key} ({spec.train['epochs']} epochs, "
@@ -94,6 +134,13 @@ def run_all(work: Path, todo: list[RunSpec], cfg: ExperimentConfig, plan: Plan, 
         announce(f"finished {spec.key} in {fmt_duration(seconds)} ({progress.done} of {progress.total} done); "
                  f"about {fmt_duration(progress.left(left))} left")
 
+    # An evaluation-only run reads its source's checkpoint: all trainings first.
+    for part in ([s for s in todo if not s.source], [s for s in todo if s.source]):
+        _run_part(work, part, cfg, threads, started, ended, progress)
+
+
+def _run_part(work: Path, todo: list[RunSpec], cfg: ExperimentConfig, threads: int, started, ended,
+              progress: Progress) -> None:
     if cfg.parallel == 1:
         for spec in todo:
             started(progress.done + 1, spec)
@@ -102,7 +149,7 @@ def run_all(work: Path, todo: list[RunSpec], cfg: ExperimentConfig, plan: Plan, 
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    queue = sorted(todo, key=lambda s: -predicted[s.key])
+    queue = list(todo)  # run_all's order: longest first
     failure = None
     with ProcessPoolExecutor(max_workers=cfg.parallel, mp_context=multiprocessing.get_context("spawn")) as pool:
         running = {}

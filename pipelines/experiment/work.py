@@ -62,7 +62,8 @@ def check_work(work: Path, rec: dict | None, plan: Plan, cfg: ExperimentConfig, 
 def benchmark_spec(plan: Plan, scale: Scale, cfg: ExperimentConfig) -> dict:
     if cfg.rscan is not None:
         return {"kind": "dataset", "rscan": str(Path(cfg.rscan).resolve()), "ssg": str(Path(cfg.ssg).resolve())}
-    return {"kind": "generated", "scans": scale.scans, "seed": scale.seed, "density": scale.density}
+    seed = scale.seed if cfg.benchmark_seed is None else cfg.benchmark_seed
+    return {"kind": "generated", "scans": scale.scans, "seed": seed, "density": scale.density}
 
 
 def make_command(plan: Plan, bench: dict, out: str = "WORK/benchmark") -> str:

@@ -1,0 +1,90 @@
+"""The plan's exact-turning rows and its converged, step-matched scale: frame-average rows that evaluate another
+row's checkpoints, the lifted rows, equal optimiser steps, the convergence rule, and the published small scale
+still recognised."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+import pipelines.experiment as ex
+from oar_data.vocab import bundled_vocabulary
+from pipelines.experiment.plan import load_plan
+from pipelines.experiment.runs import plan_runs
+from pipelines.experiment.schedule import converged
+
+PUBLISHED = Path(__file__).resolve().parents[2] / "docs" / "results" / "experiment.json"
+
+
+def specs(scale: str, rows: list[str], seeds=(0,)):
+    plan = load_plan("paper")
+    return plan_runs(plan, plan.scales[scale], [(plan.rows[r], seeds) for r in rows], bundled_vocabulary(), 128,
+                     "data")
+
+
+def test_the_published_small_scale_keeps_its_run_identities():
+    """Today's plan gives every published run the hash it was published with: --restore skips them all."""
+    rec = json.loads(PUBLISHED.read_text())
+    plan = load_plan("paper")
+    rows = [(plan.rows[r], tuple(s)) for r, s in rec["rows"].items()]
+    got = plan_runs(plan, plan.scales[rec["scale"]], rows, bundled_vocabulary(), rec["shards"]["points"],
+                    rec["shards"]["fingerprint"])
+    assert {s.key: s.hash for s in got} == rec["runs"]
+
+
+def test_a_frame_average_row_evaluates_its_source_run_after_it():
+    runs = {s.key: s for s in specs("small", ["oar_fa"])}
+    assert list(runs) == ["oar/seed0", "oar_fa/seed0"]
+    source, fa = runs["oar/seed0"], runs["oar_fa/seed0"]
+    assert source.source is None and fa.source == ("oar", source.hash)
+    assert fa.evaluate == source.evaluate | {"frame_average": True} and fa.hash != source.hash
+    assert "frame_average" not in source.evaluate  # the trained rows' hashes stay those from before the option
+
+
+def test_the_medium_scale_gives_every_row_the_same_optimiser_steps():
+    runs = {s.key: s for s in specs("medium", ["oar", "baseline_aug", "oar_lifted"])}
+    assert runs["oar/seed0"].train["epochs"] == 24 and runs["baseline_aug/seed0"].train["epochs"] == 6
+    assert runs["baseline_aug/seed0"].train["warmup_epochs"] == runs["oar/seed0"].train["warmup_epochs"] / 4
+    for s in runs.values():
+        assert s.train["epochs"] * s.views == 24 and s.evaluate["dense_step"] == 15
+    assert runs["oar_lifted/seed0"].model["dep_head"] == "lifted"
+    assert runs["oar/seed0"].evaluate["dense_step"] != specs("small", ["oar"])[0].evaluate["dense_step"]
+
+
+@pytest.mark.parametrize("curve, want", [([10, 20, 30, 30.2], True), ([10, 20, 30, 31], False),
+                                         ([10, 20, None, 25, 25.1, 25.2, 25.25, 25.29], True), ([1, 2, 3], None)])
+def test_the_convergence_rule(curve, want):
+    assert converged(curve) is want
+
+
+def test_a_frame_average_row_runs_on_a_finished_work_folder(tmp_path):
+    work = tmp_path / "work"
+    first = ex.run(ex.ExperimentConfig(work=str(work), scale="tiny", threads=1, progress=False, only=("baseline",)))
+    assert first["ran"] == ["baseline/seed0"]
+    res = ex.run(ex.ExperimentConfig(work=str(work), scale="tiny", threads=1, progress=False,
+                                     only=("baseline_fa",)))
+    assert res["ran"] == ["baseline_fa/seed0"] and res["skipped"] == ["baseline/seed0"]
+    m = json.loads((work / "metrics" / "baseline_fa" / "seed0.json").read_text())
+    src = json.loads((work / "metrics" / "baseline" / "seed0.json").read_text())
+    assert m["train"]["evaluates"] == "baseline/seed0" and m["run_dir"] == src["run_dir"]
+    assert m["model"]["frame_average"] is True
+    for theta in ("90", "180", "270"):
+        assert set(m["result"]["delta"][theta].values()) == {0.0}
+    assert src["result"]["delta"]["90"] != m["result"]["delta"]["90"]
+    summary = json.loads((work / "report" / "results" / "summary.json").read_text())["rows"]
+    assert summary["baseline_fa"]["steps"] == summary["baseline"]["steps"] == src["train"]["steps"] > 0
+    worst = summary["baseline_fa"]["cardinal"]["worst"]["predcls_R@50"]
+    assert worst["value"] == summary["baseline_fa"]["frames"]["0"]["predcls_R@50"]
+    assert set(summary["baseline_fa"]["dense"]["worst"]) >= {"cind_R@50"}
+
+
+def test_a_second_benchmark_by_seed(tmp_path):
+    cfg = ex.ExperimentConfig(work=str(tmp_path / "w"), scale="medium", benchmark_seed=11)
+    from pipelines.experiment.config import command_line
+    from pipelines.experiment.work import benchmark_spec
+
+    assert benchmark_spec(load_plan("paper"), load_plan("paper").scales["medium"], cfg)["seed"] == 11
+    assert "--benchmark-seed 11" in command_line(cfg)
+    with pytest.raises(ValueError, match="benchmark_seed"):
+        ex.ExperimentConfig(work="-", benchmark_seed=-1)
