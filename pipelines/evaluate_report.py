@@ -20,6 +20,7 @@ from pipelines.paper_tables import (
     TABLE4,
     cell,
     column_values,
+    frames_mean_and_worst,
     signed,
     switches,
     table3_value,
@@ -83,9 +84,11 @@ def table3(result: dict) -> str:
     (79.96 → "80.0", 68.24 → "68.2", Δ "-11.7")."""
     frames = [str(t) for t in result["frames"]]
     keys = TABLE3
+    summary = len(frames) > 1  # the mean and the worst of the frames
     columns = ["Model"]
     for _ in keys:
         columns += [c for t in frames for c in ([f"{t}°"] if t == "0" or "0" not in frames else [f"{t}°", f"Δ{t}°"])]
+        columns += ["mean", "worst"] if summary else []
     rows = []
     for label, g in result["groups"].items():
         row = [label]
@@ -94,6 +97,9 @@ def table3(result: dict) -> str:
                 row.append(cell(table3_value(g["mean"]["frames"][t], key), table3_value(g["std"]["frames"][t], key)))
                 if t != "0" and "0" in frames:
                     row.append(signed(g["mean"]["delta"][t][key]))
+            if summary:
+                values = [table3_value(g["mean"]["frames"][t], key) for t in frames]
+                row += [cell(v) for v in frames_mean_and_worst(values)]
         rows.append(row)
     per = (len(columns) - 1) // len(keys)
     return text_table("Table 3: PredCls under cardinal observer-frame reorientation",

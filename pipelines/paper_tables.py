@@ -60,6 +60,13 @@ def column_values(group: dict, part: str, columns: tuple[Column, ...], ref: str)
     return out
 
 
+def frames_mean_and_worst(values: list) -> tuple:
+    """(mean, lowest) of a Table-3 key's values at the cardinal frames; None for both unless all are known."""
+    if not values or any(v is None for v in values):
+        return None, None
+    return sum(values) / len(values), min(values)
+
+
 def table3_value(frame: dict, key: str):
     """A Table-3 key of one metrics frame."""
     return frame["predcls"]["R@50"] if key == "R@50" else frame[key]

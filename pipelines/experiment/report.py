@@ -22,6 +22,7 @@ from pipelines.paper_tables import (
     TABLE4,
     cell,
     column_values,
+    frames_mean_and_worst,
     signed,
     switches,
     table3_value,
@@ -177,7 +178,9 @@ def markdown_table(table: int, groups: dict, plan_data: dict) -> str:
         head = [f"{c.name}/{'/'.join(map(str, TABLE2_K[1:]))}" for c in TABLE2[::per]]
     elif table == 3:
         short = {"R@50": "R@50", "dep_mR@50": "dep mR@50", "ind_mR@50": "ind mR@50"}
-        head = [f"{short[key]} {t}°" + ("" if t == "0" else " (Δ)") for key, _ in TABLE3 for t in CARDINAL_FRAMES]
+        head = [h for key, _ in TABLE3 for h in [f"{short[key]} {t}°" + ("" if t == "0" else " (Δ)")
+                                                for t in CARDINAL_FRAMES] + [f"{short[key]} {w}" for w in ("mean",
+                                                                                                      "worst")]]
     else:
         head = (["FSOE", "Spec.", "OAGE"] if table == 4 else []) + [c.name for c in COLUMNS[table]]
 
@@ -195,6 +198,7 @@ def markdown_table(table: int, groups: dict, plan_data: dict) -> str:
                     delta = "" if j == 0 else \
                         f" ({signed(None if v is None or base is None else v - base, MARKDOWN)})"
                     out.append(cell(v, std[i + j], style=MARKDOWN) + delta)
+                out += [cell(v, style=MARKDOWN) for v in frames_mean_and_worst(mean[i:i + TABLE3_FRAMES])]
             return out
         return [cell(m, s, c.digits, MARKDOWN) for m, s, c in zip(mean, std, COLUMNS[table])]
 
