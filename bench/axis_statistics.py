@@ -34,6 +34,7 @@ in this process only).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import shutil
@@ -315,6 +316,21 @@ def print_table(columns: list[tuple[str, list[tuple[str, str]]]]) -> None:
         print(f"| {name} | " + " | ".join(rows[k][1] for _, rows in columns) + " |")
 
 
+@contextlib.contextmanager
+def sample_benchmark(keep: str | None, prefix: str, **config):
+    """The folder of a fresh `oar make-samples` benchmark (``config``: SampleConfig fields): ``keep``, or a
+    temporary folder removed on exit."""
+    from oar_data.samplegen import SampleConfig, make_samples
+
+    out = Path(keep) if keep else Path(tempfile.mkdtemp(prefix=prefix))
+    try:
+        make_samples(SampleConfig(out=str(out), overwrite=True, progress=False, **config))
+        yield out
+    finally:
+        if not keep:
+            shutil.rmtree(out, ignore_errors=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--real", nargs="*", default=[str(REAL)], help="relationships JSON files (labels only)")
@@ -342,22 +358,18 @@ def main(argv: list[str] | None = None) -> int:
         columns.append((f"labels of {Path(f).name} ({'the real slice' if Path(f) == REAL else f})",
                         label_rows(st) + [agree] + geometry_rows(None, rescan)))
     datasets = [(Path(r), Path(s), f"{r}") for r, s in a.dataset]
-    tmp = None
-    if a.scans > 0:
-        from oar_data.samplegen import SampleConfig, make_samples
+    with contextlib.ExitStack() as stack:
+        if a.scans > 0:
+            if a.symmetric_rule is not None:
+                from oar_data.samplegen import relations
 
-        if a.symmetric_rule is not None:
-            from oar_data.samplegen import relations
-
-            relations.DIR_RATIO_X = relations.DIR_RATIO_Y = a.symmetric_rule
-        out = Path(a.keep) if a.keep else Path(tempfile.mkdtemp(prefix="axis-stats-"))
-        tmp = None if a.keep else out
-        make_samples(SampleConfig(out=str(out), scans=a.scans, seed=a.seed, density=a.density,
-                                  axis_aligned=a.axis_aligned, heading=a.heading, overwrite=True, progress=False))
-        datasets.append((out / "3RScan", out / "3DSSG_subset", f"generated: {a.scans} scans, seed {a.seed}"
-                         + (", axis-aligned" if a.axis_aligned else f", heading {a.heading}")
-                         + (f", symmetric rule {a.symmetric_rule}" if a.symmetric_rule is not None else "")))
-    try:
+                relations.DIR_RATIO_X = relations.DIR_RATIO_Y = a.symmetric_rule
+            out = stack.enter_context(sample_benchmark(a.keep, "axis-stats-", scans=a.scans, seed=a.seed,
+                                                       density=a.density, axis_aligned=a.axis_aligned,
+                                                       heading=a.heading))
+            datasets.append((out / "3RScan", out / "3DSSG_subset", f"generated: {a.scans} scans, seed {a.seed}"
+                             + (", axis-aligned" if a.axis_aligned else f", heading {a.heading}")
+                             + (f", symmetric rule {a.symmetric_rule}" if a.symmetric_rule is not None else "")))
         for rscan, ssg, name in datasets:
             lab = [label_stats(ssg / f"relationships_{s}.json") for s in ("train", "validation")
                    if (ssg / f"relationships_{s}.json").exists()]
@@ -367,9 +379,6 @@ def main(argv: list[str] | None = None) -> int:
                       "pair_labels": {k: v for x in lab for k, v in x["pair_labels"].items()}}
             agree = agreement_row(merged["pair_labels"], rscan / "3RScan.json")
             columns.append((name, label_rows(merged) + [agree] + geometry_rows(geometry_stats(rscan, ssg), None)))
-    finally:
-        if tmp is not None:
-            shutil.rmtree(tmp, ignore_errors=True)
     print_table(columns)
     return 0
 
