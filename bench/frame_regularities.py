@@ -117,7 +117,28 @@ def rate_rows(sgs: list[SubGraph]) -> list[tuple[str, str]]:
             ("directional pairs: x only / y only / both",
              " / ".join(f"{100 * cats[c] / d:.0f}" for c in (X_ONLY, Y_ONLY, BOTH)) + f" % (n={d})"),
             ("labelling angles these shares imply if directions were uniform in angle: left/right up to _ from x, "
-             "front/behind up to _ from y", f"{ax:.0f}° / {ay:.0f}°")] + parent_rows(sgs)
+             "front/behind up to _ from y", f"{ax:.0f}° / {ay:.0f}°")] + blind_axis_rows(sgs) + parent_rows(sgs)
+
+
+def blind_axis_rows(sgs: list[SubGraph]) -> list[tuple[str, str]]:
+    """The bound of what the axis rate alone can cost at 90°. A labelled pair whose labels are all directional is
+    hit (graph constraint) only if its one predicted predicate is directional and on a labelled axis. A model that
+    knows the sign on each axis but takes the axis from the frame's rate (left/right, the more frequent) is right at
+    0° on the pairs with an x label and at 90° on those with a y label (a 90° turn exchanges them); a model that
+    reads the axis from geometry loses less. Shares of the labelled pairs, pooled over sub-graphs."""
+    cats, labelled = Counter(), 0
+    for sg in sgs:
+        for names in pair_labels(sg).values():
+            labelled += 1
+            if names <= set(X_PREDICATES + Y_PREDICATES):
+                cats[axis_of(names)] += 1
+    only = max(sum(cats.values()), 1)
+    at0, at90 = (cats[X_ONLY] + cats[BOTH]) / only, (cats[Y_ONLY] + cats[BOTH]) / only
+    return [("labelled pairs whose labels are all directional", f"{100 * only / max(labelled, 1):.1f} % (n={only})"),
+            ("  of them with an x label (right at 0° for an x guess) / a y label (right at 90°)",
+             f"{100 * at0:.0f} / {100 * at90:.0f} %"),
+            ("  bound of the 90° loss of an x guess, points of labelled pairs",
+             f"{100 * only / max(labelled, 1) * (at0 - at90):.1f}")]
 
 
 def implied_angles(x_only: float, y_only: float) -> tuple[float, float]:
@@ -301,7 +322,10 @@ def predictor_scores(prior: ClassPairPrior, val: list[SubGraph], variant: int) -
 
 def predictor_rows(train: list[SubGraph], val: list[SubGraph]) -> list[tuple[str, str]]:
     prior = ClassPairPrior(train)
-    rows = []
+    top = np.concatenate([prior.probs(sg).argmax(1) for sg in val if len(sg.objects) > 1])
+    dep = list(bundled_vocabulary().dep_columns)
+    rows = [("class-pair prior: edges whose best predicate is directional (unseen class pairs take the global "
+             "rate, whose best is left)", f"{100 * np.isin(top, dep).mean():.1f} % of {len(top)}")]
     for variant, name in enumerate(PREDICTORS):
         s = predictor_scores(prior, val, variant)
         for k, metric in enumerate(("PredCls R@50", "directional mR@50", "independent mR@50")):
