@@ -19,6 +19,8 @@ prints, per source, one table column:
   * the direction of each directional relation (box centre of subject minus object): its angle from the x axis
     (0° along x, 90° along y), separately for left/right and front/behind rows, and its deviation from the
     object's own box axes (0-45°: relations that run along the furniture);
+  * the share of objects whose longer horizontal side runs nearer x than y (50 % when the geometry is
+    exchangeable; a 180° turn keeps it, a 90° turn gives 100 % minus it);
   * the extents: mean abs(Δx) and abs(Δy) over all ordered object pairs of a sub-graph (equal when the geometry is
     exchangeable), and the scan extents along x and y;
   * 3RScan.json rescan -> reference rotations: the yaw of each, folded as above (scans captured at any heading
@@ -150,18 +152,26 @@ def rescan_agreement(pairs: dict[tuple, set], rscan_json: Path) -> list[tuple[in
 
 # ----------------------------------------------------------------------------------------------- geometry
 def reference_boxes(rscan: Path, scan: str, transform: np.ndarray) -> dict[int, tuple]:
-    """objectId -> (label, centre (3,), axes (3, 3) columns), in the reference frame."""
+    """objectId -> (label, centre (3,), axes (3, 3) columns, axes lengths (3,)), in the reference frame."""
     boxes = {}
     for oid, b in read_semseg(rscan / scan / SEMSEG).items():
         centre = transform[:3, :3] @ np.asarray(b.centroid) + transform[:3, 3]
-        boxes[oid] = (b.label, centre, transform[:3, :3] @ np.asarray(b.axes))
+        boxes[oid] = (b.label, centre, transform[:3, :3] @ np.asarray(b.axes), np.asarray(b.axes_lengths))
     return boxes
+
+
+def long_side_from_x(axes: np.ndarray, lengths: np.ndarray) -> float:
+    """Angle (degrees, 0-90) of a box's longer horizontal side from the x axis (0: along x, 90: along y), the
+    direction taken modulo 180°: a 180° turn keeps it, a 90° turn maps a to 90 - a."""
+    horiz = np.argsort(-np.linalg.norm(axes[:2], axis=0))[:2]  # the two most horizontal box axes
+    k = horiz[int(np.argmax(lengths[horiz]))]
+    return float(from_x_axis(axes[:2, k][None])[0])
 
 
 def geometry_stats(rscan: Path, ssg: Path) -> dict:
     """The geometric statistics of the module docstring over the train and validation sub-graphs."""
     transforms = transforms_by_scan(read_3rscan_json(rscan / "3RScan.json"))
-    yaw, pair_yaw, extents = [], [], []
+    yaw, pair_yaw, extents, long_side = [], [], [], []
     dirs = {"x": [], "y": []}
     along_object = {"x": [], "y": []}
     abs_dx, abs_dy = [], []
@@ -181,6 +191,7 @@ def geometry_stats(rscan: Path, ssg: Path) -> dict:
                 done_scans.add(scan)
                 items = [k for k, b in boxes.items() if b[0] not in STRUCTURE]
                 y = [box_yaw(boxes[k][2]) for k in items]
+                long_side += [long_side_from_x(boxes[k][2], boxes[k][3]) for k in items]
                 yaw += y
                 pair_yaw += [float(fold45(np.array(a - b))) for i, a in enumerate(y) for b in y[i + 1:]]
                 centres = np.array([boxes[k][1] for k in items]) if items else np.zeros((0, 3))
@@ -204,7 +215,7 @@ def geometry_stats(rscan: Path, ssg: Path) -> dict:
     ext = np.array(extents) if extents else np.zeros((0, 2))
     return {"scans": len(done_scans), "yaw": fold45(np.array(yaw)), "pair_yaw": np.array(pair_yaw), "dirs": dirs,
             "along_object": along_object, "abs_dx": float(np.mean(abs_dx)) if abs_dx else float("nan"),
-            "abs_dy": float(np.mean(abs_dy)) if abs_dy else float("nan"), "extent": ext,
+            "abs_dy": float(np.mean(abs_dy)) if abs_dy else float("nan"), "extent": ext, "long_side": long_side,
             "rescan_yaw": np.array([r for r in rot if abs(r) > 1e-6])}
 
 
@@ -275,6 +286,7 @@ def geometry_rows(g: dict | None, rescan: np.ndarray | None) -> list[tuple[str, 
             ("directional rows, from the object's box axes: 0-15 / 15-30 / 30-45°",
              fmt_shares(g["along_object"]["x"] + g["along_object"]["y"], BINS)),
             ("directional rows whose 90° label no 0° row at that angle has", _inconsistent_at_90(g["dirs"])),
+            ("objects whose longer side runs nearer x than y", _under(g["long_side"], 45.0)),
             ("object pairs: mean abs Δx vs abs Δy (m)", f"{g['abs_dx']:.2f} vs {g['abs_dy']:.2f}"),
             ("scan extent x vs y (m, mean)",
              f"{ext[:, 0].mean():.2f} vs {ext[:, 1].mean():.2f}" if len(ext) else "–")] + rescan_rows(g["rescan_yaw"])
@@ -305,7 +317,8 @@ def _under(values, t) -> str:
 
 
 EMPTY = {"scans": 0, "yaw": [], "pair_yaw": [], "dirs": {"x": [], "y": []}, "along_object": {"x": [], "y": []},
-         "abs_dx": float("nan"), "abs_dy": float("nan"), "extent": np.zeros((0, 2)), "rescan_yaw": []}
+         "abs_dx": float("nan"), "abs_dy": float("nan"), "extent": np.zeros((0, 2)), "long_side": [],
+         "rescan_yaw": []}
 
 
 def print_table(columns: list[tuple[str, list[tuple[str, str]]]]) -> None:
