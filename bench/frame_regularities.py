@@ -19,8 +19,10 @@ a generated benchmark, side by side (one table column each; docs/frame-regularit
 - a label-only predictor, scored with oar_eval at 0 / 90 / 180 / 270°: P(predicate | subject class, object class)
   from the train file, frame-blind (it sees no geometry, so its output does not turn with the observer while the
   ground truth is re-indexed by Π_θ). Its loss at 90° is what the class-pair statistics of the frame are worth to a
-  model that leans on them; two variants split it into the axis part (left = right, front = behind: no sign) and
-  the sign part (each axis given half the directional mass: no axis preference).
+  model that leans on them; three variants split it: the axis part (left = right, front = behind: no sign), the
+  global axis rate alone (a pair's directional mass split between the axes at the global rate, no sign) and the
+  sign part (each axis given half the directional mass: no axis preference). Beside it, the same loss bounded
+  without a fit: a model right on the sign that takes the axis from the rate alone (blind_axis_rows).
 
 Default sources: the excerpts in tests/data/real (small: 29 train and 73 validation sub-graphs, 30 environments)
 and a benchmark made like the small scale's (`oar make-samples --scans 320 --seed 2 --density 0.05`, into a
@@ -58,6 +60,7 @@ from axis_statistics import (  # noqa: E402
 )
 
 from oar_data.frames import CARDINAL, permute_labels  # noqa: E402
+from oar_data.rscan import read_3rscan_json  # noqa: E402
 from oar_data.samplegen.subgraphs import SUPPORT  # noqa: E402
 from oar_data.ssg import filter_to_classes, read_relationships  # noqa: E402
 from oar_data.types import SubGraph  # noqa: E402
@@ -178,10 +181,11 @@ def parent_rows(sgs: list[SubGraph]) -> list[tuple[str, str]]:
 
 
 # ----------------------------------------------------------------------------------------------- from classes
-def axis_prediction_rows(train: list[SubGraph], val: list[SubGraph]) -> list[tuple[str, str]]:
+def axis_guesses(train: list[SubGraph], val: list[SubGraph]) -> tuple[dict, dict]:
     """Which axis a single-axis directional pair is labelled on, guessed from its unordered class pair (counts of
-    the train file, smoothed towards the global rate) or from the global rate alone, scored on the validation file;
-    bits: mean log2-likelihood of the x only / y only / both category against the axis-symmetric prior."""
+    the train file, smoothed towards the global rate) or from the global rate alone, scored on the validation file:
+    ({"global", "class pair"} -> per pair 1 / 0.5 (tie) / 0, the same -> per directional pair the log2-likelihood of
+    its x only / y only / both category against the axis-symmetric prior)."""
     fit = Counter(axis_of(n) for *_, n in directional_pairs(train))
     glob = np.array([fit[c] for c in (X_ONLY, Y_ONLY, BOTH)], float) + 1.0
     glob /= glob.sum()
@@ -199,6 +203,11 @@ def axis_prediction_rows(train: list[SubGraph], val: list[SubGraph]) -> list[tup
             bits[name].append(math.log2(p[cat] / sym[cat]))
             if cat != BOTH:
                 hits[name].append(0.5 if p[0] == p[1] else float((p[0] > p[1]) == (cat == X_ONLY)))
+    return hits, bits
+
+
+def axis_prediction_rows(train: list[SubGraph], val: list[SubGraph]) -> list[tuple[str, str]]:
+    hits, bits = axis_guesses(train, val)
     fmt = lambda k: (f"{100 * np.mean(hits[k]):.1f} % (n={len(hits[k])})" if hits[k] else "–")  # noqa: E731
     gain = lambda k: f"{np.mean(bits[k]):+.3f}" if bits[k] else "–"  # noqa: E731
     return [("x only vs y only pairs: axis guessed right from the global rate (frame-free guess: 50 %)", fmt("global")),
@@ -207,12 +216,12 @@ def axis_prediction_rows(train: list[SubGraph], val: list[SubGraph]) -> list[tup
              f"{gain('global')} / {gain('class pair')}")]
 
 
-def sign_prediction_rows(train: list[SubGraph], val: list[SubGraph]) -> list[tuple[str, str]]:
+def sign_guesses(train: list[SubGraph], val: list[SubGraph]) -> dict[str, tuple[list, list]]:
     """The sign on each axis (left vs right, front vs behind) guessed from the ordered class pair's majority in the
-    train file (a tie or an unseen pair: a coin, 50 %), scored on the validation pairs labelled on that axis. The
-    rows come in both directions, so a pair of one class is 50 % by construction; the same is given for pairs of
-    two classes alone."""
-    out = []
+    train file (a tie or an unseen pair: a coin, 0.5), scored on the validation pairs labelled on that axis:
+    axis -> (per pair, per pair of two classes). The rows come in both directions, so a pair of one class is 50 %
+    by construction."""
+    out = {}
     for axis, (neg, pos) in (("left vs right", X_PREDICATES), ("front vs behind", Y_PREDICATES)):
         fit: dict[tuple, Counter] = defaultdict(Counter)
         for a, b, names in directional_pairs(train):
@@ -227,10 +236,36 @@ def sign_prediction_rows(train: list[SubGraph], val: list[SubGraph]) -> list[tup
             scores.append(s)
             if a != b:
                 mixed.append(s)
-        out.append((f"sign {axis} guessed right from the ordered class pair: all pairs / pairs of two classes",
-                    f"{100 * np.mean(scores):.1f} % (n={len(scores)}) / {100 * np.mean(mixed):.1f} % (n={len(mixed)})"
-                    if mixed else "–"))
+        out[axis] = (scores, mixed)
     return out
+
+
+def sign_prediction_rows(train: list[SubGraph], val: list[SubGraph]) -> list[tuple[str, str]]:
+    return [(f"sign {axis} guessed right from the ordered class pair: all pairs / pairs of two classes",
+             f"{100 * np.mean(scores):.1f} % (n={len(scores)}) / {100 * np.mean(mixed):.1f} % (n={len(mixed)})"
+             if mixed else "–") for axis, (scores, mixed) in sign_guesses(train, val).items()]
+
+
+def crossfit_rows(train: list[SubGraph], val: list[SubGraph], rscan_json: Path) -> list[tuple[str, str]]:
+    """The class-pair guesses again with more to fit on: the validation environments in two halves (a room's
+    rescans stay with it, as their labels repeat), each half scored with counts of the train file plus the other
+    half. A class-pair bias too weak for the train file alone shows here as a gain over the global rate."""
+    env = {scan: e.reference for e in read_3rscan_json(rscan_json) for scan in (e.reference, *e.rescans)}
+    refs = sorted({env.get(sg.scan, sg.scan) for sg in val})
+    half = {r: k % 2 for k, r in enumerate(refs)}
+    folds = [[sg for sg in val if half[env.get(sg.scan, sg.scan)] == f] for f in (0, 1)]
+    axis, sign = defaultdict(list), defaultdict(list)
+    for f in (0, 1):
+        hits, _bits = axis_guesses(train + folds[1 - f], folds[f])
+        for k, v in hits.items():
+            axis[k] += v
+        for k, (_all, mixed) in sign_guesses(train + folds[1 - f], folds[f]).items():
+            sign[k] += mixed
+    pct = lambda v: f"{100 * np.mean(v):.1f} %" if v else "–"  # noqa: E731
+    return [("cross-fitted on train + half the validation environments: axis from the global rate / the class pair; "
+             "sign of pairs of two classes, left vs right / front vs behind",
+             f"{pct(axis['global'])} / {pct(axis['class pair'])}; {pct(sign['left vs right'])} / "
+             f"{pct(sign['front vs behind'])}")]
 
 
 # ----------------------------------------------------------------------------------------------- predictor
@@ -343,7 +378,7 @@ def column(train: Path, val: Path, rscan_json: Path, cap: int | None) -> list[tu
     st = label_stats(val)
     per_scan = [r for r in label_rows(st) if r[0].startswith(("per scan", "scans with"))]
     return ([("train sub-graphs fitted on", f"{len(tr)}")] + rate_rows(va) + per_scan
-            + axis_prediction_rows(tr, va) + sign_prediction_rows(tr, va)
+            + axis_prediction_rows(tr, va) + sign_prediction_rows(tr, va) + crossfit_rows(tr, va, rscan_json)
             + rescan_rows(rescan_yaws(rscan_json)) + [agreement_row(st["pair_labels"], rscan_json)]
             + predictor_rows(tr, va))
 
