@@ -9,6 +9,7 @@ import numpy as np
 
 from oar_data.descriptors import all_pairs, pair_descriptors
 from oar_data.frames import CARDINAL, rotate_points
+from oar_data.rule_labels import RULE_FILE, RulePairs, edge_rule_labels
 from oar_data.sampling import faces_by_object, object_rng, sample_object
 from oar_data.scan import load_scan
 from oar_data.types import SubGraph, Vocabulary
@@ -16,11 +17,13 @@ from oar_data.types import SubGraph, Vocabulary
 
 @dataclass(frozen=True)
 class ScanJob:
-    """A scan and its sub-graphs (already filtered to the 160 classes), each tagged with its split (0/1)."""
+    """A scan and its sub-graphs (already filtered to the 160 classes), each tagged with its split (0/1); with
+    ``rule``, the benchmark's rule labels of its pairs at every 15° (oar_data/rule_labels.py)."""
 
     scan_id: str
     subgraphs: tuple[SubGraph, ...]
     splits: tuple[int, ...]
+    rule: RulePairs | None = None
 
 
 @dataclass
@@ -67,21 +70,32 @@ def multi_hot(sg: SubGraph, local: dict[int, int], edges: np.ndarray, n_predicat
     return labels
 
 
-def subgraph_arrays(sg: SubGraph, split: int, pts: dict[int, np.ndarray], vocab: Vocabulary) -> dict:
-    """Arrays of one sub-graph from its objects' sampled points (objects in JSON order)."""
+def subgraph_arrays(sg: SubGraph, split: int, pts: dict[int, np.ndarray], vocab: Vocabulary,
+                    rule: RulePairs | None = None) -> dict:
+    """Arrays of one sub-graph from its objects' sampled points (objects in JSON order); with ``rule`` also its
+    rule labels, whose 0° labels must be the relationships' directional rows (ValueError naming the first pair
+    that differs: the rule file belongs to other relationships)."""
     ids = [i for i in sg.objects if i in pts]
     local = {oid: k for k, oid in enumerate(ids)}
     points0 = np.stack([pts[i] for i in ids])
     edges = all_pairs(len(ids))
     labels = multi_hot(sg, local, edges, vocab.n_predicates)
     per_frame = [pair_descriptors(rotate_points(points0, th), edges) for th in CARDINAL]
+    extra = {}
+    if rule is not None:
+        extra["rule_dir"] = edge_rule_labels(rule, ids, edges)
+        differ = np.flatnonzero((extra["rule_dir"][:, 0] != labels[:, list(vocab.dep_columns)]).any(axis=1))
+        if len(differ):
+            s, o = (ids[k] for k in edges[differ[0]])
+            raise ValueError(f"{RULE_FILE}: scan {sg.scan} pair ({s}, {o}): its 0° rule labels differ from the "
+                             f"directional rows of sub-graph {sg.split} (a rule file of other relationships)")
     return {"sg_split": split, "sg_number": sg.split,
             "obj_class": np.array([vocab.classes.index(sg.objects[i]) for i in ids], np.int16),
             "obj_instance": np.array(ids, np.int32), "obj_points": points0,
             "obj_eta": per_frame[0]["eta"], "edge_pairs": edges.astype(np.int16), "edge_labels": labels,
             "d_ind": per_frame[0]["d_ind"],
             "d_dep": np.stack([f["d_dep"] for f in per_frame], axis=1),
-            "d_uni": np.stack([f["d_uni"] for f in per_frame], axis=1)}
+            "d_uni": np.stack([f["d_uni"] for f in per_frame], axis=1), **extra}
 
 
 def convert_scan(rscan_dir: str | os.PathLike, job: ScanJob, vocab: Vocabulary, transforms: dict,
@@ -103,7 +117,7 @@ def convert_scan(rscan_dir: str | os.PathLike, job: ScanJob, vocab: Vocabulary, 
                 res.skipped.append(f"scan {sg.scan} split {sg.split}: fewer than 2 objects with vertices, "
                                    "sub-graph skipped")
                 continue
-            res.subgraphs.append(subgraph_arrays(sg, split, pts, vocab))
+            res.subgraphs.append(subgraph_arrays(sg, split, pts, vocab, job.rule))
         t3 = time.perf_counter()
         res.timing = {"parse": t1 - t0, "sample": t2 - t1, "descriptors": t3 - t2}
     except Exception as e:  # recorded per scan; the run goes on

@@ -9,7 +9,18 @@ from pathlib import Path
 from oar_data.consistency import merge_counts, summarize
 from oar_data.errors import MissingFileError, ShardError
 from oar_data.ids import SCAN_ID_FORM, is_scan_id
-from oar_data.schema import ARRAYS, SCHEMA_VERSION, SPLITS
+from oar_data.rule_labels import RULE_ANGLES, RULE_FILE
+from oar_data.schema import RULE_ARRAY, SCHEMA_VERSION, SPLITS, present
+from oar_data.types import DIRECTIONAL
+
+# What manifest.json says under "rule_labels" when the shards hold the rule's directional labels at every 15°.
+RULE_ENTRY = {"array": RULE_ARRAY, "angles": list(RULE_ANGLES), "predicates": list(DIRECTIONAL),
+              "source": f"<ssg>/{RULE_FILE}"}
+
+
+def optional_arrays(manifest: dict) -> tuple[str, ...]:
+    """The optional arrays the folder's shards hold, by what its (checked) manifest says."""
+    return (RULE_ARRAY,) if "rule_labels" in manifest else ()
 
 
 def build_manifest(cfg, vocab, plan, records: list[dict], out: Path) -> dict:
@@ -22,7 +33,9 @@ def build_manifest(cfg, vocab, plan, records: list[dict], out: Path) -> dict:
         "config": cfg.content_fields(), "config_hash": cfg.fingerprint(),
         "classes": list(vocab.classes), "relationships": list(vocab.relationships),
         "splits": list(SPLITS),
-        "arrays": {a.name: {"dtype": a.dtype, "axis": a.axis, "tail": list(a.tail), "doc": a.doc} for a in ARRAYS},
+        "arrays": {a.name: {"dtype": a.dtype, "axis": a.axis, "tail": list(a.tail), "doc": a.doc}
+                   for a in present([RULE_ARRAY] if plan.rule_labels else [])},
+        **({"rule_labels": RULE_ENTRY} if plan.rule_labels else {}),
         **summarize(merge_counts([r["consistency"] for r in records if r.get("consistency")])),
         "shards": shards,
         "n_subgraphs": sum(s["S"] for s in shards), "n_objects": sum(s["K"] for s in shards),
@@ -96,6 +109,10 @@ def check_manifest(path: Path, m) -> None:
         raise ShardError(path, f"schema version {m.get('schema_version')}",
                          f"schema version {SCHEMA_VERSION} (this oar)")
     check_keys(path, m, "", TOP)
+    if "rule_labels" in m and m["rule_labels"] != RULE_ENTRY:
+        shown = repr(m["rule_labels"])
+        raise ShardError(path, f"rule_labels = {shown if len(shown) <= 80 else shown[:77] + '...'}",
+                         f"{RULE_ENTRY} (this oar's layout of the rule labels) ({REDO})")
     names = set()
     for i, sh in enumerate(m["shards"]):
         if not isinstance(sh, dict):

@@ -9,7 +9,7 @@ import numpy as np
 
 from oar_data.atomic import atomic_path
 from oar_data.errors import ShardError
-from oar_data.schema import ARRAYS, SCHEMA_VERSION, check_arrays, shape_of
+from oar_data.schema import SCHEMA_VERSION, check_arrays, present, shape_of
 
 # Chunks along the first axis of about 2 MiB, inside the 1-4 MiB range measured best for reading whole shards:
 # each chunk is one file and one zstd frame, and a 64 MiB shard (the default size) still spans several.
@@ -57,7 +57,7 @@ def write_shard(path: str | os.PathLike, arrays: dict[str, np.ndarray], points: 
     files: dict = {}
     group = zarr.open_group(zarr.storage.MemoryStore(files), mode="w", zarr_format=3,
                             attributes={"schema_version": SCHEMA_VERSION})
-    for spec in ARRAYS:
+    for spec in present(arrays):
         a = arrays[spec.name]
         row = max(1, int(np.prod(a.shape[1:])) * a.dtype.itemsize)
         chunks = (max(1, min(len(a), CHUNK_BYTES // row)),) + a.shape[1:]
@@ -106,7 +106,7 @@ def check_counts(path: Path, arrays: dict[str, np.ndarray], counts: dict[str, in
     """The arrays have the dtypes and shapes of the schema for the manifest's S, K, E and points per object, and
     CSR offsets that run from 0 to K (objects) and 0 to E (edges) without going back; else ShardError naming the
     shard and the array."""
-    for spec in ARRAYS:
+    for spec in present(arrays):
         a, want = arrays[spec.name], shape_of(spec, counts, points)
         if a.dtype != np.dtype(spec.dtype) or a.shape != want:
             raise ShardError(path, f"{spec.name} {a.dtype} {a.shape}",
@@ -120,9 +120,11 @@ def check_counts(path: Path, arrays: dict[str, np.ndarray], counts: dict[str, in
 
 
 def read_shard(path: str | os.PathLike, expected_checksum: str | None = None,
-               counts: dict[str, int] | None = None, points: int | None = None) -> dict[str, np.ndarray]:
-    """All arrays of a shard in memory; a checksum or schema mismatch raises ShardError naming the shard. With
-    ``counts`` ({"S", "K", "E"}, as the manifest records them) and ``points``, the arrays are checked against them."""
+               counts: dict[str, int] | None = None, points: int | None = None,
+               optional: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """All required arrays of a shard and the ``optional`` ones named (those manifest.json says it holds) in memory;
+    a checksum or schema mismatch raises ShardError naming the shard. With ``counts`` ({"S", "K", "E"}, as the
+    manifest records them) and ``points``, the arrays are checked against them."""
     path = Path(path)
     if not path.is_dir():
         raise ShardError(path, "shard", "a zarr group folder listed in manifest.json")
@@ -133,7 +135,12 @@ def read_shard(path: str | os.PathLike, expected_checksum: str | None = None,
                              f"{expected_checksum[:16]}… from manifest.json (corrupted shard)")
     try:
         group = _open(path)
-        arrays = {spec.name: group[spec.name][...] for spec in ARRAYS}
+        specs = present(optional)
+        missing = [spec.name for spec in specs if spec.name not in group]
+        if missing:
+            raise ShardError(path, f"array {missing[0]} missing", "every array manifest.json lists for its shards "
+                             "(a damaged or replaced shard: rerun `oar preprocess` with the same --out)")
+        arrays = {spec.name: group[spec.name][...] for spec in specs}
     except ShardError:
         raise
     except Exception as e:  # zarr/codec errors on damaged files

@@ -12,20 +12,39 @@ import numpy as np
 from oar_data.descriptors import pair_descriptors
 from oar_data.errors import ShardError
 from oar_data.frames import CARDINAL, column_permutation, is_cardinal, rotate_points
-from oar_data.manifest import read_manifest
-from oar_data.schema import SPLITS
+from oar_data.manifest import optional_arrays, read_manifest
+from oar_data.rule_labels import RULE_FILE, rule_index
+from oar_data.schema import RULE_ARRAY, SPLITS
+from oar_data.types import DIRECTIONAL
+
+# What ShardSet(directional=...) puts into an item's rel_labels: "permuted", the paper's protocol (directional
+# columns re-indexed by Π_θ at cardinal θ; elsewhere the rule's labels where the shards have them); "rule", the
+# rule's labels at every angle that has them, cardinal ones included.
+DIRECTIONAL_SOURCES = ("permuted", "rule")
 
 
 class ShardSet:
     """The sub-graphs of one split in a shard folder. Shards load lazily, are checksum-verified on first load,
-    and only the most recent one stays in memory (memory flat in the dataset size)."""
+    and only the most recent one stays in memory (memory flat in the dataset size). ``directional``: one of
+    DIRECTIONAL_SOURCES; "rule" needs shards that hold rule labels (``has_rule``)."""
 
-    def __init__(self, root: str | os.PathLike, split: str = "train", verify: bool = True):
+    def __init__(self, root: str | os.PathLike, split: str = "train", verify: bool = True,
+                 directional: str = "permuted"):
         self.root, self.split, self.verify = Path(root), split, verify
         self.manifest = read_manifest(root)
         if split not in SPLITS:
             raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
+        if directional not in DIRECTIONAL_SOURCES:
+            raise ValueError(f"directional must be one of {DIRECTIONAL_SOURCES}, got {directional!r}")
+        self.optional = optional_arrays(self.manifest)
+        self.has_rule = RULE_ARRAY in self.optional
+        if directional == "rule" and not self.has_rule:
+            raise ShardError(self.root / "manifest.json", "no rule_labels",
+                             f"shards of a benchmark made by `oar make-samples` (its 3DSSG_subset/{RULE_FILE}); "
+                             "real data has directional labels in the reference frame only")
+        self.directional = directional
         self.predicates = tuple(self.manifest["relationships"][1:])
+        self._dep = [self.predicates.index(d) for d in DIRECTIONAL]
         self.shards = self.manifest["shards"]
         self.index: list[tuple[int, int]] = []
         code = SPLITS.index(split)
@@ -63,7 +82,8 @@ class ShardSet:
         if self._cache is None or self._cache[0] != s:
             sh, path = self.shards[s], self.root / self.shards[s]["name"]
             expect = sh["checksum"] if self.verify and s not in self._verified else None
-            a = read_shard(path, expect, {k: sh[k] for k in ("S", "K", "E")}, self.manifest["config"]["points"])
+            a = read_shard(path, expect, {k: sh[k] for k in ("S", "K", "E")}, self.manifest["config"]["points"],
+                           self.optional)
             if len(a["sg_scan"]) and not 0 <= a["sg_scan"].min() <= a["sg_scan"].max() < len(sh["scans"]):
                 raise ShardError(path, f"sg_scan from {a['sg_scan'].min()} to {a['sg_scan'].max()}",
                                  f"indices into the {len(sh['scans'])} scans manifest.json lists for it")
@@ -72,7 +92,11 @@ class ShardSet:
         return self._cache[1]
 
     def item(self, i: int, theta: float = 0) -> dict:
-        """Sub-graph i of the split in frame θ: cardinal θ from the stored frame, any other θ recomputed."""
+        """Sub-graph i of the split in frame θ: cardinal θ from the stored frame, any other θ recomputed.
+
+        rel_labels: see ``directional``; "directional_defined" says whether its directional columns hold labels
+        of frame θ (else they are the reference frame's and must not be scored). Where the shards hold rule labels
+        at θ (every 15°), "rule_labels" is rel_labels with the directional columns the rule's."""
         return self._item(i, theta, descriptors=True)
 
     def items(self, indices: Sequence[int], theta: float = 0) -> list[dict]:
@@ -117,10 +141,18 @@ class ShardSet:
         else:
             d = pair_descriptors(points, edges) if descriptors else {}
             labels = a["edge_labels"][e0:e1].copy()  # directional columns are undefined off the cardinal frames
+        k = rule_index(theta) if self.has_rule else None
+        rule = {}
+        if k is not None:
+            rule["rule_labels"] = labels.copy()
+            rule["rule_labels"][:, self._dep] = a[RULE_ARRAY][e0:e1, k]
+            if not card or self.directional == "rule":
+                labels = rule["rule_labels"].copy()
         sh = self.shards[s]
         return {"points": points, "edges": edges, **{key: d[key] for key in ("d_ind", "d_dep", "d_uni") if key in d},
                 "obj_labels": a["obj_class"][k0:k1].astype(np.int64), "object_ids": a["obj_instance"][k0:k1],
-                "rel_labels": labels, "theta": theta, "cardinal": card,
+                "rel_labels": labels, **rule, "theta": theta, "cardinal": card,
+                "directional_defined": card or k is not None,
                 "scan": sh["scans"][a["sg_scan"][j]], "sg_number": int(a["sg_number"][j]), "split": self.split}
 
 

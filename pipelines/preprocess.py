@@ -32,7 +32,8 @@ from oar_data.consistency import count_consistency
 from oar_data.convert import ScanJob, convert_scan, process_peak_rss_mb
 from oar_data.errors import DiskFullError, JSONFormatError, MissingFileError, ShardError
 from oar_data.rscan import read_3rscan_json, transforms_by_scan
-from oar_data.schema import ARRAYS, SPLITS
+from oar_data.rule_labels import RULE_FILE, read_rule_file
+from oar_data.schema import ARRAYS, REQUIRED, SPLITS, present
 from oar_data.ssg import filter_to_classes, read_relationships
 from oar_data.vocab import read_vocabulary
 
@@ -42,9 +43,10 @@ KNOWN_BAD = ("fa79392f-7766-2d5c-869a-f5d6cfb62fc6",)
 
 def row_bytes(axis: str, per_point: bool) -> int:
     """Uncompressed bytes one object (axis "K") or edge ("E") adds to the schema's arrays: of the arrays with a
-    points axis P, per point (``per_point``); of the others, in all."""
+    points axis P, per point (``per_point``); of the others, in all. Optional arrays do not count: shards are cut
+    where they were before such an array existed."""
     total = 0
-    for spec in ARRAYS:
+    for spec in REQUIRED:
         if spec.axis == axis and ("P" in spec.tail) == per_point:
             total += math.prod(t for t in spec.tail if t != "P") * np.dtype(spec.dtype).itemsize
     return total
@@ -105,6 +107,7 @@ class Plan:
     jobs: list[ScanJob]
     shards: list[list[int]]            # job indices per shard
     dropped: dict = field(default_factory=dict)
+    rule_labels: bool = False          # the jobs carry the rule labels of <ssg>/oar_directional_rule.json
 
 
 def split_names(split: str) -> tuple[str, ...]:
@@ -137,7 +140,9 @@ def make_plan(cfg: PreprocessConfig, vocab) -> Plan:
             dropped["rows_outside_classes"] += f.dropped_rows
             dropped["self_relationship_rows"] += sum(1 for r in sg.relationships if r[0] == r[1])  # no pair i ≠ j
             by_scan.setdefault(sg.scan, []).append((sg, SPLITS.index(name)))
-    jobs = [ScanJob(s, tuple(x[0] for x in v), tuple(x[1] for x in v)) for s, v in by_scan.items()]
+    rule = rule_pairs(Path(cfg.ssg) / RULE_FILE, list(by_scan))
+    jobs = [ScanJob(s, tuple(x[0] for x in v), tuple(x[1] for x in v), None if rule is None else rule[s])
+            for s, v in by_scan.items()]
     budget, shards, current, size = cfg.shard_size_mb * 2**20, [], [], 0.0
     for k, job in enumerate(jobs):
         est = sum(len(sg.objects) * (BYTES_PER_OBJECT * cfg.points + OBJECT_EXTRA_BYTES)
@@ -149,7 +154,20 @@ def make_plan(cfg: PreprocessConfig, vocab) -> Plan:
         size += est
     if current:
         shards.append(current)
-    return Plan(jobs, shards, dropped)
+    return Plan(jobs, shards, dropped, rule is not None)
+
+
+def rule_pairs(path: Path, scans: list[str]) -> dict | None:
+    """The rule labels of a generated benchmark (oar_data/rule_labels.py), None without the file; a scan of the
+    relationships files that the file does not list raises JSONFormatError naming both."""
+    if not path.is_file():
+        return None
+    rule = read_rule_file(path)
+    for scan in scans:
+        if scan not in rule:
+            raise JSONFormatError(path, f"scans[{scan!r}] missing",
+                                  "every scan of the relationships files (the rule file of this benchmark)")
+    return rule
 
 
 def shard_inputs_hash(plan: Plan, s: int, vocab, transforms: dict) -> str:
@@ -164,6 +182,8 @@ def shard_inputs_hash(plan: Plan, s: int, vocab, transforms: dict) -> str:
                              [[sg.split, [[i, c] for i, c in sg.objects.items()], [list(r) for r in sg.relationships]]
                               for sg in job.subgraphs],
                              None if t is None else np.asarray(t, np.float64).tolist()]).encode())
+        if job.rule is not None:  # only then: the hash of a benchmark without the file is what it always was
+            h.update(json.dumps([[s, o, lab.tolist()] for (s, o), lab in sorted(job.rule.items())]).encode())
     return h.hexdigest()[:16]
 
 
@@ -171,7 +191,7 @@ def concat(results: list, scan_index: dict[str, int]) -> dict[str, np.ndarray]:
     """Per-sub-graph arrays -> one shard's CSR-concatenated arrays."""
     sgs = [(r.scan_id, sg) for r in results for sg in r.subgraphs]
     out = {}
-    for spec in ARRAYS:
+    for spec in present(sgs[0][1]):
         if spec.axis in ("K", "E"):
             out[spec.name] = np.concatenate([sg[spec.name] for _, sg in sgs]).astype(spec.dtype)
     out["obj_ptr"] = np.concatenate([[0], np.cumsum([len(sg["obj_class"]) for _, sg in sgs])]).astype(np.int64)

@@ -1,4 +1,5 @@
-"""make_samples: environments -> scans on disk, 3RScan.json and the 3DSSG_subset files."""
+"""make_samples: environments -> scans on disk, 3RScan.json, the 3DSSG_subset files and, beside them, the rule's
+directional labels at every 15° (oar_data/rule_labels.py)."""
 from __future__ import annotations
 
 import shutil
@@ -8,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from oar_data.rule_labels import RULE_ANGLES, RULE_FILE, write_rule_file
 from oar_data.samplegen import layout
 from oar_data.samplegen.catalog import CLASSES
 from oar_data.samplegen.config import SampleConfig
@@ -15,7 +17,7 @@ from oar_data.samplegen.heading import frame_yaw, scan_heading
 from oar_data.samplegen.meshing import mesh_scene
 from oar_data.samplegen.plan import EnvPlan, env_rng, plan
 from oar_data.samplegen.programs import furnish
-from oar_data.samplegen.relations import object_geometry, scan_relationships
+from oar_data.samplegen.relations import object_geometry, scan_relationships, turned_directional
 from oar_data.samplegen.rescan import rescan_objects, rescan_transform
 from oar_data.samplegen.rooms import Obj, Scene, rot_z
 from oar_data.samplegen.subgraphs import sample_subgraphs, subgraph_rows
@@ -59,8 +61,8 @@ def fragments(rng: np.random.Generator, scene: Scene) -> list[tuple]:
 
 
 def _scan(folder: Path, scan_id: str, objects: list[Obj], unlabelled: list, frames: tuple, spacing: float,
-          rng: np.random.Generator, reference: bool, rel_index: dict) -> tuple[list[dict], int]:
-    """Mesh, write and annotate one scan; returns its sub-graph entries and vertex count."""
+          rng: np.random.Generator, reference: bool, rel_index: dict) -> tuple[list[dict], int, list]:
+    """Mesh, write and annotate one scan; returns its sub-graph entries, vertex count and rule rows at every 15°."""
     room_to_ref, room_to_own = frames
     mesh = mesh_scene(objects, unlabelled, spacing, rng)
     layout.write_scan(folder / scan_id, scan_id, mesh, objects, room_to_ref, room_to_own, reference)
@@ -72,11 +74,13 @@ def _scan(folder: Path, scan_id: str, objects: list[Obj], unlabelled: list, fram
     for k, members in enumerate(sample_subgraphs(labelled, geom, rng), start=1):
         labels = {m: mesh.labels[m] for m in members}
         entries.append(layout.subgraph_entry(scan_id, k, members, labels, subgraph_rows(rows, members, rel_index)))
-    return entries, len(mesh.vertices)
+    return entries, len(mesh.vertices), turned_directional(labelled, geom, RULE_ANGLES)
 
 
-def _environment(cfg: SampleConfig, env: EnvPlan, rscan: Path, rel_index: dict, on_scan) -> tuple[dict, list, list]:
-    """All scans of one environment; returns its 3RScan.json entry, sub-graph entries, vertex counts."""
+def _environment(cfg: SampleConfig, env: EnvPlan, rscan: Path, rel_index: dict, on_scan,
+                 rule: dict) -> tuple[dict, list, list]:
+    """All scans of one environment; returns its 3RScan.json entry, sub-graph entries, vertex counts; puts each
+    scan's rule rows into ``rule``."""
     rng = env_rng(cfg.seed, env.index, 0)
     scene = furnish(rng)
     ref_yaw = scan_yaw(rng, scene, cfg)
@@ -93,7 +97,8 @@ def _environment(cfg: SampleConfig, env: EnvPlan, rscan: Path, rel_index: dict, 
             transform = rescan_transform(r, ref_yaw - scan_yaw(r, scene, cfg), tilted=not cfg.axis_aligned)
             room_to_own = np.linalg.inv(transform) @ room_to_ref
             rescans.append(layout.rescan_entry(scan_id, transform, changes.removed, changes.moved, room_to_ref))
-        e, n = _scan(rscan, scan_id, objects, lumps, (room_to_ref, room_to_own), spacing, r, j == 0, rel_index)
+        e, n, rule[scan_id] = _scan(rscan, scan_id, objects, lumps, (room_to_ref, room_to_own), spacing, r, j == 0,
+                                    rel_index)
         entries += e
         counts.append(n)
         if on_scan is not None:
@@ -121,13 +126,15 @@ def make_samples(cfg: SampleConfig, on_scan: Callable[[str], None] | None = None
     rel_index = {name: i for i, name in enumerate(vocab.relationships)}
     envs, entries, counts = [], {"train": [], "validation": []}, []
     split_ids = {"train": [], "validation": []}
+    rule: dict = {}
     for env in plan(cfg):
-        entry, sg, n = _environment(cfg, env, rscan, rel_index, on_scan)
+        entry, sg, n = _environment(cfg, env, rscan, rel_index, on_scan, rule)
         envs.append(entry)
         entries[env.split] += sg
         split_ids[env.split] += list(env.scan_ids)
         counts += n
     layout.write_rscan_json(rscan / "3RScan.json", envs)
     layout.write_ssg(out / "3DSSG_subset", entries, split_ids)
+    write_rule_file(out / "3DSSG_subset" / RULE_FILE, rule)
     return Summary(str(out), len(envs), {k: len(v) for k, v in split_ids.items()},
                    {k: len(v) for k, v in entries.items()}, tuple(counts))

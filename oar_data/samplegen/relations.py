@@ -9,6 +9,8 @@ Directional predicates follow the reference frame's axes: left <=> subject x < o
 front <=> subject y < object y, behind <=> y >. An axis is used only when its offset dominates the other axis
 (DIR_RATIO_*: the real data has left/right on 88 % of directional pairs and front/behind on 52 %) and exceeds a
 margin that grows with the objects' extent, so that centroids of re-sampled surface points keep the sign.
+``turned_directional`` applies the same rule to an observer turned by θ (oar_data/rule_labels.py): which pairs
+may carry a directional label does not depend on θ, only the displacements it compares do.
 """
 from __future__ import annotations
 
@@ -16,8 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from oar_data.frames import rotate_points
 from oar_data.samplegen.catalog import CLASSES, info
 from oar_data.samplegen.rooms import Obj
+from oar_data.types import DIRECTIONAL
 
 STRUCTURE = ("floor", "wall", "ceiling")
 DIR_RATIO_X = 0.19  # left/right needs |dx| >= 0.19 |dy|
@@ -96,11 +100,11 @@ def _gap(a: ObjGeometry, b: ObjGeometry) -> float:
     return float(np.linalg.norm(d))
 
 
-def directional(a: ObjGeometry, b: ObjGeometry) -> list[str]:
-    """Directional predicates of subject a relative to object b (possibly none, possibly two)."""
+def directional(a: ObjGeometry, b: ObjGeometry, theta: float = 0.0) -> list[str]:
+    """Directional predicates of subject a relative to object b (possibly none, possibly two), seen in frame θ
+    (degrees; the scene rotated actively by +θ about +z). The margin depends on the objects' extent, not on θ."""
     out = []
-    d_vert = a.centroid - b.centroid
-    d_area = a.area_centroid - b.area_centroid
+    d_vert, d_area = rotate_points(np.stack([a.centroid - b.centroid, a.area_centroid - b.area_centroid]), theta)
     ext = ((a.hi - a.lo) + (b.hi - b.lo)) / 2
     for axis, other, ratio, names in ((0, 1, DIR_RATIO_X, ("left", "right")), (1, 0, DIR_RATIO_Y, ("front", "behind"))):
         margin = DIR_MARGIN + DIR_MARGIN_EXTENT * max(ext[0], ext[1])
@@ -110,6 +114,35 @@ def directional(a: ObjGeometry, b: ObjGeometry) -> list[str]:
         if agree and big and dominant:
             out.append(names[0] if d_vert[axis] < 0 else names[1])
     return out
+
+
+def directional_pair(a: Obj, b: Obj, ga: ObjGeometry, gb: ObjGeometry) -> bool:
+    """Whether the pair may carry directional rows at all: siblings, near, footprints not stacked or tucked."""
+    if a.parent != b.parent or a.parent is None:
+        return False
+    near = np.linalg.norm((ga.centroid - gb.centroid)[:2]) <= DIR_MAX_DIST
+    return bool(near and _footprint_overlap(ga, gb) < DIR_MAX_OVERLAP)
+
+
+def turned_directional(objects: list[Obj], geom: dict[int, ObjGeometry],
+                       angles: tuple[int, ...]) -> list[tuple[int, int, np.ndarray]]:
+    """(subject, object, (len(angles), 4) uint8 in DIRECTIONAL order) for every ordered pair of the scan's
+    160-class objects that the rule labels at one of ``angles`` at least (the pairs ``scan_relationships`` may
+    give directional rows, both directions)."""
+    items = [o for o in objects if o.label in CLASSES and o.oid in geom and o.label not in STRUCTURE]
+    rows = []
+    for i, a in enumerate(items):
+        for b in items[i + 1:]:
+            if not directional_pair(a, b, geom[a.oid], geom[b.oid]):
+                continue
+            for s, o in ((a, b), (b, a)):
+                lab = np.zeros((len(angles), len(DIRECTIONAL)), np.uint8)
+                for k, theta in enumerate(angles):
+                    for name in directional(geom[s.oid], geom[o.oid], theta):
+                        lab[k, DIRECTIONAL.index(name)] = 1
+                if lab.any():
+                    rows.append((s.oid, o.oid, lab))
+    return rows
 
 
 def scan_relationships(objects: list[Obj], geom: dict[int, ObjGeometry],
@@ -139,8 +172,7 @@ def _pair_rows(a: Obj, b: Obj, geom: dict[int, ObjGeometry], rng: np.random.Gene
     ga, gb = geom[a.oid], geom[b.oid]
     rows = []
     if a.parent == b.parent and a.parent is not None:
-        near = np.linalg.norm((ga.centroid - gb.centroid)[:2]) <= DIR_MAX_DIST
-        if near and _footprint_overlap(ga, gb) < DIR_MAX_OVERLAP:
+        if directional_pair(a, b, ga, gb):
             rows += [(a.oid, b.oid, p) for p in directional(ga, gb)] + [(b.oid, a.oid, p) for p in directional(gb, ga)]
         gap = _gap(ga, gb)
         if gap < CLOSE_GAP:
