@@ -206,13 +206,16 @@ def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, enc
 @click.option("--split", type=click.Choice(["train", "validation"]), default="validation", show_default=True)
 @click.option("--frames", default="0,90,180,270", show_default=True, type=AngleList(integers=True),
               help="Cardinal frames, comma-separated.")
-@click.option("--dense", is_flag=True, help="Also every 30 degrees, the scene rotated on the fly.")
+@click.option("--dense", is_flag=True, help="Also every --dense-step degrees, the scene rotated on the fly.")
+@click.option("--dense-step", default=30, show_default=True, type=click.IntRange(1, 360),
+              help="Degrees between the dense sweep's angles (a divisor of 360; 15 reaches every angle a generated "
+                   "benchmark's rule labels).")
 @click.option("--georule", is_flag=True, help="Add '<model> + GeoRule-Hybrid' rows (the paper's control).")
 @click.option("--out", default=None, type=click.Path(file_okay=False), help="metrics.json, CSV, PNGs.")
 @click.option("--threads", default=0, show_default=True, type=COUNT,
               help="torch threads (0: the CPUs this process may use).")
 @click.option("--device", type=click.Choice(list(DEVICES)), default="auto", show_default=True)
-def evaluate(checkpoints, shards, split, frames, dense, georule, out, threads, device):
+def evaluate(checkpoints, shards, split, frames, dense, dense_step, georule, out, threads, device):
     """The benchmark's metrics (Tables 1-3 of the paper) in each observer frame."""
     from oar_data.errors import OARError
     from pipelines.evaluate import EvaluateConfig, run
@@ -220,7 +223,7 @@ def evaluate(checkpoints, shards, split, frames, dense, georule, out, threads, d
 
     try:
         res = run(EvaluateConfig(checkpoints=checkpoints, shards=shards, split=split,
-                           frames=frames, dense=dense,
+                           frames=frames, dense=dense, dense_step=dense_step,
                            georule=georule, out=out, threads=threads, device=device))
     except (OARError, ValueError) as e:
         _fail(e)

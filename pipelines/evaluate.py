@@ -125,14 +125,23 @@ def dense_metrics(items: list[dict], predicates: tuple[str, ...], full: dict | N
     edges with at least one C_ind predicate, and mR@50 averages the C_ind classes that occur. Directional labels
     are undefined off the cardinal frames, so nothing directional may enter (not even as the candidate that
     hides a C_ind one). ``full``: frame_metrics at a cardinal θ -> adds R@50, dep_mR@50, ind_mR@50 (Table 3).
+    Where a generated benchmark's rule labels the angle: rule_R@50, rule_dep_mR@50 (oar_eval.dense).
     """
+    from oar_eval.dense import rule_metrics
     from oar_eval.metrics import scene_recall
 
     r = scene_recall(ind_restricted_items(items, predicates), "predcls", (50,), 1)
     out = {"cind_R@50": _num(r["R@50"]), "cind_mR@50": _num(r["mR@50"])}
+    out |= {k: _num(v) for k, v in rule_metrics(items, split_columns(predicates)[0]).items()}
     if full is not None:
         out |= {"R@50": full["predcls"]["R@50"], "dep_mR@50": full["dep_mR@50"], "ind_mR@50": full["ind_mR@50"]}
     return out
+
+
+def dense_labels(shardset, cfg: EvaluateConfig) -> dict:
+    """{"dense_labels": what the dense sweep scores directional metrics against}: "rule" where the shards hold a
+    generated benchmark's rule labels, "none" (C_ind only: real data); {} without --dense."""
+    return {"dense_labels": "rule" if shardset.has_rule else "none"} if cfg.dense else {}
 
 
 def georule_items(items: list[dict], predicates: tuple[str, ...], margin: float) -> list[dict]:
@@ -325,8 +334,8 @@ def run(cfg: EvaluateConfig) -> dict:
     bar.close()
     timing["wall"] = time.perf_counter() - t_start
     result = {"split": cfg.split, "shards": str(cfg.shards), "n_subgraphs": len(shardset), "frames": list(cfg.frames),
-              "dense_angles": list(cfg.dense_angles), "checkpoints": entries, "groups": build_groups(entries, keys),
-              "timing_s": timing}
+              "dense_angles": list(cfg.dense_angles), **dense_labels(shardset, cfg), "checkpoints": entries,
+              "groups": build_groups(entries, keys), "timing_s": timing}
     if cfg.out is not None:
         t0 = time.perf_counter()
         write_outputs(result, Path(cfg.out))

@@ -1,7 +1,8 @@
 """What `oar evaluate` shows and writes: text tables laid out like the paper's Tables 1-4 (one row per seed group,
-mean ± std), metrics.json, metrics.csv (one row per checkpoint × frame), dense.csv, and PNGs. Every file is
-written through oar_data.atomic.atomic_path (a temporary name, renamed when complete, removed on failure; a full
-disk is a DiskFullError naming the file), so a kill never leaves a half-written one.
+mean ± std), metrics.json, metrics.csv (one row per checkpoint × frame), dense.csv, and PNGs; the dense sweep's
+tables say what its directional metrics are scored against (the generator's rule labels, or nothing: C_ind
+only). Every file is written through oar_data.atomic.atomic_path (a temporary name, renamed when complete, removed
+on failure; a full disk is a DiskFullError naming the file), so a kill never leaves a half-written one.
 """
 from __future__ import annotations
 
@@ -166,6 +167,44 @@ def table_dense(result: dict) -> str:
                       [("", 1), ("C_ind R@50", len(angles)), ("C_ind mR@50", len(angles))], columns, rows)
 
 
+RULE_KEYS = (("rule_R@50", "PredCls R@50"), ("rule_dep_mR@50", "directional mR@50"))
+
+
+def worst_angle(values: dict) -> tuple[str, float] | None:
+    """values: {angle: number or None} -> (angle, lowest number), the first such angle; None when none is defined."""
+    defined = [(a, v) for a, v in values.items() if v is not None]
+    return min(defined, key=lambda av: av[1]) if defined else None
+
+
+def table_rule(result: dict) -> str:
+    """PredCls R@50 and directional mR@50 against the benchmark's rule labels at every dense angle that has them,
+    with the worst angle and its drop from 0° (one row per model and metric)."""
+    angles = [str(a) for a in result["dense_angles"]]
+    rows = []
+    for label, g in result["groups"].items():
+        if "dense" not in g["mean"]:
+            continue
+        mean, std = g["mean"]["dense"], g["std"]["dense"]
+        for key, name in RULE_KEYS:
+            worst = worst_angle({a: mean[a].get(key) for a in angles})
+            zero = mean.get("0", {}).get(key)
+            drop = "-" if worst is None or zero is None else f"{worst[1] - zero:+.1f} at {worst[0]}°"
+            rows.append([label, name] + [cell(mean[a].get(key), std[a].get(key)) for a in angles]
+                        + ["-" if worst is None else cell(worst[1], None), drop])
+    columns = ["Model", "metric"] + [f"{a}°" for a in angles] + ["worst", "worst - 0°"]
+    return text_table("Dense sweep: PredCls against the generator's rule labels at each angle (generated data)",
+                      [("", 2), ("angle θ", len(angles)), ("", 2)], columns, rows)
+
+
+def dense_note(result: dict) -> str:
+    """One line: what the dense sweep's directional metrics are scored against."""
+    if result.get("dense_labels") == "rule":
+        return ("Dense sweep labels: the generator's rule at each angle (oar_directional_rule.json); the Table-3 "
+                "columns at 0/90/180/270° use the reference labels re-indexed by Π_θ.")
+    return ("Dense sweep labels: none beyond the reference frame (these shards hold no rule labels, as real data "
+            "has none): off the cardinal frames only the 22 C_ind predicates are measured.")
+
+
 def legend(result: dict) -> str:
     """Which checkpoints each row aggregates (mean ± sample std over seeds)."""
     lines = [f"Rows: {result['split']} split, {result['n_subgraphs']} sub-graphs of {result['shards']}; "
@@ -179,6 +218,9 @@ def render_tables(result: dict) -> str:
     parts = [table1(result), table2(result), table3(result), table4(result)]
     if result["dense_angles"]:
         parts.append(table_dense(result))
+        if result.get("dense_labels") == "rule":
+            parts.append(table_rule(result))
+        parts.append(dense_note(result))
     return "\n\n".join(parts + [legend(result)]) + "\n"
 
 
@@ -300,11 +342,12 @@ def plot_per_predicate(result: dict, path: Path) -> None:
 
 
 def plot_dense(result: dict, path: Path) -> None:
-    """C_ind-restricted PredCls R@50 / mR@50 against the angle; Table-3 values as markers at cardinal angles."""
+    """C_ind-restricted PredCls R@50 / mR@50 against the angle; Table-3 values as markers at cardinal angles; with
+    rule labels, PredCls R@50 / directional mR@50 against them as dashed lines at every angle that has them."""
     plt = _pyplot()
     angles = [str(a) for a in result["dense_angles"]]
     fig, axes = plt.subplots(1, 2, figsize=(12, 4))
-    for ax, key, card in ((axes[0], "cind_R@50", "R@50"), (axes[1], "cind_mR@50", "dep_mR@50")):
+    for ax, key, card, (rule, _) in zip(axes, ("cind_R@50", "cind_mR@50"), ("R@50", "dep_mR@50"), RULE_KEYS):
         for label, g in result["groups"].items():
             if "dense" not in g["mean"]:
                 continue
@@ -314,12 +357,18 @@ def plot_dense(result: dict, path: Path) -> None:
             at = [a for a in angles if card in d[a]]
             ax.plot([int(a) for a in at], [_nan(d[a][card]) for a in at], "s", mfc="none", color=line.get_color(),
                     label=f"{label} {card} (cardinal)")
+            at = [a for a in angles if rule in d[a]]
+            if at:
+                ax.plot([int(a) for a in at], [_nan(d[a][rule]) for a in at], "--", marker="x",
+                        color=line.get_color(), label=f"{label} {rule} (rule labels)")
         ax.set_xticks(range(0, 360, 30))
         ax.set_xlabel("scene rotation θ (°)")
         ax.set_ylabel("%")
         ax.legend(fontsize=7)
     axes[0].set_title("PredCls R@50")
-    axes[1].set_title("mR@50 (C_ind at every angle; C_dep at cardinal angles)")
+    rule = result.get("dense_labels") == "rule"
+    axes[1].set_title("mR@50 (C_ind at every angle; C_dep at " + ("every angle, rule labels)" if rule
+                                                                   else "cardinal angles)"))
     save_png(fig, path)
 
 
@@ -344,6 +393,7 @@ def csv_rows(result: dict) -> tuple[list[str], list[list]]:
 
 def dense_rows(result: dict) -> tuple[list[str], list[list]]:
     keys = ("cind_R@50", "cind_mR@50", "R@50", "dep_mR@50", "ind_mR@50")
+    keys += tuple(k for k, _ in RULE_KEYS) if result.get("dense_labels") == "rule" else ()
     rows = [[path, e["label"], e["seed"], a] + [d.get(k) for k in keys]
             for path, e in result["checkpoints"].items() if "dense" in e for a, d in e["dense"].items()]
     return ["checkpoint", "label", "seed", "angle", *keys], rows

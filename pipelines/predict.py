@@ -21,6 +21,8 @@ def _items(raw: list[dict], res: dict, theta, keep_points: bool) -> list[dict]:
                 "gt_obj": it["obj_labels"], "gt_rel": it["rel_labels"].astype(np.int64),
                 "object_ids": it["object_ids"], "scan": it["scan"], "sg_number": it["sg_number"],
                 "split": it["split"], "theta": theta, "cardinal": it["cardinal"]}
+        if "rule_labels" in it:  # a generated benchmark's rule labels at θ (oar_data.stream.ShardSet.item)
+            item["gt_rel_rule"] = it["rule_labels"].astype(np.int64)
         if keep_points:
             item["points"] = it["points"]
         out.append(item)
