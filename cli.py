@@ -151,7 +151,8 @@ def inspect_cmd(shards, as_json):
 @click.option("--warmup-epochs", default=5.0, show_default=True, type=FloatRange(min=0))
 @click.option("--augment", type=click.Choice(list(AUGMENTS)), default="none", show_default=True,
               help="cardinal: one random cardinal frame per item and epoch; cardinal4: every item in all four "
-                   "cardinal frames per epoch (4x the steps, the paper's '(aug)' baselines).")
+                   "cardinal frames per epoch (4x the steps, the paper's '(aug)' baselines); yaw: one random multiple "
+                   "of 15 degrees per item and epoch, with the rule labels of a benchmark from `oar make-samples`.")
 @click.option("--encoder", type=click.Choice(list(ENCODERS)), default="fsoe", show_default=True)
 @click.option("--specialize/--no-specialize", default=True, show_default=True,
               help="Two relation GNNs with L_orth and L_aux, or one.")

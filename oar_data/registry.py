@@ -10,7 +10,8 @@ from __future__ import annotations
 
 ENCODERS = ("fsoe", "pointnet")
 # none: the reference frame; cardinal: one random cardinal frame per item and epoch; cardinal4: every item in all
-# four cardinal frames per epoch (4x the steps: the paper's "(aug)" sample count).
-AUGMENTS = {"none": 0, "cardinal": "random", "cardinal4": "all"}
+# four cardinal frames per epoch (4x the steps: the paper's "(aug)" sample count); yaw: one random angle of the
+# 24 of a generated benchmark's rule labels (every 15°) per item and epoch, with those labels.
+AUGMENTS = {"none": 0, "cardinal": "random", "cardinal4": "all", "yaw": "yaw"}
 DEVICES = ("auto", "cpu", "cuda")
 PRECISIONS = ("fp32", "bf16")

@@ -114,3 +114,25 @@ def edge_rule_labels(pairs: RulePairs, ids: list[int], edges: np.ndarray) -> np.
     none = np.zeros((len(RULE_ANGLES), len(DIRECTIONAL)), np.uint8)
     out = [pairs.get((ids[s], ids[o]), none) for s, o in np.asarray(edges).tolist()]
     return np.stack(out) if out else np.zeros((0,) + none.shape, np.uint8)
+
+
+def protocol_disagreement(rule: np.ndarray, thetas=(90, 180, 270)) -> dict:
+    """How the two protocols label frame θ: the rule's own labels there, and its 0° labels re-indexed by Π_θ.
+
+    rule: (E, len(RULE_ANGLES), 4) an edge set's rule labels -> {θ: {predicate: {"permuted", "rule", "both"}}}
+    edge counts, plus per θ "any": the edges whose four labels differ ("differ") and those with a directional
+    label under either protocol ("labelled")."""
+    from oar_data.frames import column_permutation
+
+    rule = np.asarray(rule, bool)
+    out = {}
+    for theta in thetas:
+        permuted = np.zeros_like(rule[:, 0])
+        permuted[:, column_permutation(theta, DIRECTIONAL)] = rule[:, 0]
+        own = rule[:, rule_index(theta)]
+        per = {name: {"permuted": int(permuted[:, j].sum()), "rule": int(own[:, j].sum()),
+                      "both": int((permuted[:, j] & own[:, j]).sum())} for j, name in enumerate(DIRECTIONAL)}
+        per["any"] = {"differ": int((permuted != own).any(axis=1).sum()),
+                      "labelled": int((permuted | own).any(axis=1).sum())}
+        out[theta] = per
+    return out

@@ -13,7 +13,7 @@ from oar_data.descriptors import pair_descriptors
 from oar_data.errors import ShardError
 from oar_data.frames import CARDINAL, column_permutation, is_cardinal, rotate_points
 from oar_data.manifest import optional_arrays, read_manifest
-from oar_data.rule_labels import RULE_FILE, rule_index
+from oar_data.rule_labels import RULE_ANGLES, RULE_FILE, rule_index
 from oar_data.schema import RULE_ARRAY, SPLITS
 from oar_data.types import DIRECTIONAL
 
@@ -40,8 +40,9 @@ class ShardSet:
         self.has_rule = RULE_ARRAY in self.optional
         if directional == "rule" and not self.has_rule:
             raise ShardError(self.root / "manifest.json", "no rule_labels",
-                             f"shards of a benchmark made by `oar make-samples` (its 3DSSG_subset/{RULE_FILE}); "
-                             "real data has directional labels in the reference frame only")
+                             f"rule labels at every 15° (as `oar train --augment yaw` needs): shards of a benchmark "
+                             f"made by `oar make-samples` (its 3DSSG_subset/{RULE_FILE}); real data has directional "
+                             "labels in the reference frame only")
         self.directional = directional
         self.predicates = tuple(self.manifest["relationships"][1:])
         self._dep = [self.predicates.index(d) for d in DIRECTIONAL]
@@ -178,7 +179,8 @@ class StreamConfig:
     seed: int = 0
     shuffle: bool = True
     frame: int | str = 0          # a fixed θ; "random": one random cardinal frame per item; "all": every item in
-                                  # all four cardinal frames (an epoch 4x as long: the paper's "(aug)" sample count)
+                                  # all four cardinal frames (an epoch 4x as long: the paper's "(aug)" sample count);
+                                  # "yaw": one random angle of RULE_ANGLES per item, with the rule's labels there
     rank: int = 0
     world_size: int = 1
 
@@ -213,6 +215,8 @@ def frame_for(cfg: StreamConfig, epoch: int, entry: int) -> tuple[int, int]:
         return entry // len(CARDINAL), CARDINAL[entry % len(CARDINAL)]
     if cfg.frame == "random":
         return entry, int(CARDINAL[np.random.default_rng([cfg.seed, epoch, entry, 7]).integers(4)])
+    if cfg.frame == "yaw":
+        return entry, RULE_ANGLES[int(np.random.default_rng([cfg.seed, epoch, entry, 11]).integers(len(RULE_ANGLES)))]
     return entry, int(cfg.frame)
 
 
@@ -230,10 +234,10 @@ class SubgraphStream(_torch_dataset_base()):
     batches are a function of (seed, epoch) only: the trainer resumes at epoch boundaries (last.pt)."""
 
     def __init__(self, cfg: StreamConfig):
-        if not (isinstance(cfg.frame, int) or cfg.frame in ("random", "all")):
-            raise ValueError(f"StreamConfig.frame: got {cfg.frame!r}, expected an angle, 'random' or 'all'")
+        if not (isinstance(cfg.frame, int) or cfg.frame in ("random", "all", "yaw")):
+            raise ValueError(f"StreamConfig.frame: got {cfg.frame!r}, expected an angle, 'random', 'all' or 'yaw'")
         self.cfg = cfg
-        self.set = ShardSet(cfg.root, cfg.split)
+        self.set = ShardSet(cfg.root, cfg.split, directional="rule" if cfg.frame == "yaw" else "permuted")
         self.epoch = 0
 
     def batches(self, epoch: int) -> list[list[int]]:

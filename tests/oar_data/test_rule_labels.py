@@ -140,3 +140,18 @@ def test_generated_file_at_180_is_pi_180_of_0(rule_benchmark):
             np.testing.assert_array_equal(lab[RULE_ANGLES.index(180)][perm], lab[0])
             n += int(lab[0].any())
     assert n > 20
+
+
+def test_protocol_disagreement_counts_by_hand():
+    from oar_data.rule_labels import protocol_disagreement
+
+    rule = np.zeros((3, 24, 4), np.uint8)
+    rule[0, 0, 0] = 1                     # edge 0: left at 0°; at 90° the rule says front (= Π_90 left): agree
+    rule[0, 6, 2] = 1
+    rule[1, 0, 0] = 1                     # edge 1: left at 0°; at 90° the rule says front and left: left extra
+    rule[1, 6, [0, 2]] = 1
+    rule[2, 6, 1] = 1                     # edge 2: nothing at 0°, right at 90°
+    d = protocol_disagreement(rule, (90,))[90]
+    assert d["front"] == {"permuted": 2, "rule": 2, "both": 2}
+    assert d["left"] == {"permuted": 0, "rule": 1, "both": 0} and d["right"] == {"permuted": 0, "rule": 1, "both": 0}
+    assert d["behind"] == {"permuted": 0, "rule": 0, "both": 0} and d["any"] == {"differ": 2, "labelled": 3}
