@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from oar_data.frames import rotate_points
+from oar_data.frames import cos_sin
 from oar_data.samplegen.catalog import CLASSES, info
 from oar_data.samplegen.rooms import Obj
 from oar_data.types import DIRECTIONAL
@@ -102,17 +102,28 @@ def _gap(a: ObjGeometry, b: ObjGeometry) -> float:
 
 def directional(a: ObjGeometry, b: ObjGeometry, theta: float = 0.0) -> list[str]:
     """Directional predicates of subject a relative to object b (possibly none, possibly two), seen in frame θ
-    (degrees; the scene rotated actively by +θ about +z). The margin depends on the objects' extent, not on θ."""
-    out = []
-    d_vert, d_area = rotate_points(np.stack([a.centroid - b.centroid, a.area_centroid - b.area_centroid]), theta)
+    (degrees; the scene rotated actively by +θ about +z)."""
+    return [DIRECTIONAL[j] for j in np.flatnonzero(directional_labels(a, b, (theta,))[0])]
+
+
+def directional_labels(a: ObjGeometry, b: ObjGeometry, angles) -> np.ndarray:
+    """(len(angles), 4) uint8 in DIRECTIONAL order: the rule for subject a and object b in each frame θ. The
+    displacements turn with θ (oar_data.frames' arithmetic, exact at the cardinal frames); the margin depends on the
+    objects' extent only."""
+    cs = np.array([cos_sin(t) for t in angles], np.float64)
+    c, s = cs[:, :1], cs[:, 1:]
+    d = np.stack([a.centroid - b.centroid, a.area_centroid - b.area_centroid])  # rows: vertex, area centroids
+    turned = (c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1])  # x', y': (A, 2) each
     ext = ((a.hi - a.lo) + (b.hi - b.lo)) / 2
-    for axis, other, ratio, names in ((0, 1, DIR_RATIO_X, ("left", "right")), (1, 0, DIR_RATIO_Y, ("front", "behind"))):
-        margin = DIR_MARGIN + DIR_MARGIN_EXTENT * max(ext[0], ext[1])
-        agree = np.sign(d_vert[axis]) == np.sign(d_area[axis])
-        big = min(abs(d_vert[axis]), abs(d_area[axis])) > margin
-        dominant = abs(d_vert[axis]) >= ratio * abs(d_vert[other])
-        if agree and big and dominant:
-            out.append(names[0] if d_vert[axis] < 0 else names[1])
+    margin = DIR_MARGIN + DIR_MARGIN_EXTENT * max(ext[0], ext[1])
+    out = np.zeros((len(cs), len(DIRECTIONAL)), np.uint8)
+    for axis, other, ratio, col in ((0, 1, DIR_RATIO_X, 0), (1, 0, DIR_RATIO_Y, 2)):
+        own = turned[axis]
+        agree = np.sign(own[:, 0]) == np.sign(own[:, 1])
+        big = np.minimum(np.abs(own[:, 0]), np.abs(own[:, 1])) > margin
+        dominant = np.abs(own[:, 0]) >= ratio * np.abs(turned[other][:, 0])
+        hit = agree & big & dominant
+        out[:, col], out[:, col + 1] = hit & (own[:, 0] < 0), hit & (own[:, 0] > 0)
     return out
 
 
@@ -136,10 +147,7 @@ def turned_directional(objects: list[Obj], geom: dict[int, ObjGeometry],
             if not directional_pair(a, b, geom[a.oid], geom[b.oid]):
                 continue
             for s, o in ((a, b), (b, a)):
-                lab = np.zeros((len(angles), len(DIRECTIONAL)), np.uint8)
-                for k, theta in enumerate(angles):
-                    for name in directional(geom[s.oid], geom[o.oid], theta):
-                        lab[k, DIRECTIONAL.index(name)] = 1
+                lab = directional_labels(geom[s.oid], geom[o.oid], angles)
                 if lab.any():
                     rows.append((s.oid, o.oid, lab))
     return rows
