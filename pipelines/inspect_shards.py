@@ -36,7 +36,8 @@ def summary(m: dict) -> dict:
             "bytes": sum(s["bytes"] for s in m["shards"]), "n_shards": len(m["shards"]),
             "split_counts": {k: sum(s["split_counts"].get(k, 0) for s in m["shards"]) for k in m["splits"]},
             "config_hash": m["config_hash"], "failed": m["failed"], "skipped_objects": len(m["skipped_objects"]),
-            "timing_s": m["timing_s"], "peak_rss_mb": m.get("peak_rss_mb"), "dropped": m["dropped"]}
+            "timing_s": m["timing_s"], "peak_rss_mb": m.get("peak_rss_mb"), "dropped": m["dropped"],
+            "rule_labels": "rule_labels" in m}
 
 
 def _fmt(v) -> str:
@@ -59,6 +60,9 @@ def render(s: dict) -> str:
                                                    if derived is None else f"{derived}") + "):")
     for theta, perm in s["permutation"].items():
         lines.append(f"  {theta:>3}°  " + ", ".join(f"{a}→{b}" for a, b in perm.items()))
+    lines.append("directional labels beyond the reference frame: " + (
+        "the generator's rule at every 15° (array rule_dir)" if s["rule_labels"]
+        else "Π_θ at the cardinal frames only (no rule labels, as real data)"))
     lines.append(f"failed scans: {len(s['failed'])}" + "".join(f"\n  {f['scan']}: {f['reason']}" for f in s["failed"]))
     lines.append(f"objects skipped (no vertices): {s['skipped_objects']}")
     d = s["dropped"]

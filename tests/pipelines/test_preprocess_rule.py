@@ -132,3 +132,12 @@ def test_manifest_with_other_rule_layout_is_refused(rule_benchmark, tmp_path):
     path.write_text(json.dumps(m))
     with pytest.raises(ShardError, match="manifest.json: rule_labels = "):
         ShardSet(tmp_path / "sh", "train")
+
+
+def test_inspect_says_whether_rule_labels_are_there(rule_benchmark, plain):
+    from pipelines.inspect_shards import InspectConfig
+    from pipelines.inspect_shards import run as inspect_run
+
+    assert json.loads(inspect_run(InspectConfig(str(rule_benchmark[2]), as_json=True)))["rule_labels"] is True
+    assert "the generator's rule at every 15°" in inspect_run(InspectConfig(str(rule_benchmark[2])))
+    assert "no rule labels, as real data" in inspect_run(InspectConfig(str(plain)))
