@@ -225,15 +225,16 @@ def evaluate_model(model, shardset, cfg: EvaluateConfig, timing: dict, bar=None)
 
 
 def model_label(model_cfg: dict, train_cfg: dict) -> str:
-    """"OAR" for the full model; ablations name their switches; "(aug)" for cardinal-augmented training; "bf16"
-    when trained with --precision bf16."""
+    """"OAR" for the full model; ablations name their switches; "(aug)" for cardinal-augmented training, "(yaw aug)"
+    for --augment yaw; "bf16" when trained with --precision bf16."""
     parts = ([] if model_cfg.get("encoder", "fsoe") == "fsoe" else [model_cfg["encoder"]]) \
         + ([] if model_cfg.get("specialize", True) else ["no-spec"]) \
         + ([] if model_cfg.get("oage", True) else ["no-oage"]) \
         + ([] if model_cfg.get("dep_head", "plain") == "plain" else [model_cfg["dep_head"]])
     label = "OAR" if not parts else f"OAR[{', '.join(parts)}]"
     precision = train_cfg.get("precision", "fp32")
-    return label + (" (aug)" if train_cfg.get("augment", "none") != "none" else "") \
+    augment = train_cfg.get("augment", "none")
+    return label + ("" if augment == "none" else " (yaw aug)" if augment == "yaw" else " (aug)") \
         + ("" if precision == "fp32" else f" {precision}")
 
 

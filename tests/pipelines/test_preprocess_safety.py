@@ -243,8 +243,9 @@ def test_shard_size_not_finite_refused(tmp_path, size):
 def test_size_estimate_constants_follow_the_schema():
     assert (pp.BYTES_PER_OBJECT, pp.BYTES_PER_EDGE) == (12, 26 + 4 + 4 * 17 + 4 * 4 * (7 + 11))
     assert pp.row_bytes("K", False) == 2 + 4 + 4 * 6  # obj_class, obj_instance, obj_eta: the estimate keeps 28
-    assert {a.name for a in ARRAYS if a.axis in ("K", "E")} == {
+    assert {a.name for a in ARRAYS if a.axis in ("K", "E") and not a.optional} == {
         "obj_class", "obj_instance", "obj_points", "obj_eta", "edge_pairs", "edge_labels", "d_ind", "d_dep", "d_uni"}
+    assert [a.name for a in ARRAYS if a.optional] == ["rule_dir"]  # not in the estimate: shards cut as without it
 
 
 def test_comments_cite_no_file_outside_the_repository():

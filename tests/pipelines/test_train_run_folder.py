@@ -176,7 +176,7 @@ def test_resume_from_a_hostile_last_pt_runs_nothing_and_writes_nothing(copy, tmp
     ("max_steps_per_epoch", -1, "an integer >= 0"), ("seed", -3, "an integer >= 0"), ("epochs", 2.5, "an integer >= 1"),
     ("lr", 0.0, "a finite number > 0"), ("lr", float("nan"), "a finite number > 0"),
     ("warmup_epochs", -1.0, "a finite number >= 0"), ("weight_decay", float("inf"), "a finite number >= 0"),
-    ("augment", "random", "one of ('none', 'cardinal', 'cardinal4')"),
+    ("augment", "random", "one of ('none', 'cardinal', 'cardinal4', 'yaw')"),
     ("device", "gpu", "one of ('auto', 'cpu', 'cuda')"),
 ])
 def test_train_config_refuses_bad_values_naming_field_value_and_expectation(field, value, expected):

@@ -44,3 +44,10 @@ def test_yaw_refused_on_shards_without_rule_labels(tiny_shards, tmp_path):
         run(TrainConfig(shards=str(tiny_shards), out=str(tmp_path / "run"), epochs=1, augment="yaw",
                         progress=False), SMALL)
     assert not (tmp_path / "run").exists()
+
+
+def test_yaw_rows_are_labelled_apart_from_cardinal_augmentation():
+    from pipelines.evaluate import model_label
+
+    assert model_label({}, {"augment": "yaw"}) == "OAR (yaw aug)"
+    assert model_label({}, {"augment": "cardinal4"}) == "OAR (aug)"
