@@ -141,3 +141,21 @@ def test_inspect_says_whether_rule_labels_are_there(rule_benchmark, plain):
     assert json.loads(inspect_run(InspectConfig(str(rule_benchmark[2]), as_json=True)))["rule_labels"] is True
     assert "the generator's rule at every 15°" in inspect_run(InspectConfig(str(rule_benchmark[2])))
     assert "no rule labels, as real data" in inspect_run(InspectConfig(str(plain)))
+
+
+def test_rule_labels_agree_with_the_turned_points_at_every_angle(rule_benchmark):
+    from oar_data.frames import sign_agrees
+
+    s = ShardSet(rule_benchmark[2], "train")
+    dep = [s.predicates.index(d) for d in DIRECTIONAL]
+    checked = 0
+    for i in range(len(s)):
+        for theta in RULE_ANGLES:
+            it = s.item(i, theta)  # points in frame θ, as the model sees them
+            centre = it["points"].astype(np.float64).mean(axis=1)
+            delta = (centre[it["edges"][:, 0]] - centre[it["edges"][:, 1]])[:, :2]
+            for j, name in enumerate(DIRECTIONAL):
+                rows = it["rule_labels"][:, dep[j]] == 1
+                assert sign_agrees(name, delta[rows]).all(), (i, theta, name)
+                checked += int(rows.sum())
+    assert checked > 1000
