@@ -172,7 +172,8 @@ def inspect_cmd(shards, as_json):
 @click.option("--warmup-epochs", default=5.0, show_default=True, type=FloatRange(min=0))
 @click.option("--augment", type=click.Choice(list(AUGMENTS)), default="none", show_default=True,
               help="cardinal: one random cardinal frame per item and epoch; cardinal4: every item in all four "
-                   "cardinal frames per epoch (4x the steps, the paper's '(aug)' baselines).")
+                   "cardinal frames per epoch (4x the steps, the paper's '(aug)' baselines); yaw: one random multiple "
+                   "of 15 degrees per item and epoch, with the rule labels of a benchmark from `oar make-samples`.")
 @click.option("--encoder", type=click.Choice(list(ENCODERS)), default="fsoe", show_default=True)
 @click.option("--specialize/--no-specialize", default=True, show_default=True,
               help="Two relation GNNs with L_orth and L_aux, or one.")
@@ -239,14 +240,17 @@ def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, enc
 @click.option("--split", type=click.Choice(["train", "validation"]), default="validation", show_default=True)
 @click.option("--frames", default="0,90,180,270", show_default=True, type=AngleList(integers=True),
               help="Cardinal frames, comma-separated.")
-@click.option("--dense", is_flag=True, help="Also every 30 degrees, the scene rotated on the fly.")
+@click.option("--dense", is_flag=True, help="Also every --dense-step degrees, the scene rotated on the fly.")
+@click.option("--dense-step", default=30, show_default=True, type=click.IntRange(1, 360),
+              help="Degrees between the dense sweep's angles (a divisor of 360; 15 reaches every angle a generated "
+                   "benchmark's rule labels).")
 @click.option("--georule", is_flag=True, help="Add '<model> + GeoRule-Hybrid' rows (the paper's control).")
 @click.option("--frame-average", is_flag=True, help=FRAME_AVERAGE_HELP)
 @click.option("--out", default=None, type=click.Path(file_okay=False), help="metrics.json, CSV, PNGs.")
 @click.option("--threads", default=0, show_default=True, type=COUNT,
               help="torch threads (0: the CPUs this process may use).")
 @click.option("--device", type=click.Choice(list(DEVICES)), default="auto", show_default=True)
-def evaluate(checkpoints, shards, split, frames, dense, georule, frame_average, out, threads, device):
+def evaluate(checkpoints, shards, split, frames, dense, dense_step, georule, frame_average, out, threads, device):
     """The benchmark's metrics (Tables 1-3 of the paper) in each observer frame.
 
     Prints the tables (checkpoints that differ only by seed aggregated as mean ± std) and writes metrics.json,
@@ -259,7 +263,7 @@ def evaluate(checkpoints, shards, split, frames, dense, georule, frame_average, 
 
     try:
         res = run(EvaluateConfig(checkpoints=checkpoints, shards=shards, split=split,
-                           frames=frames, dense=dense,
+                           frames=frames, dense=dense, dense_step=dense_step,
                            georule=georule, frame_average=frame_average, out=out, threads=threads,
                            device=device))
     except (OARError, ValueError) as e:
