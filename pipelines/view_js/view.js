@@ -221,8 +221,13 @@
 
   draw();
   plot.on("plotly_click", (ev) => {
+    // The scene emits clicks from its render loop while the button is held, and drawing renders: draw once per
+    // new selection, after the event.
     const pt = ev.points[0];
-    if (pt.curveNumber === 0) { state.selected = pt.customdata; pick.value = String(pt.customdata); draw(); }
+    if (pt.curveNumber !== 0 || pt.customdata === state.selected) return;
+    state.selected = pt.customdata;
+    pick.value = String(pt.customdata);
+    setTimeout(draw, 0);
   });
   document.body.setAttribute("data-ready", "1");
 })();

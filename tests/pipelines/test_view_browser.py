@@ -169,3 +169,35 @@ def test_an_export_page_marks_predictions_correct_wrong_and_missed(browser, expo
     finally:
         p.close()
 
+
+
+def test_a_click_on_an_objects_points_lists_its_relations(browser, predicted_page):
+    import matplotlib.image
+
+    scene = scene_of(Path(predicted_page).read_text())
+    k = 2
+    p = Page(browser, Path(predicted_page))
+    try:
+        colour = p.page.evaluate(f"""() => {{ const t = document.getElementById("plot").data[0];
+                                              return t.marker.color[t.customdata.indexOf({k})]; }}""")
+        shot = matplotlib.image.imread(io.BytesIO(p.page.locator("#plot").screenshot()), format="png")[..., :3]
+        rgb = np.array([int(colour[i:i + 2], 16) for i in (1, 3, 5)]) / 255
+        ys, xs = np.nonzero(np.abs(shot - rgb).max(axis=2) < 0.04)
+        assert len(ys), f"no pixel of object {k}'s colour {colour}"
+        box = p.page.locator("#plot").bounding_box()
+        for y, x in list(zip(ys.tolist(), xs.tolist()))[:10]:
+            # The 3D scene picks what is under the pointer while it renders: hover, then hold the button a moment.
+            p.page.mouse.move(box["x"] + x + 1, box["y"] + y)
+            p.page.mouse.move(box["x"] + x, box["y"] + y)
+            p.page.wait_for_timeout(400)
+            p.page.mouse.down()
+            p.page.wait_for_timeout(300)
+            p.page.mouse.up()
+            if p.page.locator("#object .selected").count():
+                break
+        assert p.page.text_content("#object .selected") == scene["frames"][0]["labels"][k][0].split("\n")[0]
+        own = p.listed("#object-relations li")
+        assert own and all(str(scene["objects"][k]["id"]) in (r["s"], r["o"]) for r in own)
+        assert p.errors == []
+    finally:
+        p.close()
