@@ -81,8 +81,11 @@ def main() -> None:
                    "(ignored with --axis-aligned).")
 @click.option("--val-fraction", default=0.25, show_default=True, type=FloatRange(0, 1),
               help="Share of scans in validation (whole environments go to one split).")
+@click.option("--rule-labels/--no-rule-labels", default=True, show_default=True,
+              help="Also write the rule's directional labels at every 15 degrees (3DSSG_subset/"
+                   "oar_directional_rule.json, an OAR extension: docs/formats.md), for `oar evaluate --dense`.")
 @click.option("--overwrite", is_flag=True, help="Replace an existing sample set in OUT.")
-def make_samples(out, scans, seed, density, axis_aligned, heading, val_fraction, overwrite):
+def make_samples(out, scans, seed, density, axis_aligned, heading, val_fraction, rule_labels, overwrite):
     """Write synthetic scans in the real 3RScan v2 + 3DSSG layout (for demos, tests and benchmarks).
 
     Environments with rescans in their own frame, multi-part meshes of the 160 classes, relationships derived from
@@ -94,7 +97,7 @@ def make_samples(out, scans, seed, density, axis_aligned, heading, val_fraction,
 
     try:
         run(SampleConfig(out=out, scans=scans, seed=seed, density=density, axis_aligned=axis_aligned, heading=heading,
-                         val_fraction=val_fraction, overwrite=overwrite))
+                         val_fraction=val_fraction, rule_labels=rule_labels, overwrite=overwrite))
     except (ValueError, FileExistsError) as e:
         _fail(e)
 

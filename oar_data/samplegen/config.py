@@ -15,7 +15,8 @@ class SampleConfig:
     heading: where a scan's frame faces in its room (samplegen/heading.py): "entrance" (as the real rescan yaws
     measure: mostly from the door, looking in) or "uniform" (any heading, as before 2026-12); axis_aligned wins;
     val_fraction: share of scans in the validation split (whole environments, with their rescans);
-    overwrite: replace an existing sample set in out; progress: show a progress bar (pipelines only)."""
+    rule_labels: also write the rule's directional labels at every 15° (oar_data/rule_labels.py) beside the 3DSSG
+    files; overwrite: replace an existing sample set in out; progress: show a progress bar (pipelines only)."""
 
     out: str
     scans: int = 12
@@ -24,6 +25,7 @@ class SampleConfig:
     axis_aligned: bool = False
     heading: str = "entrance"
     val_fraction: float = 0.25
+    rule_labels: bool = True
     overwrite: bool = False
     progress: bool = True
 

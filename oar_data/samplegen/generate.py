@@ -135,6 +135,7 @@ def make_samples(cfg: SampleConfig, on_scan: Callable[[str], None] | None = None
         counts += n
     layout.write_rscan_json(rscan / "3RScan.json", envs)
     layout.write_ssg(out / "3DSSG_subset", entries, split_ids)
-    write_rule_file(out / "3DSSG_subset" / RULE_FILE, rule)
+    if cfg.rule_labels:
+        write_rule_file(out / "3DSSG_subset" / RULE_FILE, rule)
     return Summary(str(out), len(envs), {k: len(v) for k, v in split_ids.items()},
                    {k: len(v) for k, v in entries.items()}, tuple(counts))

@@ -61,6 +61,7 @@ class Scale:
     note: str = ""
     equal_steps: bool = False       # the "(aug)" rows (4 views per item) train a quarter of the epochs
     dense_step: int | None = None   # the dense sweep's step at this scale (None: the benchmark's)
+    rule_labels: bool = False       # the generated benchmark holds make-samples' directional labels at every 15°
 
 
 @dataclass(frozen=True)
@@ -166,7 +167,8 @@ def _parse_scale(path: Path, name: str, t: dict, rows: dict) -> Scale:
     return Scale(name=name, scans=scans, seed=_get(path, t, "seed", int, where, "an integer >= 0"),
                  density=float(density), epochs=epochs, warmup_epochs=float(warmup), lr=float(lr), seeds=seeds,
                  rows=names, expect=expect, note=_get(path, t, "note", str, where, "a string", ""),
-                 equal_steps=equal_steps, dense_step=dense_step)
+                 equal_steps=equal_steps, dense_step=dense_step,
+                 rule_labels=_get(path, t, "rule_labels", bool, where, "true or false", False))
 
 
 def load_plan(plan: str) -> Plan:

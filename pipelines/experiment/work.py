@@ -63,13 +63,16 @@ def benchmark_spec(plan: Plan, scale: Scale, cfg: ExperimentConfig) -> dict:
     if cfg.rscan is not None:
         return {"kind": "dataset", "rscan": str(Path(cfg.rscan).resolve()), "ssg": str(Path(cfg.ssg).resolve())}
     seed = scale.seed if cfg.benchmark_seed is None else cfg.benchmark_seed
-    return {"kind": "generated", "scans": scale.scans, "seed": seed, "density": scale.density}
+    # rule_labels only where set: the benchmarks of earlier work folders keep their spec (and their data).
+    return {"kind": "generated", "scans": scale.scans, "seed": seed, "density": scale.density} \
+        | ({"rule_labels": True} if scale.rule_labels else {})
 
 
 def make_command(plan: Plan, bench: dict, out: str = "WORK/benchmark") -> str:
     if bench["kind"] != "generated":
         return f"(the dataset at --rscan {bench['rscan']} --ssg {bench['ssg']})"
-    return plan.command.format(out=out, scans=bench["scans"], seed=bench["seed"], density=bench["density"])
+    return plan.command.format(out=out, scans=bench["scans"], seed=bench["seed"], density=bench["density"]) \
+        + ("" if bench.get("rule_labels") else " --no-rule-labels")
 
 
 def prepare_data(work: Path, plan: Plan, bench: dict, cfg: ExperimentConfig, jobs: int) -> dict:
@@ -93,7 +96,8 @@ def prepare_data(work: Path, plan: Plan, bench: dict, cfg: ExperimentConfig, job
             announce(f"generating the benchmark: {make_command(plan, bench, str(work / 'benchmark'))}")
             made.unlink(missing_ok=True)
             make_samples(SampleConfig(out=str(work / "benchmark"), scans=bench["scans"], seed=bench["seed"],
-                                      density=bench["density"], overwrite=True, progress=cfg.progress))
+                                      density=bench["density"], rule_labels=bench.get("rule_labels", False),
+                                      overwrite=True, progress=cfg.progress))
             write_text(made, json.dumps(bench))
     else:
         rscan, ssg = Path(bench["rscan"]), Path(bench["ssg"])

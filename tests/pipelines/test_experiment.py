@@ -195,7 +195,7 @@ def test_the_paper_plan_has_every_row_of_the_issue():
     plan = load_plan("paper")
     assert list(plan.rows) == ["oar", "baseline", "baseline_aug", "fsoe_baseline", "fsoe_baseline_aug",
                                "georule_hybrid", "fsoe_spec", "spec_oage", "no_orth", "no_aux", "shared_gnn",
-                               "bce_sum", "oar_fa", "baseline_fa", "oar_lifted", "oar_lifted_zind"]
+                               "bce_sum", "oar_fa", "baseline_fa", "oar_lifted", "oar_yaw", "oar_lifted_zind"]
     r = plan.rows
     assert r["baseline"].model == {"encoder": "pointnet", "specialize": False, "oage": False}
     assert r["baseline_aug"].train == {"augment": "cardinal4"} == r["fsoe_baseline_aug"].train

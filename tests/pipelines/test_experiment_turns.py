@@ -88,3 +88,29 @@ def test_a_second_benchmark_by_seed(tmp_path):
     assert "--benchmark-seed 11" in command_line(cfg)
     with pytest.raises(ValueError, match="benchmark_seed"):
         ex.ExperimentConfig(work="-", benchmark_seed=-1)
+
+
+def test_only_the_medium_benchmark_holds_rule_labels(tmp_path):
+    """The published scales' benchmarks are made as they were (no rule file: their shards, so their run identities,
+    unchanged); the medium scale's has the rule's labels for its 15-degree sweep."""
+    from pipelines.experiment.work import benchmark_spec, make_command
+
+    plan = load_plan("paper")
+    for name in ("tiny", "small", "full"):
+        spec = benchmark_spec(plan, plan.scales[name], ex.ExperimentConfig(work="-", scale=name))
+        assert "rule_labels" not in spec and make_command(plan, spec).endswith("--no-rule-labels")
+    spec = benchmark_spec(plan, plan.scales["medium"], ex.ExperimentConfig(work="-", scale="medium"))
+    assert spec["rule_labels"] is True and "--no-rule-labels" not in make_command(plan, spec)
+
+
+def test_make_samples_leaves_the_rule_file_out_when_asked(tmp_path):
+    from oar_data.rule_labels import RULE_FILE
+    from oar_data.samplegen import SampleConfig
+    from pipelines.make_samples import run
+
+    run(SampleConfig(out=str(tmp_path / "a"), scans=2, density=0.02, rule_labels=False, progress=False))
+    run(SampleConfig(out=str(tmp_path / "b"), scans=2, density=0.02, progress=False))
+    assert not (tmp_path / "a" / "3DSSG_subset" / RULE_FILE).exists()
+    assert (tmp_path / "b" / "3DSSG_subset" / RULE_FILE).is_file()
+    same = ["3DSSG_subset/relationships_train.json", "3RScan/3RScan.json"]
+    assert all((tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes() for f in same)
