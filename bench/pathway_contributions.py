@@ -36,7 +36,7 @@ def predict(model, shardset, batch_size: int) -> dict:
     import torch
 
     from oar_data.stream import collate
-    from pipelines.predict import _items
+    from pipelines.predict_shards import _items
 
     out = {v: {t: [] for t in FRAMES} for v in ("model", "z_dep frozen at 0°", "z_ind mean")}
     model.eval()

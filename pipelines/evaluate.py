@@ -34,8 +34,8 @@ class EvaluateConfig:
     the rule's margin in metres is ``georule_margin``;
     out: folder for metrics.json / metrics.csv / tables.txt / PNGs (None: write nothing); threads: torch threads
     for the model (0: the CPUs this process may use); device: auto | cpu | cuda; frame_average: every model's
-    predictions averaged over the four cardinal turns of the input (``pipelines.predict.average_turns``), labelled
-    "<model> + frame average"."""
+    predictions averaged over the four cardinal turns of the input (``pipelines.predict_shards.average_turns``),
+    labelled "<model> + frame average"."""
 
     checkpoints: tuple[str, ...]
     shards: str
@@ -193,7 +193,7 @@ def evaluate_model(model, shardset, cfg: EvaluateConfig, timing: dict, bar=None)
     """
     from concurrent.futures import ThreadPoolExecutor
 
-    from pipelines.predict import predict_batches
+    from pipelines.predict_shards import predict_batches
     from pipelines.threads import usable_cpus
 
     preds = shardset.predicates

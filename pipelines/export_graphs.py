@@ -248,7 +248,7 @@ def _export_items(model, shardset, names: list[str], cfg: ExportConfig, ck: dict
     write the HDF5 groups and pictures at their temporary names (``picture_dirs``: frame tag -> folder). Returns the
     JSON entries per frame tag, in shard order."""
     from pipelines.graph_pictures import draw_subgraph
-    from pipelines.predict import predict_batches
+    from pipelines.predict_shards import predict_batches
 
     classes, rels = tuple(ck["classes"]), tuple(ck["relationships"])
     tags = {theta: frame_tag(theta) for theta in cfg.frames}

@@ -270,7 +270,7 @@ def make_observer(cfg: PredictConfig, src: ScanSource) -> Observer:
 def frame_item(points0: np.ndarray, theta: float) -> dict:
     """points0: (K, P, 3) reference-frame points -> a model item in frame θ: all ordered pairs, their descriptors
     (the export's ``pair_descriptors`` of the rotated points), zero labels, and the fields by which
-    pipelines.predict splits a batch's outputs into items (local object ids 0..K-1)."""
+    pipelines.predict_shards splits a batch's outputs into items (local object ids 0..K-1)."""
     points = rotate_points(points0, theta)
     edges = all_pairs(len(points))
     d = pair_descriptors(points, edges)
@@ -287,7 +287,7 @@ def forward_items(model, items: list[dict]) -> list[tuple[np.ndarray, np.ndarray
     import torch
 
     from oar_data.stream import collate
-    from pipelines.predict import _items
+    from pipelines.predict_shards import _items
 
     with torch.no_grad():
         out = model(collate(items))

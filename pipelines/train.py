@@ -89,7 +89,7 @@ def _dist():
 def validate(model, val_set, batch_size: int) -> dict:
     """Reference-frame metrics that select the checkpoint (rotated frames never do)."""
     from oar_eval.metrics import evaluate_all
-    from pipelines.predict import predict_items
+    from pipelines.predict_shards import predict_items
 
     m = evaluate_all(predict_items(model, val_set, 0, batch_size))
     # float(): plain numbers, not numpy scalars, which a checkpoint may not hold (see pipelines.checkpoint)

@@ -8,7 +8,7 @@ from oar_data.frames import CARDINAL, DIRECTIONS, permutation, permute_labels, r
 from oar_data.stream import ShardSet
 from oar_eval.georule import georule_probs
 from pipelines.evaluate import EvaluateConfig, dense_metrics, evaluate_model, frame_metrics, run
-from pipelines.predict import predict_items
+from pipelines.predict_shards import predict_items
 
 SCENE = {"R@20", "R@50", "R@100", "mR@20", "mR@50", "mR@100"}
 FRAME_KEYS = {"predcls", "sgcls", "object", "predicate", "triplet", "dep_mR@50", "ind_mR@50", "per_predicate_R@50"}

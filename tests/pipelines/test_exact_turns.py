@@ -12,7 +12,7 @@ from oar_data.stream import ShardSet
 from oar_model import ModelConfig, build_model
 from pipelines.evaluate import EvaluateConfig, evaluate_model
 from pipelines.export_graphs import ExportConfig, read_h5_items, run
-from pipelines.predict import predict_items
+from pipelines.predict_shards import predict_items
 
 SMALL = dict(hidden=32, gnn_heads=4, fsoe_dim=32, fsoe_heads=2)
 MODELS = {"oar": {}, "baseline": dict(encoder="pointnet", specialize=False, oage=False)}

@@ -14,7 +14,7 @@ from oar_eval.metrics import evaluate_all
 from pipelines.checkpoint import load_model
 from pipelines.export_graphs import ExportConfig, read_h5_items, run
 from pipelines.graph_pictures import convex_hull, plan_arrows
-from pipelines.predict import predict_batches, predict_items
+from pipelines.predict_shards import predict_batches, predict_items
 
 FRAMES = (0, 90, 180, 270)
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "export-format.md"
