@@ -191,15 +191,31 @@ class FSOEncoder(nn.Module):
         self.norm = nn.LayerNorm(dim)
         self.proj = nn.Linear(2 * dim + 1, out_dim)  # W_p
 
-    def forward(self, points: torch.Tensor) -> torch.Tensor:
+    def invariants(self, points: torch.Tensor) -> dict[str, torch.Tensor]:
+        """``patch_invariants`` of the normalised objects plus their ``log_scale`` (K, 1): all the encoder reads."""
         q, log_scale = normalise_objects(points)
-        inv = patch_invariants(q, self.n_patches, self.k)
+        return patch_invariants(q, self.n_patches, self.k) | {"log_scale": log_scale}
+
+    def encode_patches(self, inv: dict[str, torch.Tensor], keep: torch.Tensor | None = None) -> torch.Tensor:
+        """Patch tokens (K, G', D) after the transformer and its final norm, from ``invariants``.
+
+        keep: (K, G') patch indices per object, or None for all G: the transformer then sees only those patches
+        (a masked view for pretraining, oar_model/pretrain.py). A subset of invariants stays invariant.
+        """
+        if keep is not None:
+            rows = torch.arange(keep.shape[0], device=keep.device)[:, None]
+            inv = {"local": inv["local"][rows, keep], "position": inv["position"][rows, keep],
+                   "pair": inv["pair"][rows[:, :, None], keep[:, :, None], keep[:, None, :]]}
         tokens = mlp_max(self.point_mlp, inv["local"], dim=2) + self.position_mlp(inv["position"])
         n_obj, n_tok = tokens.shape[:2]
         biases = self.bias_mlp(inv["pair"]).view(n_obj, n_tok, n_tok, len(self.blocks), self.heads)
         biases = biases.permute(3, 0, 4, 1, 2).unbind(0)  # layers x (K, H, G, G); unbind: one stack backward
         for block, bias in zip(self.blocks, biases):
             tokens = block(tokens, bias)
-        tokens = self.norm(tokens)
-        pooled = torch.cat([tokens.max(dim=1).values, tokens.mean(dim=1), log_scale], dim=-1)
+        return self.norm(tokens)
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        inv = self.invariants(points)
+        tokens = self.encode_patches(inv)
+        pooled = torch.cat([tokens.max(dim=1).values, tokens.mean(dim=1), inv["log_scale"]], dim=-1)
         return self.proj(pooled)

@@ -206,8 +206,10 @@ def load_weights(model, state: dict, source: str | os.PathLike, shown: int = 3) 
     model.load_state_dict(state)
 
 
-def plot_curves(log_path: Path, png_path: Path) -> None:
-    """Training loss per step and validation metrics per epoch, from the JSONL log."""
+def plot_curves(log_path: Path, png_path: Path, parts: tuple[str, ...] = ("obj", "bce"),
+                metrics: tuple[str, ...] = ("sgcls_mR@50", "predcls_R@50", "object_R@1"),
+                title: str = "validation (reference frame)") -> None:
+    """Training loss (and its ``parts``) per step and the validation ``metrics`` per epoch, from the JSONL log."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -218,18 +220,18 @@ def plot_curves(log_path: Path, png_path: Path) -> None:
     vals = [r for r in rows if r.get("kind") == "val"]
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
     a.plot([r["step"] for r in steps], [r["loss"] for r in steps], lw=0.8, label="loss")
-    for part in ("obj", "bce"):
+    for part in parts:
         a.plot([r["step"] for r in steps], [r[part] for r in steps], lw=0.6, alpha=0.7, label=part)
     a.set_xlabel("step")
     a.set_yscale("log")
     a.legend()
     a.set_title("training loss")
-    for key in ("sgcls_mR@50", "predcls_R@50", "object_R@1"):
+    for key in metrics:
         b.plot([r["epoch"] for r in vals], [r[key] for r in vals], marker="o", label=key)
     b.set_xlabel("epoch")
     b.set_ylabel("%")
     b.legend()
-    b.set_title("validation (reference frame)")
+    b.set_title(title)
     fig.tight_layout()
     try:
         with atomic_path(png_path) as tmp:
