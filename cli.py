@@ -176,9 +176,13 @@ def inspect_cmd(shards, as_json):
 @click.option("--precision", type=click.Choice(list(PRECISIONS)), default="fp32", show_default=True,
               help="bf16: the training forward under bfloat16 autocast, where bf16 is fast (AVX512-BF16/AMX CPUs, "
                    "CUDA); validation and evaluation stay fp32 (docs/model.md).")
+@click.option("--init", default="", type=click.Path(dir_okay=False),
+              help="Start the encoder from P/encoder.pt of `oar pretrain` (same encoder sizes and points).")
+@click.option("--train-fraction", default=1.0, show_default=True, type=FloatRange(0, 1, min_open=True),
+              help="Train on this seeded share of the train scans (label scarcity; docs/model.md).")
 def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, encoder, specialize, oage, lambda_orth,
           lambda_aux, bce_reduction, shared_relation_gnn, val_every, resume, threads, device, max_steps_per_epoch,
-          precision):
+          precision, init, train_fraction):
     """Train OAR (or an ablation / baseline via the switches) on the CPU, streaming the shards."""
     from oar_data.errors import OARError
     from pipelines.train import TrainConfig, model_config, run
@@ -190,13 +194,45 @@ def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, enc
         cfg = TrainConfig(shards=shards, out=out, epochs=epochs, seed=seed, batch_size=batch_size, lr=lr,
                           warmup_epochs=warmup_epochs, augment=augment, val_every=val_every, resume=resume,
                           threads=threads, device=device, max_steps_per_epoch=max_steps_per_epoch,
-                          precision=precision)
+                          precision=precision, init=init, train_fraction=train_fraction)
         res = run(cfg, model_cfg)
     except (OARError, ValueError) as e:
         _fail(e)
     if res["rank"] == 0:
         click.echo(f"best validation SGCls mR@50 {res['best_sgcls_mR@50']:.2f}; checkpoints, log.jsonl and "
                    f"curves.png in {res['out']}")
+
+
+@main.command("pretrain")
+@click.option("--shards", required=True, type=click.Path(exists=True, file_okay=False),
+              help="Folder from `oar preprocess`: its train objects (points only) are the data.")
+@click.option("--out", required=True, type=click.Path(file_okay=False),
+              help="Run folder: encoder.pt, last.pt, log.jsonl, curves.png.")
+@click.option("--epochs", default=30, show_default=True, type=POSITIVE)
+@click.option("--mask-ratio", default=0.75, show_default=True, type=FloatRange(0, 1, min_open=True, max_open=True),
+              help="Share of each object's patches the student does not see.")
+@click.option("--seed", default=0, show_default=True, type=COUNT)
+@click.option("--resume", is_flag=True, help="Continue from OUT/last.pt.")
+@click.option("--threads", default=0, show_default=True, type=COUNT,
+              help="torch threads (0: the CPUs this process may use).")
+@click.option("--device", type=click.Choice(list(DEVICES)), default="auto", show_default=True,
+              help="auto: CUDA when torch sees a GPU, else the CPU.")
+@click.option("--precision", type=click.Choice(list(PRECISIONS)), default="fp32", show_default=True,
+              help="bf16: the forward under bfloat16 autocast, where bf16 is fast (see oar train).")
+def pretrain(shards, out, epochs, mask_ratio, seed, resume, threads, device, precision):
+    """Pretrain the yaw-invariant encoder without labels (latent prediction, EMA teacher); a linear probe on
+    validation objects reports each epoch. Then `oar train --init OUT/encoder.pt`."""
+    from oar_data.errors import OARError
+    from pipelines.pretrain import PretrainConfig, run
+    from pipelines.train import model_config
+
+    try:
+        res = run(PretrainConfig(shards=shards, out=out, epochs=epochs, mask_ratio=mask_ratio, seed=seed,
+                                 resume=resume, threads=threads, device=device, precision=precision),
+                  model_config(shards))
+    except (OARError, ValueError) as e:
+        _fail(e)
+    click.echo(f"{res['objects']} train objects; encoder.pt, last.pt, log.jsonl and curves.png in {res['out']}")
 
 
 @main.command("evaluate")

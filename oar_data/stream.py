@@ -15,6 +15,9 @@ from oar_data.frames import CARDINAL, column_permutation, is_cardinal, rotate_po
 from oar_data.manifest import read_manifest
 from oar_data.schema import SPLITS
 
+# A constant second seed word, so that the scan subset's draws are not those of the epoch order's (seed, epoch).
+SUBSET_STREAM = 0x5CA7
+
 
 class ShardSet:
     """The sub-graphs of one split in a shard folder. Shards load lazily, are checksum-verified on first load,
@@ -54,6 +57,17 @@ class ShardSet:
 
     def __len__(self) -> int:
         return len(self.index)
+
+    def scans(self) -> list[str]:
+        """The scan id of each entry of ``index``, in its order."""
+        from oar_data.shard_io import read_array
+
+        tags = {s: read_array(self.root / self.shards[s]["name"], "sg_scan") for s in {s for s, _ in self.index}}
+        return [self.shards[s]["scans"][tags[s][j]] for s, j in self.index]
+
+    def keep_scans(self, keep: set[str]) -> None:
+        """Restrict the set to the sub-graphs of the scans in ``keep``."""
+        self.index = [entry for entry, scan in zip(self.index, self.scans()) if scan in keep]
 
     def arrays(self, s: int) -> dict[str, np.ndarray]:
         """Shard s's arrays: checksum-verified on first load (with verify), and always checked against the
@@ -122,6 +136,15 @@ class ShardSet:
                 "obj_labels": a["obj_class"][k0:k1].astype(np.int64), "object_ids": a["obj_instance"][k0:k1],
                 "rel_labels": labels, "theta": theta, "cardinal": card,
                 "scan": sh["scans"][a["sg_scan"][j]], "sg_number": int(a["sg_number"][j]), "split": self.split}
+
+
+def scan_subset(set_: ShardSet, fraction: float, seed: int) -> set[str]:
+    """``round(fraction * n)`` of the set's n scans (at least one), drawn without replacement from the sorted scan
+    ids with ``default_rng([seed, SUBSET_STREAM])``: the same subset for the same scans, fraction and seed."""
+    scans = sorted(set(set_.scans()))
+    n = max(1, round(fraction * len(scans)))
+    rng = np.random.default_rng([seed, SUBSET_STREAM])
+    return {scans[i] for i in rng.choice(len(scans), size=n, replace=False)}
 
 
 def collate(items: list[dict]):

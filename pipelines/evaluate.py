@@ -22,7 +22,8 @@ from oar_eval.metrics import SCENE_KEYS
 
 GEORULE_SUFFIX = " + GeoRule-Hybrid"
 # Train-config fields that do not change what a run learns (or, for seed, are what a group varies over).
-_NOT_IDENTITY = ("seed", "out", "resume", "threads", "device", "progress", "shards")
+# init is a path; the encoder it held is the checkpoint's init sha256, which identity_key adds.
+_NOT_IDENTITY = ("seed", "out", "resume", "threads", "device", "progress", "shards", "init")
 
 
 @dataclass(frozen=True)
@@ -210,16 +211,19 @@ def evaluate_model(model, shardset, cfg: EvaluateConfig, timing: dict, bar=None)
     return out
 
 
-def model_label(model_cfg: dict, train_cfg: dict) -> str:
+def model_label(model_cfg: dict, train_cfg: dict, init: dict | None = None) -> str:
     """"OAR" for the full model; ablations name their switches; "(aug)" for cardinal-augmented training; "bf16"
-    when trained with --precision bf16."""
+    when trained with --precision bf16; "pretrained" when the encoder started from ``init`` (the checkpoint's, see
+    pipelines.pretrain.init_record); "10% scans" when trained with --train-fraction 0.1."""
     parts = ([] if model_cfg.get("encoder", "fsoe") == "fsoe" else [model_cfg["encoder"]]) \
         + ([] if model_cfg.get("specialize", True) else ["no-spec"]) \
         + ([] if model_cfg.get("oage", True) else ["no-oage"])
     label = "OAR" if not parts else f"OAR[{', '.join(parts)}]"
     precision = train_cfg.get("precision", "fp32")
+    fraction = train_cfg.get("train_fraction", 1.0)
     return label + (" (aug)" if train_cfg.get("augment", "none") != "none" else "") \
-        + ("" if precision == "fp32" else f" {precision}")
+        + ("" if precision == "fp32" else f" {precision}") + (" pretrained" if init else "") \
+        + ("" if fraction == 1 else f" {100 * fraction:g}% scans")
 
 
 def identity_key(ck: dict) -> str:
@@ -228,14 +232,17 @@ def identity_key(ck: dict) -> str:
 
     model = {k: v for k, v in ck["model_cfg"].items() if k != "device"}
     train = {k: v for k, v in without_later_defaults(ck.get("train_cfg", {})).items() if k not in _NOT_IDENTITY}
-    return json.dumps({"model": model, "train": train, "shards": ck.get("shards_config_hash")}, sort_keys=True)
+    init = {"init": ck["init"]["sha256"]} if ck.get("init") else {}  # absent for scratch runs: their keys stay
+    return json.dumps({"model": model, "train": train, "shards": ck.get("shards_config_hash"), **init},
+                      sort_keys=True)
 
 
 def checkpoint_entries(path: str, ck: dict, res: dict) -> dict:
     """The metrics.json entries of one checkpoint: its own and, with GeoRule, "<path> + GeoRule-Hybrid"."""
     mc, tc = ck["model_cfg"], ck.get("train_cfg", {})
-    base = {"label": model_label(mc, tc), "model": {"encoder": mc.get("encoder"), "specialize": mc.get("specialize"),
-            "oage": mc.get("oage"), "augment": tc.get("augment", "none")}, "seed": tc.get("seed"), "georule": False}
+    base = {"label": model_label(mc, tc, ck.get("init")), "model": {"encoder": mc.get("encoder"),
+            "specialize": mc.get("specialize"), "oage": mc.get("oage"), "augment": tc.get("augment", "none")},
+            "seed": tc.get("seed"), "georule": False}
     out = {path: base | {"frames": res["frames"], "delta": deltas(res["frames"])}}
     if res["dense"] is not None:
         out[path]["dense"] = res["dense"]

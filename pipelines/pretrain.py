@@ -168,6 +168,18 @@ def load_encoder(path: str | Path, model_cfg) -> dict:
     return ck
 
 
+def init_record(path: str | Path, model_cfg) -> tuple[dict, dict]:
+    """(encoder weights, the record a run started from them keeps as its "init") for ``oar train --init PATH``.
+    The record's sha256 of the file is the init's identity: --resume and evaluate's groups compare it."""
+    import hashlib
+
+    ck = load_encoder(path, model_cfg)
+    with open(path, "rb") as f:
+        digest = hashlib.file_digest(f, "sha256").hexdigest()
+    return ck["model"], {"sha256": digest, "pretrain_epochs": ck["epoch"] + 1,
+                         "shards_config_hash": ck["shards_config_hash"]}
+
+
 def _setup(cfg: PretrainConfig, model_cfg):
     """Check the shards and the run folder, then build the pretrainer, optimiser and schedule (restored when
     resuming) and read the objects. Nothing is written before the checks pass."""

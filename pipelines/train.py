@@ -23,14 +23,15 @@ from pipelines.checkpoint import check_compatible, load, load_weights, lr_factor
 RUN_FILES = ("last.pt", "best.pt", "log.jsonl")
 # Options that do not change what a run computes: a resumed run may set them anew. Every other TrainConfig field
 # (epochs included: the cosine schedule spans all epochs) must be the checkpoint's.
-FREE_ON_RESUME = ("shards", "out", "resume", "threads", "device", "progress")
+# init is a path: what a run started from is the file's digest, recorded as the checkpoint's "init" and compared.
+FREE_ON_RESUME = ("shards", "out", "resume", "threads", "device", "progress", "init")
 FRAMES = AUGMENTS  # --augment -> the stream's frame option
 # curves.png is redrawn after an epoch only when this many seconds have passed since it was last drawn, and after
 # the last epoch: one drawing takes 0.3-0.45 s, which short epochs (the demo's: ~1.3 s of steps) felt.
 CURVES_EVERY_S = 10.0
 # TrainConfig fields added after runs already existed, with the value those runs had: a checkpoint without the
 # field had that value, and at that value the field stays out of identities and hashes (theirs do not change).
-LATER_FIELDS = {"precision": "fp32"}
+LATER_FIELDS = {"precision": "fp32", "init": "", "train_fraction": 1.0}
 
 
 @dataclass(frozen=True)
@@ -51,6 +52,8 @@ class TrainConfig:
     device: str = "auto"           # auto: CUDA when torch sees a GPU, else the CPU
     progress: bool = True
     precision: str = "fp32"        # bf16: the training forward under bfloat16 autocast (pipelines.precision)
+    init: str = ""                 # encoder.pt of `oar pretrain` to start the encoder from ("": random weights)
+    train_fraction: float = 1.0    # train on this share of the train scans (oar_data.stream.scan_subset)
 
     def __post_init__(self) -> None:
         for name, low in (("epochs", 1), ("batch_size", 1), ("val_every", 1), ("seed", 0), ("threads", 0),
@@ -69,6 +72,9 @@ class TrainConfig:
             raise ValueError(f"train: device = {self.device!r}; expected one of {DEVICES}")
         if self.precision not in PRECISIONS:
             raise ValueError(f"train: precision = {self.precision!r}; expected one of {PRECISIONS}")
+        f = self.train_fraction
+        if isinstance(f, bool) or not isinstance(f, (int, float)) or not 0 < f <= 1:
+            raise ValueError(f"train: train_fraction = {f!r}; expected a number in (0, 1]")
 
 
 def without_later_defaults(train_cfg: dict) -> dict:
@@ -105,12 +111,13 @@ def _differences(saved: dict, now: dict, names) -> list[str]:
             if saved.get(n, missing) != now.get(n, missing)]
 
 
-def check_run_folder(cfg: TrainConfig, model_cfg, manifest: dict) -> dict | None:
+def check_run_folder(cfg: TrainConfig, model_cfg, manifest: dict, init: dict | None = None) -> dict | None:
     """Refuse to overwrite a run, or to resume what is not the same run; returns last.pt to resume, or None.
 
     Without ``resume`` the folder must hold none of last.pt / best.pt / log.jsonl. With it, last.pt must exist
     and agree with this call on the vocabularies and schema (check_compatible), on every model_cfg field, on the
-    shards' config hash and on every TrainConfig field but FREE_ON_RESUME. Reads only; writes nothing.
+    shards' config hash, on every TrainConfig field but FREE_ON_RESUME and on the encoder init (``init``, see
+    pipelines.pretrain.init_record: both none, or the same file digest). Reads only; writes nothing.
     """
     from oar_data.errors import MissingFileError
     from pipelines.errors import CheckpointError
@@ -144,6 +151,11 @@ def check_run_folder(cfg: TrainConfig, model_cfg, manifest: dict) -> dict | None
         raise CheckpointError(last, "training options differ: " + "; ".join(diff),
                               "the options of the run being resumed, so that it ends as the uninterrupted run would "
                               "(epochs too: the cosine schedule spans all of them; train longer in another --out)")
+    saved_init, now_init = (ck.get("init") or {}).get("sha256"), (init or {}).get("sha256")
+    if saved_init != now_init:
+        name = lambda d: f"encoder.pt with sha256 {d}" if d else "no --init (random weights)"  # noqa: E731
+        raise CheckpointError(last, f"encoder init: {name(saved_init)} in the checkpoint, {name(now_init)} now",
+                              "the --init of the run being resumed (pretrained and scratch runs are different runs)")
     return ck
 
 
@@ -189,6 +201,7 @@ class Run:
     history: list = field(default_factory=list)
     step: int = 0
     plotted: float = -math.inf  # time.perf_counter() of the last curves.png
+    init: dict | None = None    # what the encoder started from (pipelines.pretrain.init_record), or None
 
     @property
     def log_path(self) -> Path:
@@ -200,11 +213,12 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
     restoring them from last.pt when resuming. Nothing is written before the checks pass."""
     import torch
 
-    from oar_data.stream import ShardSet, StreamConfig, SubgraphStream
+    from oar_data.stream import ShardSet, StreamConfig, SubgraphStream, scan_subset
     from oar_data.types import Vocabulary
     from oar_model import build_model
     from pipelines.device import resolve_device
     from pipelines.precision import check_precision
+    from pipelines.pretrain import init_record
     from pipelines.threads import set_threads
 
     dist, rank, world = _dist()
@@ -213,6 +227,8 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
     check_precision(cfg.precision, device)
     stream = SubgraphStream(StreamConfig(cfg.shards, "train", cfg.batch_size, cfg.seed, True, FRAMES[cfg.augment],
                                          rank, world))
+    if cfg.train_fraction < 1:
+        stream.set.keep_scans(scan_subset(stream.set, cfg.train_fraction, cfg.seed))
     if len(stream.set) == 0:
         raise ValueError(f"{cfg.shards}: no train sub-graphs; expected shards made with --split train or all")
     manifest = stream.set.manifest
@@ -222,13 +238,16 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
         raise ValueError(f"{cfg.shards}: shards have {vocab.n_classes} classes, {vocab.n_predicates} predicates "
                          f"and directional columns {vocab.dep_columns}; expected the model's {model_cfg.n_classes}, "
                          f"{model_cfg.n_predicates} and {model_cfg.dep_columns} (build it with train.model_config)")
-    resumed = check_run_folder(cfg, model_cfg, manifest)
+    init_state, init = init_record(cfg.init, model_cfg) if cfg.init else (None, None)
+    resumed = check_run_folder(cfg, model_cfg, manifest, init)
     if dist:
         dist.barrier()  # every rank has checked the folder before rank 0 writes to it
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
     model = build_model(model_cfg).to(device)
+    if init_state is not None:
+        load_weights(model.encoder, init_state, cfg.init)
     steps_per_epoch = len(stream) if not cfg.max_steps_per_epoch else min(len(stream), cfg.max_steps_per_epoch)
     # fused: one kernel for all parameters (bench_model.py: ~4 ms instead of ~20 ms per step here)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
@@ -236,7 +255,7 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
         opt, lambda s: lr_factor(s, steps_per_epoch, cfg.epochs, cfg.warmup_epochs))
     run = Run(cfg, model_cfg, dist, rank, stream, manifest, model,
               torch.nn.parallel.DistributedDataParallel(model) if dist else model, opt, sched,
-              ShardSet(cfg.shards, "validation") if rank == 0 else None, steps_per_epoch, out)
+              ShardSet(cfg.shards, "validation") if rank == 0 else None, steps_per_epoch, out, init=init)
     if resumed is not None:
         load_weights(model, resumed["model"], out / "last.pt")
         opt.load_state_dict(resumed["optimizer"])
@@ -313,7 +332,7 @@ def end_epoch(run: Run, epoch: int, rec: dict) -> None:
         run.history.append(rec)
         append_line(run.log_path, json.dumps(rec))
         payload = training_payload(run.model, run.opt, run.sched, epoch, run.best, run.history, asdict(cfg),
-                                   run.model_cfg, run.manifest)
+                                   run.model_cfg, run.manifest) | ({"init": run.init} if run.init else {})
         score = rec.get("sgcls_mR@50")
         if score is not None and score > run.best:
             run.best = payload["best"] = score
