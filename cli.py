@@ -208,9 +208,12 @@ def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, enc
               help="Folder from `oar preprocess`: its train objects (points only) are the data.")
 @click.option("--out", required=True, type=click.Path(file_okay=False),
               help="Run folder: encoder.pt, last.pt, log.jsonl, curves.png.")
-@click.option("--epochs", default=30, show_default=True, type=POSITIVE)
+@click.option("--epochs", default=10, show_default=True, type=POSITIVE)
 @click.option("--mask-ratio", default=0.75, show_default=True, type=FloatRange(0, 1, min_open=True, max_open=True),
               help="Share of each object's patches the student does not see.")
+@click.option("--objective", type=click.Choice(["latent", "reconstruct"]), default="latent", show_default=True,
+              help="latent: predict the EMA teacher's features of the masked patches (RI-MAE); reconstruct: their "
+                   "points in each patch's yaw frame (Chamfer distance).")
 @click.option("--seed", default=0, show_default=True, type=COUNT)
 @click.option("--resume", is_flag=True, help="Continue from OUT/last.pt.")
 @click.option("--threads", default=0, show_default=True, type=COUNT,
@@ -219,7 +222,7 @@ def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, enc
               help="auto: CUDA when torch sees a GPU, else the CPU.")
 @click.option("--precision", type=click.Choice(list(PRECISIONS)), default="fp32", show_default=True,
               help="bf16: the forward under bfloat16 autocast, where bf16 is fast (see oar train).")
-def pretrain(shards, out, epochs, mask_ratio, seed, resume, threads, device, precision):
+def pretrain(shards, out, epochs, mask_ratio, objective, seed, resume, threads, device, precision):
     """Pretrain the yaw-invariant encoder without labels (latent prediction, EMA teacher); a linear probe on
     validation objects reports each epoch. Then `oar train --init OUT/encoder.pt`."""
     from oar_data.errors import OARError
@@ -227,7 +230,8 @@ def pretrain(shards, out, epochs, mask_ratio, seed, resume, threads, device, pre
     from pipelines.train import model_config
 
     try:
-        res = run(PretrainConfig(shards=shards, out=out, epochs=epochs, mask_ratio=mask_ratio, seed=seed,
+        res = run(PretrainConfig(shards=shards, out=out, epochs=epochs, mask_ratio=mask_ratio, objective=objective,
+                                 seed=seed,
                                  resume=resume, threads=threads, device=device, precision=precision),
                   model_config(shards))
     except (OARError, ValueError) as e:

@@ -2,8 +2,8 @@
 
 Per object the patches are split at random into a visible set (``1 - mask_ratio`` of them) and a masked set:
 
-1. the teacher (an exponential moving average of the student) encodes every patch; its tokens, layer-normalised
-   without learned parameters, are the targets (no gradient);
+1. the teacher (an exponential moving average of the student) encodes every patch; its tokens, each channel
+   normalised over the object's patches, are the targets (no gradient);
 2. the student encodes only the visible patches (``FSOEncoder.encode_patches`` with ``keep``);
 3. a one-block predictor places the student's tokens at their patches, a learned mask token plus an embedding of
    the patch's (radius, height) at each masked one, mixes them with attention biased by the pairwise invariants of
@@ -26,6 +26,9 @@ from oar_model.layers import mlp
 
 # RI-MAE's teacher momentum, raised along a cosine from the first to the last step.
 EMA_START, EMA_END = 0.99, 0.9996
+# What the predictor predicts for the masked patches: the teacher's tokens ("latent", RI-MAE) or the patches' own
+# points in their yaw frames ("reconstruct", Point-MAE's target made invariant, scored by Chamfer distance).
+OBJECTIVES = ("latent", "reconstruct")
 
 
 def ema_momentum(step: int, total_steps: int) -> float:
@@ -46,10 +49,11 @@ def visible_count(n_patches: int, mask_ratio: float) -> int:
 class LatentPredictor(nn.Module):
     """One biased attention block from the student's visible tokens (and mask tokens) to all patches' tokens.
 
-    forward(visible (K, V, D), keep (K, V), inv of all G patches) -> (K, G, D) predicted teacher tokens.
+    forward(visible (K, V, D), keep (K, V), inv of all G patches) -> (K, G, out) predictions per patch, out = D
+    (teacher tokens) by default.
     """
 
-    def __init__(self, dim: int, heads: int):
+    def __init__(self, dim: int, heads: int, out: int | None = None):
         super().__init__()
         self.heads = heads
         self.mask_token = nn.Parameter(torch.zeros(dim))
@@ -57,7 +61,7 @@ class LatentPredictor(nn.Module):
         self.bias_mlp = mlp([6, 32, heads])
         self.block = RelPosBlock(dim, heads)
         self.norm = nn.LayerNorm(dim)
-        self.head = nn.Linear(dim, dim)
+        self.head = nn.Linear(dim, out or dim)
 
     def forward(self, visible: torch.Tensor, keep: torch.Tensor, inv: dict[str, torch.Tensor]) -> torch.Tensor:
         position = self.position_mlp(inv["position"])  # (K, G, D)
@@ -68,17 +72,26 @@ class LatentPredictor(nn.Module):
         return self.head(self.norm(self.block(tokens, bias)))
 
 
-class LatentPretrainer(nn.Module):
-    """Student encoder + predictor, trained; the teacher is a frozen copy that ``update_teacher`` moves."""
+def chamfer(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """Mean symmetric Chamfer distance (squared) between point sets a, b: (N, k, 3) each -> a scalar."""
+    d = (a[:, :, None, :] - b[:, None, :, :]).square().sum(dim=-1)  # (N, k, k)
+    return 0.5 * (d.min(dim=2).values.mean() + d.min(dim=1).values.mean())
 
-    def __init__(self, encoder: FSOEncoder, mask_ratio: float):
+
+class LatentPretrainer(nn.Module):
+    """Student encoder + predictor, trained; the teacher is a frozen copy that ``update_teacher`` moves (used by
+    the "latent" objective only)."""
+
+    def __init__(self, encoder: FSOEncoder, mask_ratio: float, objective: str = "latent"):
         super().__init__()
         if not isinstance(encoder, FSOEncoder):
             raise TypeError(f"LatentPretrainer: got {type(encoder).__name__}; expected the FSOEncoder (fsoe)")
-        self.encoder = encoder
+        if objective not in OBJECTIVES:
+            raise ValueError(f"LatentPretrainer: objective {objective!r}; expected one of {OBJECTIVES}")
+        self.encoder, self.objective = encoder, objective
         self.n_visible = visible_count(encoder.n_patches, mask_ratio)
         dim = encoder.norm.normalized_shape[0]
-        self.predictor = LatentPredictor(dim, encoder.heads)
+        self.predictor = LatentPredictor(dim, encoder.heads, None if objective == "latent" else 3 * encoder.k)
         self.teacher = copy.deepcopy(encoder).requires_grad_(False)
 
     def trained_parameters(self):
@@ -86,18 +99,24 @@ class LatentPretrainer(nn.Module):
         return [p for name, p in self.named_parameters() if not name.startswith("teacher.")]
 
     def loss(self, points: torch.Tensor) -> torch.Tensor:
-        """Mean squared error of the predicted teacher tokens over the masked patches of ``points`` (K, P, 3)."""
+        """The objective over the masked patches of ``points`` (K, P, 3): the mean squared error of the predicted
+        teacher tokens ("latent"), or the Chamfer distance of the predicted patch points ("reconstruct")."""
         inv = self.encoder.invariants(points)
         n_obj, n_patches = inv["position"].shape[:2]
         order = torch.rand(n_obj, n_patches, device=points.device).argsort(dim=1)
         keep, masked = order[:, :self.n_visible], order[:, self.n_visible:]
+        rows = torch.arange(n_obj, device=points.device)[:, None]
+        predicted = self.predictor(self.encoder.encode_patches(inv, keep), keep, inv)[rows, masked]
+        if self.objective == "reconstruct":
+            truth = inv["local"][rows, masked]  # (K, M, k, 3), in each patch's yaw frame
+            return chamfer(predicted.reshape(truth.shape).flatten(0, 1), truth.flatten(0, 1))
         with torch.no_grad():
             self.teacher.eval()
             target = self.teacher.encode_patches(inv)
-            target = F.layer_norm(target, target.shape[-1:])
-        predicted = self.predictor(self.encoder.encode_patches(inv, keep), keep, inv)
-        rows = torch.arange(n_obj, device=points.device)[:, None]
-        return F.mse_loss(predicted[rows, masked], target[rows, masked])
+            # data2vec's target: each channel normalised over the object's patches, so that what is the same in
+            # every patch (a collapsed teacher) is no target at all
+            target = F.instance_norm(target.transpose(1, 2)).transpose(1, 2)
+        return F.mse_loss(predicted, target[rows, masked])
 
     @torch.no_grad()
     def update_teacher(self, momentum: float) -> None:

@@ -40,13 +40,14 @@ PROBE_L2 = 1e-3
 class PretrainConfig:
     shards: str
     out: str
-    epochs: int = 30
+    epochs: int = 10
     seed: int = 0
     batch_size: int = 32           # objects per step
     lr: float = 1e-3
     weight_decay: float = 0.05
     warmup_epochs: float = 3.0
     mask_ratio: float = 0.75
+    objective: str = "latent"      # see oar_model.pretrain.OBJECTIVES
     resume: bool = False
     threads: int = 0               # 0: all cores of this process's share
     device: str = "auto"
@@ -65,6 +66,10 @@ class PretrainConfig:
             if not ok or not low <= value < high or (name in ("lr", "mask_ratio") and value == 0):
                 raise ValueError(f"pretrain: {name} = {value!r}; expected a finite number in "
                                  f"{'(' if name in ('lr', 'mask_ratio') else '['}{low}, {high})")
+        from oar_model.pretrain import OBJECTIVES
+
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"pretrain: objective = {self.objective!r}; expected one of {OBJECTIVES}")
         if self.device not in DEVICES:
             raise ValueError(f"pretrain: device = {self.device!r}; expected one of {DEVICES}")
         if self.precision not in PRECISIONS:
@@ -212,7 +217,7 @@ def _setup(cfg: PretrainConfig, model_cfg):
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
-    pre = LatentPretrainer(build_model(model_cfg).encoder, cfg.mask_ratio).to(device)
+    pre = LatentPretrainer(build_model(model_cfg).encoder, cfg.mask_ratio, cfg.objective).to(device)
     steps = math.ceil(len(points) / cfg.batch_size)
     opt = torch.optim.AdamW(pre.trained_parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, steps, cfg.epochs, cfg.warmup_epochs))
