@@ -219,7 +219,7 @@ def evaluate_model(model, shardset, cfg: EvaluateConfig, timing: dict, bar=None)
 def model_label(model_cfg: dict, train_cfg: dict, init: dict | None = None) -> str:
     """"OAR" for the full model; ablations name their switches; "(aug)" for cardinal-augmented training; "bf16"
     when trained with --precision bf16; "pretrained" when the encoder started from ``init`` (the checkpoint's, see
-    pipelines.pretrain.init_record); "10% scans" when trained with --train-fraction 0.1."""
+    pipelines.encoder_init.init_record); "10% scans" when trained with --train-fraction 0.1."""
     parts = ([] if model_cfg.get("encoder", "fsoe") == "fsoe" else [model_cfg["encoder"]]) \
         + ([] if model_cfg.get("specialize", True) else ["no-spec"]) \
         + ([] if model_cfg.get("oage", True) else ["no-oage"]) \

@@ -117,7 +117,7 @@ def check_run_folder(cfg: TrainConfig, model_cfg, manifest: dict, init: dict | N
     Without ``resume`` the folder must hold none of last.pt / best.pt / log.jsonl. With it, last.pt must exist
     and agree with this call on the vocabularies and schema (check_compatible), on every model_cfg field, on the
     shards' config hash, on every TrainConfig field but FREE_ON_RESUME and on the encoder init (``init``, see
-    pipelines.pretrain.init_record: both none, or the same file digest). Reads only; writes nothing.
+    pipelines.encoder_init.init_record: both none, or the same file digest). Reads only; writes nothing.
     """
     from oar_data.errors import MissingFileError
     from pipelines.errors import CheckpointError
@@ -201,7 +201,7 @@ class Run:
     history: list = field(default_factory=list)
     step: int = 0
     plotted: float = -math.inf  # time.perf_counter() of the last curves.png
-    init: dict | None = None    # what the encoder started from (pipelines.pretrain.init_record), or None
+    init: dict | None = None    # what the encoder started from (pipelines.encoder_init.init_record), or None
 
     @property
     def log_path(self) -> Path:
@@ -217,8 +217,8 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
     from oar_data.types import Vocabulary
     from oar_model import build_model
     from pipelines.device import resolve_device
+    from pipelines.encoder_init import init_record
     from pipelines.precision import check_precision
-    from pipelines.pretrain import init_record
     from pipelines.threads import set_threads
 
     dist, rank, world = _dist()

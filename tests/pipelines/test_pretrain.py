@@ -11,6 +11,7 @@ import pipelines.pretrain as pt
 from oar_data.frames import rotate_points
 from oar_model.fsoe import FSOEncoder
 from pipelines.checkpoint import load
+from pipelines.encoder_init import ENCODER_KIND
 from pipelines.errors import CheckpointError
 from pipelines.train import model_config
 
@@ -44,7 +45,7 @@ def test_run_folder_holds_encoder_checkpoint_log_and_curves(pretrained):
     assert [r["step"] for r in rows if r["kind"] == "step"] == [1, 2, 3, 4]
     assert all(0 <= r["probe_acc"] <= 100 for r in rows if r["kind"] == "val")
     enc = load(out / "encoder.pt")
-    assert enc["kind"] == pt.ENCODER_KIND and enc["epoch"] == 1
+    assert enc["kind"] == ENCODER_KIND and enc["epoch"] == 1
 
 
 def test_labels_never_reach_the_loss(tiny_shards, tmp_path, monkeypatch, pretrained):
