@@ -81,8 +81,11 @@ def main() -> None:
                    "(ignored with --axis-aligned).")
 @click.option("--val-fraction", default=0.25, show_default=True, type=FloatRange(0, 1),
               help="Share of scans in validation (whole environments go to one split).")
+@click.option("--rule-labels/--no-rule-labels", default=True, show_default=True,
+              help="Also write the rule's directional labels at every 15 degrees (3DSSG_subset/"
+                   "oar_directional_rule.json, an OAR extension: docs/formats.md), for `oar evaluate --dense`.")
 @click.option("--overwrite", is_flag=True, help="Replace an existing sample set in OUT.")
-def make_samples(out, scans, seed, density, axis_aligned, heading, val_fraction, overwrite):
+def make_samples(out, scans, seed, density, axis_aligned, heading, val_fraction, rule_labels, overwrite):
     """Write synthetic scans in the real 3RScan v2 + 3DSSG layout (for demos, tests and benchmarks).
 
     Environments with rescans in their own frame, multi-part meshes of the 160 classes, relationships derived from
@@ -94,7 +97,7 @@ def make_samples(out, scans, seed, density, axis_aligned, heading, val_fraction,
 
     try:
         run(SampleConfig(out=out, scans=scans, seed=seed, density=density, axis_aligned=axis_aligned, heading=heading,
-                         val_fraction=val_fraction, overwrite=overwrite))
+                         val_fraction=val_fraction, rule_labels=rule_labels, overwrite=overwrite))
     except (ValueError, FileExistsError) as e:
         _fail(e)
 
@@ -172,7 +175,8 @@ def inspect_cmd(shards, as_json):
 @click.option("--warmup-epochs", default=5.0, show_default=True, type=FloatRange(min=0))
 @click.option("--augment", type=click.Choice(list(AUGMENTS)), default="none", show_default=True,
               help="cardinal: one random cardinal frame per item and epoch; cardinal4: every item in all four "
-                   "cardinal frames per epoch (4x the steps, the paper's '(aug)' baselines).")
+                   "cardinal frames per epoch (4x the steps, the paper's '(aug)' baselines); yaw: one random multiple "
+                   "of 15 degrees per item and epoch, with the rule labels of a benchmark from `oar make-samples`.")
 @click.option("--encoder", type=click.Choice(list(ENCODERS)), default="fsoe", show_default=True)
 @click.option("--specialize/--no-specialize", default=True, show_default=True,
               help="Two relation GNNs with L_orth and L_aux, or one.")
@@ -279,14 +283,17 @@ def pretrain(shards, out, epochs, mask_ratio, objective, seed, resume, threads, 
 @click.option("--split", type=click.Choice(["train", "validation"]), default="validation", show_default=True)
 @click.option("--frames", default="0,90,180,270", show_default=True, type=AngleList(integers=True),
               help="Cardinal frames, comma-separated.")
-@click.option("--dense", is_flag=True, help="Also every 30 degrees, the scene rotated on the fly.")
+@click.option("--dense", is_flag=True, help="Also every --dense-step degrees, the scene rotated on the fly.")
+@click.option("--dense-step", default=30, show_default=True, type=click.IntRange(1, 360),
+              help="Degrees between the dense sweep's angles (a divisor of 360; 15 reaches every angle a generated "
+                   "benchmark's rule labels).")
 @click.option("--georule", is_flag=True, help="Add '<model> + GeoRule-Hybrid' rows (the paper's control).")
 @click.option("--frame-average", is_flag=True, help=FRAME_AVERAGE_HELP)
 @click.option("--out", default=None, type=click.Path(file_okay=False), help="metrics.json, CSV, PNGs.")
 @click.option("--threads", default=0, show_default=True, type=COUNT,
               help="torch threads (0: the CPUs this process may use).")
 @click.option("--device", type=click.Choice(list(DEVICES)), default="auto", show_default=True)
-def evaluate(checkpoints, shards, split, frames, dense, georule, frame_average, out, threads, device):
+def evaluate(checkpoints, shards, split, frames, dense, dense_step, georule, frame_average, out, threads, device):
     """The benchmark's metrics (Tables 1-3 of the paper) in each observer frame.
 
     Prints the tables (checkpoints that differ only by seed aggregated as mean ± std) and writes metrics.json,
@@ -299,7 +306,7 @@ def evaluate(checkpoints, shards, split, frames, dense, georule, frame_average, 
 
     try:
         res = run(EvaluateConfig(checkpoints=checkpoints, shards=shards, split=split,
-                           frames=frames, dense=dense,
+                           frames=frames, dense=dense, dense_step=dense_step,
                            georule=georule, frame_average=frame_average, out=out, threads=threads,
                            device=device))
     except (OARError, ValueError) as e:
