@@ -13,7 +13,8 @@ import numpy as np
 import trimesh
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from oar_data.ply import read_ply, write_ply  # noqa: E402
+from oar_data.ply import read_ply  # noqa: E402
+from oar_data.samplegen.ply_writer import write_ply  # noqa: E402
 
 N_VERTICES, N_FACES, SEED, REPEATS = 80_000, 110_000, 0, 3
 

@@ -1,9 +1,11 @@
-"""Read and write 3RScan v2 ``labels.instances*.v2.ply`` (``ascii 1.0`` and ``binary_little_endian 1.0``).
+"""Read 3RScan v2 ``labels.instances*.v2.ply`` (``ascii 1.0`` and ``binary_little_endian 1.0``).
 
 The vertex layout is fixed (docs/formats.md): x y z float, red green blue uchar, objectId globalId ushort,
 NYU40 Eigen13 RIO27 uchar; faces are optional triangles (``property list uchar uint|int vertex_indices``).
-ASCII is parsed with pandas' C reader (measured ~9x faster than trimesh, bench/bench_ply.py), with
-``np.fromstring`` as the general-whitespace fallback and a per-row pass only to word an error.
+VERTEX_LAYOUT says it once; the column counts, label ranges and dtypes below are derived from it, and the
+sample generator's writer (oar_data/samplegen/ply_writer.py) uses them too. ASCII is parsed with pandas' C reader
+(faster than trimesh: bench/bench_ply.py, docs/performance.md), with ``np.fromstring`` as the general-whitespace
+fallback and a per-row pass only to word an error.
 """
 from __future__ import annotations
 
@@ -14,7 +16,6 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from oar_data.atomic import atomic_path
 from oar_data.errors import MissingFileError, NonFiniteError, PLYFormatError, PLYTruncatedError
 from oar_data.types import PlyScan
 
@@ -25,17 +26,18 @@ VERTEX_LAYOUT = (
     ("uchar", "NYU40"), ("uchar", "Eigen13"), ("uchar", "RIO27"),
 )
 _LAYOUT_TEXT = ", ".join(f"{t} {n}" for t, n in VERTEX_LAYOUT)
-_LABEL_NAMES = tuple(n for _, n in VERTEX_LAYOUT[3:])
-_LABEL_MAX = (255, 255, 255, 65535, 65535, 255, 255, 255)
-_LABEL_DTYPES = (np.uint8,) * 3 + (np.uint16,) * 2 + (np.uint8,) * 3
+N_COLUMNS = len(VERTEX_LAYOUT)
+N_XYZ = sum(t == "float" for t, _ in VERTEX_LAYOUT)  # the leading float columns; the others are labels
+LABEL_NAMES = tuple(n for _, n in VERTEX_LAYOUT[N_XYZ:])
+NUMPY_TYPES = {"float": "<f4", "uchar": "u1", "ushort": "<u2", "uint": "<u4", "int": "<i4"}
+LABEL_DTYPES = tuple(np.dtype(NUMPY_TYPES[t]).type for t, _ in VERTEX_LAYOUT[N_XYZ:])
+LABEL_MAX = tuple(int(np.iinfo(d).max) for d in LABEL_DTYPES)
+VERTEX_DTYPE = np.dtype([(n, NUMPY_TYPES[t]) for t, n in VERTEX_LAYOUT])
 # PLY allows both the classic and the sized type names; community tools write either.
 _TYPE_ALIASES = {"float32": "float", "uint8": "uchar", "uint16": "ushort", "uint32": "uint", "int32": "int"}
-_NUMPY_TYPES = {"float": "<f4", "uchar": "u1", "ushort": "<u2", "uint": "<u4", "int": "<i4"}
-_VERTEX_DTYPE = np.dtype([(n, _NUMPY_TYPES[t]) for t, n in VERTEX_LAYOUT])
 _FORMATS = ("ascii", "binary_little_endian")
 _FACE_TEXT = "'property list uchar uint vertex_indices' (or 'uchar int')"
-_VERTEX_FMT = "%.9g %.9g %.9g %d %d %d %d %d %d %d %d\n"  # 9 significant digits round-trip float32
-_PANDAS_DTYPES = {j: np.float64 if j < 3 else np.int64 for j in range(len(VERTEX_LAYOUT))}
+_PANDAS_DTYPES = {j: np.float64 if t == "float" else np.int64 for j, (t, _) in enumerate(VERTEX_LAYOUT)}
 _NEWLINE = ord("\n")
 
 
@@ -157,7 +159,7 @@ def _face_index_type(path: str, props: list[tuple[str, ...]]) -> str:
 
 
 def _read_ascii(path: str, data: bytes, h: _Header) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
-    """xyz (N, 3) float, the 8 label columns typed, faces (M, 3) int64."""
+    """xyz (N, 3) float, the label columns typed, faces (M, 3) int64."""
     start = h.data_start
     if len(data) > start and not data.endswith(b"\n"):
         data += b"\n"  # a missing final newline must not hide the last row
@@ -171,9 +173,9 @@ def _read_ascii(path: str, data: bytes, h: _Header) -> tuple[np.ndarray, list[np
 def _after_row(path: str, body: np.ndarray, n: int) -> int:
     """Offset just past the n-th newline of ``body`` (uint8), 0 for n = 0; PLYTruncatedError when there are fewer.
 
-    Listing every newline of a real-size scan costs ~5 ms; instead guess the vertex block's end from the mean
-    length of its first rows, count the newlines up to there (one vectorised compare) and find the n-th one in a
-    small window either side of the guess."""
+    Listing every newline would build an index of the whole body; instead guess the vertex block's end from the
+    mean length of its first rows, count the newlines up to there (one vectorised compare) and find the n-th one in
+    a small window either side of the guess."""
     if n == 0:
         return 0
     head = np.flatnonzero(body[:1 << 16] == _NEWLINE)
@@ -199,18 +201,18 @@ def _after_row(path: str, body: np.ndarray, n: int) -> int:
 
 
 def _ascii_vertices(path: str, text: bytes, n: int, at_end: bool) -> tuple[np.ndarray, list[np.ndarray] | np.ndarray]:
-    """xyz (n, 3) and the labels as parsed numbers (not yet range-checked): 8 int64 columns from the fast path,
-    or an (n, 8) float64 array from the general one."""
+    """xyz (n, 3) and the labels as parsed numbers (not yet range-checked): one int64 column per label from the
+    fast path, or an (n, labels) float64 array from the general one."""
     if n == 0:
-        return np.zeros((0, 3)), np.zeros((0, 8))
+        return np.zeros((0, N_XYZ)), np.zeros((0, len(LABEL_NAMES)))
     fast = _vertices_pandas(text, n)
     if fast is not None:
         return fast
     values = _fromstring(text, np.float64)  # any whitespace, nan/inf spelled out
-    if values is None or values.size != 11 * n:
-        _explain_rows(path, text, "vertex", n, 11, at_end)
-    values = values.reshape(n, 11)
-    return values[:, :3], values[:, 3:]
+    if values is None or values.size != N_COLUMNS * n:
+        _explain_rows(path, text, "vertex", n, N_COLUMNS, at_end)
+    values = values.reshape(n, N_COLUMNS)
+    return values[:, :N_XYZ], values[:, N_XYZ:]
 
 
 def _vertices_pandas(text: bytes, n: int) -> tuple[np.ndarray, list[np.ndarray]] | None:
@@ -223,9 +225,9 @@ def _vertices_pandas(text: bytes, n: int) -> tuple[np.ndarray, list[np.ndarray]]
         return None
     kinds = [dt.kind for dt in df.dtypes]
     # A short row or a stray space shifts or drops a column: let fromstring decide.
-    if df.shape != (n, 11) or any(k != "f" for k in kinds[:3]) or any(k != "i" for k in kinds[3:]):
+    if df.shape != (n, N_COLUMNS) or any(k != "f" for k in kinds[:N_XYZ]) or any(k != "i" for k in kinds[N_XYZ:]):
         return None
-    return df.iloc[:, :3].to_numpy(np.float64), [df[j].to_numpy() for j in range(3, 11)]
+    return df.iloc[:, :N_XYZ].to_numpy(np.float64), [df[j].to_numpy() for j in range(N_XYZ, N_COLUMNS)]
 
 
 def _ascii_faces(path: str, text: bytes, m: int) -> np.ndarray:
@@ -280,9 +282,9 @@ def _parses(token: bytes, parse: type) -> bool:
 def _typed_labels(path: str, labels: list[np.ndarray] | np.ndarray) -> list[np.ndarray]:
     """labels: 8 integer columns or (N, 8) numbers -> 8 typed columns; each value must be an integer in its
     type's range."""
-    cols = labels if isinstance(labels, list) else [labels[:, j] for j in range(len(_LABEL_NAMES))]
+    cols = labels if isinstance(labels, list) else [labels[:, j] for j in range(len(LABEL_NAMES))]
     out = []
-    for name, hi, dtype, col in zip(_LABEL_NAMES, _LABEL_MAX, _LABEL_DTYPES, cols):
+    for name, hi, dtype, col in zip(LABEL_NAMES, LABEL_MAX, LABEL_DTYPES, cols):
         if col.dtype.kind in "iu" and (not col.size or (col.min() >= 0 and col.max() <= hi)):
             out.append(col.astype(dtype))  # two reductions instead of three compares and a floor
             continue
@@ -299,19 +301,19 @@ def _typed_labels(path: str, labels: list[np.ndarray] | np.ndarray) -> list[np.n
 
 def _read_binary(path: str, data: bytes, h: _Header) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
     """Fixed-size records: 22-byte vertices, 13-byte triangles ('uchar' count + 3 indices)."""
-    size = _VERTEX_DTYPE.itemsize * h.n_vertices
+    size = VERTEX_DTYPE.itemsize * h.n_vertices
     have = len(data) - h.data_start
     if have < size:
         raise PLYTruncatedError(path, f"vertex data: found {have} bytes",
-                                f"{size} bytes ({h.n_vertices} vertices of {_VERTEX_DTYPE.itemsize} bytes)")
-    rec = np.frombuffer(data, _VERTEX_DTYPE, count=h.n_vertices, offset=h.data_start)
+                                f"{size} bytes ({h.n_vertices} vertices of {VERTEX_DTYPE.itemsize} bytes)")
+    rec = np.frombuffer(data, VERTEX_DTYPE, count=h.n_vertices, offset=h.data_start)
     xyz = np.stack([rec["x"], rec["y"], rec["z"]], axis=1)
-    labels = [rec[name].copy() for name in _LABEL_NAMES]
+    labels = [rec[name].copy() for name in LABEL_NAMES]
     return xyz, labels, _binary_faces(path, data, h.data_start + size, h)
 
 
 def _binary_faces(path: str, data: bytes, start: int, h: _Header) -> np.ndarray:
-    dtype = np.dtype([("n", "u1"), ("v", _NUMPY_TYPES[h.face_index], (3,))])
+    dtype = np.dtype([("n", "u1"), ("v", NUMPY_TYPES[h.face_index], (3,))])
     whole = (len(data) - start) // dtype.itemsize
     rec = np.frombuffer(data, dtype, count=min(whole, h.n_faces), offset=start)
     # Records stay aligned up to the first non-triangle, so it is reported at its true index.
@@ -347,84 +349,3 @@ def _check_faces(path: str, faces: np.ndarray, n_vertices: int) -> None:
         i = int(np.argmax(bad))
         raise PLYFormatError(path, f"face {i} vertex indices {faces[i].tolist()}",
                              f"indices in 0..{n_vertices - 1} (element vertex {n_vertices})")
-
-
-# ---------------------------------------------------------------- writing
-
-
-def write_ply(path: str | os.PathLike, vertices: np.ndarray, colors: np.ndarray, object_ids: np.ndarray,
-              global_ids: np.ndarray, nyu40: np.ndarray, eigen13: np.ndarray, rio27: np.ndarray,
-              faces: np.ndarray | None, binary: bool = False) -> None:
-    """Write the docs/formats.md layout atomically (oar_data.atomic, a temporary name of its own per writer).
-
-    vertices: (N, 3) finite; colors: (N, 3) in 0..255; object_ids, global_ids: (N,) in 0..65535;
-    nyu40, eigen13, rio27: (N,) in 0..255; faces: (M, 3) indices in 0..N-1, or None for no faces.
-    ASCII floats use 9 significant digits, which round-trip float32 exactly.
-    """
-    xyz = np.asarray(vertices, dtype=np.float32)
-    n = _check_shape("vertices", xyz, 2)
-    if not np.isfinite(xyz).all():
-        raise ValueError("vertices: expected finite coordinates")
-    rgb = np.asarray(colors)
-    if rgb.shape != (n, 3):
-        raise ValueError(f"colors: expected shape ({n}, 3), got {rgb.shape}")
-    columns = [rgb[:, 0], rgb[:, 1], rgb[:, 2], *map(np.asarray, (object_ids, global_ids, nyu40, eigen13, rio27))]
-    labels = [_checked_label(name, col, n, hi, dtype)
-              for name, col, hi, dtype in zip(_LABEL_NAMES, columns, _LABEL_MAX, _LABEL_DTYPES)]
-    tri = np.zeros((0, 3), np.int64) if faces is None else np.asarray(faces)
-    _check_shape("faces", tri, 2)
-    if tri.size and (tri.dtype.kind not in "iu" or tri.min() < 0 or tri.max() >= n):
-        raise ValueError(f"faces: expected integer vertex indices in 0..{n - 1}")
-    header = _header_text(n, len(tri), "binary_little_endian" if binary else "ascii").encode("ascii")
-    body = _binary_body(xyz, labels, tri) if binary else _ascii_body(xyz, labels, tri)
-    _atomic_write(os.fspath(path), header + body)
-
-
-def _check_shape(name: str, a: np.ndarray, ndim: int) -> int:
-    if a.ndim != ndim or a.shape[-1] != 3:
-        raise ValueError(f"{name}: expected shape (N, 3), got {a.shape}")
-    return a.shape[0]
-
-
-def _checked_label(name: str, col: np.ndarray, n: int, hi: int, dtype: type) -> np.ndarray:
-    if col.shape != (n,) or col.dtype.kind not in "iub":
-        raise ValueError(f"{name}: expected ({n},) integers, got {col.shape} {col.dtype}")
-    if n and (col.min() < 0 or col.max() > hi):
-        raise ValueError(f"{name}: expected values in 0..{hi}")
-    return col.astype(dtype)
-
-
-def _header_text(n: int, m: int, fmt: str) -> str:
-    props = "".join(f"property {t} {name}\n" for t, name in VERTEX_LAYOUT)
-    return (f"ply\nformat {fmt} 1.0\nelement vertex {n}\n{props}"
-            f"element face {m}\nproperty list uchar uint vertex_indices\nend_header\n")
-
-
-def _ascii_body(xyz: np.ndarray, labels: list[np.ndarray], faces: np.ndarray) -> bytes:
-    """One ``%`` over the whole text: ~10x faster than formatting row by row in Python."""
-    rows = np.empty((len(xyz), 11), dtype=object)  # Python floats and ints, so %.9g and %d both apply
-    rows[:, :3] = xyz.astype(np.float64)
-    for j, col in enumerate(labels):
-        rows[:, 3 + j] = col.astype(np.int64)
-    tri = np.empty((len(faces), 4), dtype=np.int64)
-    tri[:, 0], tri[:, 1:] = 3, faces
-    text = (_VERTEX_FMT * len(xyz)) % tuple(rows.ravel().tolist())
-    text += ("%d %d %d %d\n" * len(tri)) % tuple(tri.ravel().tolist())
-    return text.encode("ascii")
-
-
-def _binary_body(xyz: np.ndarray, labels: list[np.ndarray], faces: np.ndarray) -> bytes:
-    rec = np.empty(len(xyz), _VERTEX_DTYPE)
-    rec["x"], rec["y"], rec["z"] = xyz[:, 0], xyz[:, 1], xyz[:, 2]
-    for name, col in zip(_LABEL_NAMES, labels):
-        rec[name] = col
-    tri = np.empty(len(faces), np.dtype([("n", "u1"), ("v", "<u4", (3,))]))
-    tri["n"], tri["v"] = 3, faces
-    return rec.tobytes() + tri.tobytes()
-
-
-def _atomic_write(path: str, payload: bytes) -> None:
-    """Readers never see a half-written file; concurrent writers of one path leave one whole file."""
-    with atomic_path(path, unique=True) as tmp:
-        with open(tmp, "xb") as fh:  # 'x' honours the umask, unlike mkstemp's 0600
-            fh.write(payload)

@@ -9,8 +9,8 @@ import numpy as np
 
 from oar_data.atomic import write_text
 from oar_data.layout import ALIGNED, SEGS, SEMSEG, UNALIGNED, encode_transform
-from oar_data.ply import write_ply
 from oar_data.samplegen.meshing import ScanMesh, instance_colors, vertex_labels
+from oar_data.samplegen.ply_writer import write_ply
 from oar_data.samplegen.rooms import Obj, linear, rot_z
 from oar_data.vocab import BUNDLED
 

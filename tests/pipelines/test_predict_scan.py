@@ -14,7 +14,8 @@ from cli import main
 from oar_data.descriptors import all_pairs
 from oar_data.errors import DiskFullError, MissingFileError, UnknownObjectError
 from oar_data.frames import rotation_z
-from oar_data.ply import read_ply, write_ply
+from oar_data.ply import read_ply
+from oar_data.samplegen.ply_writer import write_ply
 from oar_data.vocab import bundled_vocabulary
 from pipelines.export_graphs import ExportConfig, predicted_rows, read_h5_items
 from pipelines.export_graphs import run as export
