@@ -22,6 +22,13 @@ RELS = [[2, 1, 15, "standing on"], [3, 1, 15, "standing on"], [4, 1, 15, "standi
 RESCAN_T = np.array([[0.0, -1.0, 0.0, 0.5], [1.0, 0.0, 0.0, -0.25], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
 
 
+def small_model():
+    """The ModelConfig the training tests use: every part of OAR, at sizes a 2-core CPU trains in seconds."""
+    from oar_model import ModelConfig
+
+    return ModelConfig(hidden=32, gnn_heads=4, fsoe_dim=32, fsoe_heads=2)
+
+
 def box(centre, size, subdiv: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """An axis-aligned box surface as a grid mesh: (V, 3) vertices, (F, 3) faces."""
     g = np.linspace(-0.5, 0.5, subdiv + 1)

@@ -212,6 +212,7 @@ def test_entrance_heading_faces_the_door_and_couples_rescans(tmp_path):
         SampleConfig(out=str(tmp_path), heading="north")
 
 
+@pytest.mark.slow
 def test_rescans_start_near_the_reference_heading(tmp_path):
     near = {}
     for heading in ("entrance", "uniform"):

@@ -2,9 +2,12 @@
 import json
 from pathlib import Path
 
+import pytest
+
 from pipelines.demo import DemoConfig, run
 
 
+@pytest.mark.slow
 def test_demo_writes_every_result_it_lists(tmp_path, capsys):
     where = run(DemoConfig(out=str(tmp_path / "demo"), epochs=2, jobs=1, progress=False))
     printed = capsys.readouterr().out

@@ -3,6 +3,8 @@ import json
 import numpy as np
 import pytest
 import torch
+from pictures import drawn_png
+from tiny_dataset import small_model
 
 from oar_data.frames import CARDINAL, DIRECTIONS, permutation, permute_labels, rotate_points
 from oar_data.stream import ShardSet
@@ -44,11 +46,10 @@ def val_set(tiny_shards):
 @pytest.fixture(scope="module")
 def seed_pair(tiny_shards, tmp_path_factory):
     """Two small checkpoints whose configs differ only by seed."""
-    from oar_model import ModelConfig
     from pipelines.train import TrainConfig
     from pipelines.train import run as train
 
-    mc = ModelConfig(hidden=32, gnn_heads=4, fsoe_dim=32, fsoe_heads=2)
+    mc = small_model()
     paths = []
     for seed in (0, 1):
         out = tmp_path_factory.mktemp(f"seed{seed}")
@@ -172,8 +173,9 @@ def test_run_writes_metrics_tables_csv_and_pngs(tiny_checkpoint, tiny_shards, tm
     tables = (tmp_path / "tables.txt").read_text()
     assert tables == render_tables(res) and "OAR + GeoRule-Hybrid" in tables
     assert all(t in tables for t in ("Table 1", "Table 2", "Table 3", "Δ90°", "Observer-Dependent mR@50"))
-    for png in ("overall_r50.png", "per_predicate_r50.png"):
-        assert (tmp_path / png).stat().st_size > 1000
+    assert drawn_png(tmp_path / "overall_r50.png") == (440, 1551)  # three panels of 4.7 x 4 inches at 110 dpi
+    height, width = drawn_png(tmp_path / "per_predicate_r50.png")
+    assert height == 308 * len(res["frames"]) and width >= 1320  # a 2.8-inch panel per frame, 12 inches or more
     assert not list(tmp_path.glob("*.tmp*"))
 
 
@@ -207,7 +209,7 @@ def test_dense_returns_every_30_degree_angle(tiny_checkpoint, tiny_shards, tmp_p
         expected = {"cind_R@50", "cind_mR@50"} | ({"R@50", "dep_mR@50", "ind_mR@50"} if int(a) % 90 == 0 else set())
         assert set(d) == expected
     assert entry["dense"]["0"]["dep_mR@50"] == entry["frames"]["0"]["dep_mR@50"]
-    assert (tmp_path / "dense.png").stat().st_size > 1000
+    assert drawn_png(tmp_path / "dense.png") == (440, 1320)
     assert len((tmp_path / "dense.csv").read_text().splitlines()) == 1 + 12
     perfect = evaluate_model(Oracle("perfect", val_set.predicates), val_set, cfg_for(frames=(0,), dense=True), {})
     assert all(d["cind_R@50"] == 100.0 and d["cind_mR@50"] == 100.0 for d in perfect["dense"].values())

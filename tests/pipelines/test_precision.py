@@ -4,15 +4,15 @@ import json
 
 import pytest
 import torch
+from tiny_dataset import small_model
 
 import pipelines.precision as precision
-from oar_model import ModelConfig
 from pipelines.checkpoint import load, save
 from pipelines.errors import CheckpointError
 from pipelines.evaluate import identity_key
 from pipelines.train import TrainConfig, check_run_folder, run, without_later_defaults
 
-SMALL = ModelConfig(hidden=32, gnn_heads=4, fsoe_dim=32, fsoe_heads=2)
+SMALL = small_model()
 CPU = torch.device("cpu")
 
 

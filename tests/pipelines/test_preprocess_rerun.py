@@ -68,6 +68,7 @@ pp.run(pp.PreprocessConfig(rscan={rscan!r}, ssg={ssg!r}, out={out!r}, shard_size
 """
 
 
+@pytest.mark.slow
 def test_sigkill_mid_run_then_rerun_gives_identical_shards(tmp_path):
     rscan, ssg = str(SAMPLES / "3RScan"), str(SAMPLES / "3DSSG_subset")
     pp.run(cfg(rscan, ssg, tmp_path / "full", shard_size_mb=0.2))
@@ -82,8 +83,11 @@ def test_sigkill_mid_run_then_rerun_gives_identical_shards(tmp_path):
         time.sleep(0.005)
     os.kill(child.pid, signal.SIGKILL)
     child.wait()
-    assert not (out / "manifest.json").exists()
-    assert len(list((out / "records").glob("*.json"))) < n_shards
+    # The kill happened, mid-run: the child died of it, after two shards and before the manifest.
+    assert child.returncode == -signal.SIGKILL, f"the child ended by itself ({child.returncode})"
+    finished = {p.name: p.read_bytes() for p in (out / "records").glob("*.json")}
+    assert "shard-00001.json" in finished and not (out / "manifest.json").exists()
+    assert 2 <= len(finished) < n_shards
     pp.run(cfg(rscan, ssg, out, shard_size_mb=0.2))
     assert checksums(out) == checksums(tmp_path / "full")
 

@@ -2,6 +2,8 @@ import json
 from pathlib import Path
 
 import torch
+from pictures import drawn_png
+from tiny_dataset import small_model
 
 from oar_model import ModelConfig
 from pipelines.checkpoint import load, lr_factor
@@ -21,7 +23,7 @@ def test_checkpoint_and_log_contents(tiny_checkpoint):
     assert len(ck["classes"]) == 160 and ck["relationships"][0] == "none"
     rows = [json.loads(x) for x in (tiny_checkpoint.parent / "log.jsonl").read_text().splitlines()]
     assert all("loss" in r for r in rows if r["kind"] == "step") and any(r["kind"] == "val" for r in rows)
-    assert (tiny_checkpoint.parent / "curves.png").stat().st_size > 1000
+    assert drawn_png(tiny_checkpoint.parent / "curves.png") == (440, 1210)  # 11 x 4 inches at 110 dpi
 
 
 def test_resume_after_a_kill_gives_the_uninterrupted_result(tiny_shards, tmp_path, monkeypatch):
@@ -29,7 +31,7 @@ def test_resume_after_a_kill_gives_the_uninterrupted_result(tiny_shards, tmp_pat
 
     import pipelines.train as tr
 
-    mc = ModelConfig(hidden=32, gnn_heads=4, fsoe_dim=32, fsoe_heads=2)
+    mc = small_model()
     full = TrainConfig(shards=str(tiny_shards), out=str(tmp_path / "full"), epochs=3, warmup_epochs=1, progress=False)
     run(full, mc)
     real = tr.end_epoch
@@ -62,7 +64,7 @@ def test_kill_mid_epoch_then_resume_leaves_the_log_of_an_uninterrupted_run(tmp_p
     samples = Path(__file__).resolve().parents[2] / "samples"
     preprocess(PreprocessConfig(rscan=str(samples / "3RScan"), ssg=str(samples / "3DSSG_subset"),
                                 out=str(tmp_path / "sh"), progress=False))  # 40 train sub-graphs: 5 steps/epoch
-    mc = ModelConfig(hidden=32, gnn_heads=4, fsoe_dim=32, fsoe_heads=2)
+    mc = small_model()
     full = TrainConfig(shards=str(tmp_path / "sh"), out=str(tmp_path / "full"), epochs=3, warmup_epochs=1,
                        progress=False)
     run(full, mc)
@@ -118,7 +120,7 @@ def test_a_file_that_is_not_a_checkpoint_is_named(tmp_path):
 
 
 def test_cardinal4_shows_every_item_in_all_four_frames_per_epoch(tiny_shards, tmp_path):
-    mc = ModelConfig(hidden=32, gnn_heads=4, fsoe_dim=32, fsoe_heads=2)
+    mc = small_model()
     steps = {}
     for aug in ("none", "cardinal", "cardinal4"):
         cfg = TrainConfig(shards=str(tiny_shards), out=str(tmp_path / aug), epochs=1, warmup_epochs=0, batch_size=1,
@@ -140,7 +142,7 @@ def test_model_config_is_derived_from_the_shards_manifest(tiny_shards):
 def test_curves_are_redrawn_at_most_every_few_seconds_and_after_the_last_epoch(tiny_shards, tmp_path, monkeypatch):
     import pipelines.train as tr
 
-    mc = ModelConfig(hidden=32, gnn_heads=4, fsoe_dim=32, fsoe_heads=2)
+    mc = small_model()
     drawn = []
     real = tr.plot_curves
     monkeypatch.setattr(tr, "plot_curves", lambda log, png: (drawn.append(png), real(log, png)))

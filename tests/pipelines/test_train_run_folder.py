@@ -10,15 +10,15 @@ from pathlib import Path
 
 import pytest
 import torch
+from tiny_dataset import small_model
 
 import oar_model
 from oar_data.errors import DiskFullError, MissingFileError
-from oar_model import ModelConfig
 from pipelines.checkpoint import load
 from pipelines.errors import CheckpointError
 from pipelines.train import TrainConfig, keep_log_before, run
 
-SMALL = ModelConfig(hidden=32, gnn_heads=4, fsoe_dim=32, fsoe_heads=2)
+SMALL = small_model()
 
 
 class Touch:
