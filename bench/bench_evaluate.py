@@ -8,7 +8,7 @@ cardinal frames and prints seconds per phase (load / predict / metrics / georule
 Goal: four frames over 548 sub-graphs in <= 10 s on this machine, 4 frames <= 1.5x one frame and the dense
 30° sweep (12 angles) <= 2.5x one frame (``--compare`` prints those ratios, with and without sharing).
 
-    PYTHONPATH=. python bench/bench_evaluate.py [--encoder fsoe|pointnet] [--batch-size 32]
+    python bench/bench_evaluate.py [--encoder fsoe|pointnet] [--batch-size 32]
         [--georule] [--dense] [--items 548] [--threads 0] [--compare [--repeat 3]]
 """
 from __future__ import annotations
@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
-import sys
 import tempfile
 import time
 from dataclasses import asdict
@@ -24,11 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from anywhere without installing
-
-from oar_data.convert import ScanResult, subgraph_arrays  # noqa: E402
-from oar_data.types import SubGraph  # noqa: E402
-from oar_data.vocab import bundled_vocabulary  # noqa: E402
+from oar_data.convert import ScanResult, subgraph_arrays
+from oar_data.types import SubGraph
+from oar_data.vocab import bundled_vocabulary
 
 OUT = Path(__file__).resolve().parent / "out" / "evaluate"
 OBJECT_COUNTS, OBJECT_P = (5, 6, 7, 8, 9), (0.02, 0.03, 0.05, 0.10, 0.80)  # mean 8.63, like the real 8.7

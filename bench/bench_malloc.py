@@ -3,9 +3,10 @@
 Each round runs the same child twice, once per setting (the order alternates), so slow drifts of a shared
 machine hit both alike. Children: ``evaluate`` — evaluate_model over bench_evaluate.py's 548 synthetic
 validation sub-graphs in the 4 cardinal frames (untrained FSOE model); ``step`` — the median of 30 training
-steps of bench_model.py's paper-size batch. Prints each child's figures, the medians and their ratio.
+steps (pipelines.train.train_step) of the paper batch (bench/_common.py). Prints each child's figures, the
+medians and their ratio.
 
-    PYTHONPATH=. python bench/bench_malloc.py [--what evaluate|step] [--rounds 4]
+    python bench/bench_malloc.py [--what evaluate|step] [--rounds 4]
 """
 from __future__ import annotations
 
@@ -13,14 +14,9 @@ import argparse
 import json
 import resource
 import statistics
-import subprocess
-import sys
 import time
-from pathlib import Path
 
-BENCH = Path(__file__).resolve().parent
-sys.path.insert(0, str(BENCH.parent))  # run from anywhere without installing
-sys.path.insert(0, str(BENCH))
+from _common import fresh_process
 
 
 def child_evaluate() -> dict:
@@ -45,27 +41,17 @@ def child_evaluate() -> dict:
 
 def child_step() -> dict:
     import torch
-    from bench_model import paper_batch
+    from _common import paper_batch, seconds
 
-    from oar_model import ModelConfig, build_model, compute_loss
+    from oar_model import ModelConfig, build_model
+    from pipelines.train import train_step
 
     torch.set_num_threads(1)
     torch.manual_seed(0)
     cfg = ModelConfig()
     model, batch = build_model(cfg).train(), paper_batch()
     opt = torch.optim.AdamW(model.parameters(), lr=1e-4, fused=True)
-
-    def step() -> float:
-        t0 = time.perf_counter()
-        loss, _ = compute_loss(model(batch), batch, cfg)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        return time.perf_counter() - t0
-
-    for _ in range(5):
-        step()
-    return {"seconds": statistics.median(step() for _ in range(30))}
+    return {"seconds": seconds(lambda: train_step(model, batch, cfg, opt), 30, warmup=5)}
 
 
 def child(what: str, mode: str) -> None:
@@ -90,9 +76,7 @@ def main() -> None:
     rows: dict[str, list[dict]] = {"default": [], "keep": []}
     for r in range(args.rounds):
         for mode in (("default", "keep") if r % 2 == 0 else ("keep", "default")):
-            out = subprocess.run([sys.executable, __file__, "--what", args.what, "--child", mode],
-                                 capture_output=True, text=True, check=True)
-            res = json.loads(out.stdout.strip().splitlines()[-1])
+            res = json.loads(fresh_process([__file__, "--what", args.what, "--child", mode]).strip().splitlines()[-1])
             rows[mode].append(res)
             extra = "".join(f", {k} {v:.2f}" for k, v in res.items() if k in ("predict_s", "metrics_thread_s"))
             print(f"round {r + 1} {mode:7s}: {res['seconds']:.3f} s{extra}, {res['minor_faults']} minor faults, "

@@ -8,15 +8,11 @@ frame), 160 classes, 26 predicates. The evaluate command's goal is <= 60 s for a
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from anywhere without installing
-
-from oar_eval import metrics  # noqa: E402  (after the sys.path line above)
+from oar_eval import metrics
 
 
 def random_items(rng: np.random.Generator, n_items: int, n_obj: int = 9, n_cls: int = 160, n_pred: int = 26):

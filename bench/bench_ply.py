@@ -5,16 +5,14 @@ Run from the repository root: ``python bench/bench_ply.py``. Prints best-of-3 se
 from __future__ import annotations
 
 import os
-import sys
 import tempfile
 import time
 
 import numpy as np
 import trimesh
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from oar_data.ply import read_ply  # noqa: E402
-from oar_data.samplegen.ply_writer import write_ply  # noqa: E402
+from oar_data.ply import read_ply
+from oar_data.samplegen.ply_writer import write_ply
 
 N_VERTICES, N_FACES, SEED, REPEATS = 80_000, 110_000, 0, 3
 

@@ -21,10 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+from pipelines.threads import passive_wait_env
 
-from pipelines.threads import passive_wait_env  # noqa: E402
+REPO = Path(__file__).resolve().parents[1]
 
 passive_wait_env()  # as the CLI does, before torch starts: idle OpenMP threads sleep instead of spinning
 

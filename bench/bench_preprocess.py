@@ -26,7 +26,6 @@ ROOT = Path(__file__).resolve().parents[1]
 ROWS = ("j1", "j2", "small", "mem")
 CHILD = """
 import json, resource, sys, time
-sys.path.insert(0, {root!r})
 from pipelines.preprocess import PreprocessConfig, run
 t = time.perf_counter()
 m = run(PreprocessConfig(rscan={rscan!r}, ssg={ssg!r}, out={out!r}, jobs={jobs}, shard_size_mb={mb},
@@ -85,7 +84,6 @@ def main() -> None:
     wanted = set(a.rows.split(","))
     if not wanted <= set(ROWS):
         ap.error(f"--rows: expected names from {', '.join(ROWS)}, got {a.rows!r}")
-    sys.path.insert(0, str(ROOT))
     work = Path(a.work)
     data = work / f"samples-{a.scans}-{a.seed}"
     if not (data / "3DSSG_subset" / "relationships_validation.json").exists():

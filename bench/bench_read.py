@@ -11,13 +11,10 @@ sub-graph's objects and sample 128 points each. Both in this one run; the ratio 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def anchor_item(folder: Path, sg, use_trimesh: bool, rng) -> list[np.ndarray]:

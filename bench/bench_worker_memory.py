@@ -19,7 +19,6 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 CHILD = """
 import json, sys
-sys.path.insert(0, {root!r})
 from pathlib import Path
 from pipelines.preprocess import PreprocessConfig, make_plan
 from oar_data.convert import convert_scan, process_peak_rss_mb

@@ -1,6 +1,6 @@
 """Per-module time of one OARModel training step (forward + backward + fused AdamW) at the paper's sizes.
 
-Usage: PYTHONPATH=. python bench/profile_step.py [--steps 10] [--warmup 3] [--threads 2] [--encoder fsoe]
+Usage: python bench/profile_step.py [--steps 10] [--warmup 3] [--threads 2] [--encoder fsoe]
 
 Forward time is attributed by ``torch.profiler.record_function`` ranges opened around modules (forward hooks)
 and around FSOE's steps (its functions wrapped here; the model code is not changed). Backward time is
@@ -15,20 +15,16 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import sys
 import time
 from collections import defaultdict
-from pathlib import Path
 
 import torch
+from _common import paper_batch
 from torch.autograd.profiler import record_function
 from torch.profiler import ProfilerActivity, profile
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_model import paper_batch  # noqa: E402
-
-import oar_model.fsoe as fsoe  # noqa: E402
-from oar_model import ModelConfig, build_model, compute_loss  # noqa: E402
+import oar_model.fsoe as fsoe
+from oar_model import ModelConfig, build_model, compute_loss
 
 # (label, attribute of the model) for the module ranges; FSOE's inner steps are labelled in ``wrap_fsoe``.
 MODULE_RANGES = [

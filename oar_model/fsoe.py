@@ -150,7 +150,7 @@ def patch_invariants(q: torch.Tensor, n_patches: int, k: int) -> dict[str, torch
 class RelPosBlock(nn.Module):
     """Pre-LN transformer block over patches with an additive, per-head attention bias, through
     ``scaled_dot_product_attention`` with the bias as its float mask (nn.TransformerEncoderLayer's fused path
-    returned NaN with float masks on this torch; bench/bench_attention.py times SDPA against the hand-written
+    returned NaN with float masks on this torch; `bench/step.py attention` times SDPA against the hand-written
     softmax attention it replaced).
 
     x: (K, G, D), bias: (K, H, G, G) -> (K, G, D).

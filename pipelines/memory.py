@@ -3,9 +3,9 @@
 glibc's malloc serves a request above its mmap threshold (dynamic, from 128 KiB up to 32 MiB) with fresh pages
 from the kernel and unmaps them when the array is freed; it also returns the heap's free top above 128 KiB.
 Every such array is then paid for again: a page fault and a zeroed page per 4 KiB. Evaluation allocates many
-arrays of several MB per frame (predictions, candidate rankings), so on the 2-CPU machine this project is
-measured on, raising both thresholds cut the page faults of `oar evaluate` over 4 frames 2.5x and its metrics
-time 1.5x, with the same peak memory (``bench/bench_malloc.py``). The cost: memory a process freed stays
+arrays of several MB per frame (predictions, candidate rankings), so raising both thresholds cuts the page
+faults of `oar evaluate` and its metrics time, with the same peak memory (``bench/bench_malloc.py``; the figures
+are in docs/performance.md). The cost: memory a process freed stays
 reserved to it for reuse (its free heap top up to ``TRIM_BYTES``; freed chunks below live ones, as always), so a
 process stays near its peak heap size until it exits.
 

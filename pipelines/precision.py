@@ -4,7 +4,7 @@ bf16 wraps the training forward in ``torch.autocast(device, torch.bfloat16)``: m
 bf16 inputs (fp32 accumulation) and give bf16 outputs, so the ops after them run in bf16 too; the weights, the
 optimizer and the loss stay fp32 (the outputs are cast back before the loss). Only where bf16 is fast: a CPU
 with AVX512-BF16 or AMX (oneDNN), or a CUDA GPU that supports it. Validation, evaluate, export-graphs and
-predict always run in fp32. bench/bench_precision.py measures it against fp32 (and bf16 matmuls alone).
+predict always run in fp32. `python bench/step.py precision` measures it against fp32 (and bf16 matmuls alone).
 """
 from __future__ import annotations
 

@@ -29,10 +29,10 @@ def usable_cpus() -> int:
 
 def choose_threads(requested: int = 0, share: int = 1) -> int:
     """``requested`` if > 0 (``--threads``), else one CPU fewer than this process may use, divided among ``share``
-    processes (>= 1). Why one fewer: the step is thousands of small kernels; on this 2-core machine
-    (bench/bench_busy.py) 2 threads were only ~1.1x faster than 1 when idle, but 4-6x slower beside one busy
-    process (spinning threads) or 2x slower when idle with passive waiting, while 1 thread kept its speed
-    (busy/quiet 1.06). The spare CPU also serves the data loading, the metrics threads and other processes."""
+    processes (>= 1). Why one fewer: the step is thousands of small kernels; on a 2-core machine 2 threads are
+    barely faster than 1 when idle but several times slower beside one busy process (spinning threads), and slower
+    when idle with passive waiting, while 1 thread keeps its speed (`python bench/step.py busy`; the figures are in
+    docs/performance.md). The spare CPU also serves the data loading, the metrics threads and other processes."""
     if requested < 0 or share < 1:
         raise ValueError(f"threads: requested = {requested}, share = {share}; expected requested >= 0, share >= 1")
     return requested if requested > 0 else max(1, (usable_cpus() - 1) // share)

@@ -230,7 +230,7 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
     torch.manual_seed(cfg.seed)
     model = build_model(model_cfg).to(device)
     steps_per_epoch = len(stream) if not cfg.max_steps_per_epoch else min(len(stream), cfg.max_steps_per_epoch)
-    # fused: one kernel for all parameters (bench_model.py: ~4 ms instead of ~20 ms per step here)
+    # fused: one kernel for all parameters instead of several per tensor (python bench/step.py speed)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: lr_factor(s, steps_per_epoch, cfg.epochs, cfg.warmup_epochs))
@@ -252,13 +252,35 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
     return run
 
 
+def train_step(model, batch: dict, model_cfg, opt=None, precision: str = "fp32", device=None) -> tuple[float, dict]:
+    """One training step as `oar train` takes it: the forward under ``precision`` (pipelines.precision), the loss,
+    the backward and, with ``opt``, the optimiser's step. Without ``opt`` only the gradients are computed (fresh
+    each call). Returns the loss and its parts. The bench scripts time this function, so they time training.
+
+    ``model``: the module to call (the DDP wrapper under torchrun); ``device``: where it runs (default: its
+    parameters')."""
+    from oar_model import compute_loss
+    from pipelines.precision import as_float, forward_context
+
+    device = device if device is not None else next(model.parameters()).device
+    with forward_context(precision, device):
+        outputs = model(batch)
+    loss, parts = compute_loss(as_float(outputs), batch, model_cfg)
+    if opt is not None:
+        opt.zero_grad(set_to_none=True)
+    else:
+        model.zero_grad(set_to_none=True)
+    loss.backward()
+    value = float(loss.detach())
+    if opt is not None:
+        opt.step()
+    return value, parts
+
+
 def train_epoch(run: Run, epoch: int) -> dict:
     """One epoch of steps; logs each step (rank 0). Returns the epoch's timing record."""
     import torch
     from tqdm import tqdm
-
-    from oar_model import compute_loss
-    from pipelines.precision import as_float, forward_context
 
     cfg = run.cfg
     device = next(run.model.parameters()).device
@@ -275,14 +297,8 @@ def train_epoch(run: Run, epoch: int) -> dict:
         if b >= run.steps_per_epoch:
             break
         t_data = time.perf_counter()
-        with forward_context(cfg.precision, device):
-            outputs = run.ddp(batch)
-        loss, parts = compute_loss(as_float(outputs), batch, run.model_cfg)
-        run.opt.zero_grad(set_to_none=True)
-        loss.backward()
-        loss_value = float(loss.detach())
         lr_used = run.opt.param_groups[0]["lr"]
-        run.opt.step()
+        loss_value, parts = train_step(run.ddp, batch, run.model_cfg, run.opt, cfg.precision, device)
         run.sched.step()
         t_done = time.perf_counter()
         wait, compute = wait + (t_data - t_last), compute + (t_done - t_data)

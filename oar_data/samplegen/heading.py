@@ -9,7 +9,7 @@ rescan -> reference yaw is within 45° of 0° for 42.6 % of the rescans (25 % if
 The model here: a scan starts at the room's entrance, looking into the room, with probability ENTRANCE_P and a
 spread of ENTRANCE_SPREAD_DEG about the door's inward normal; otherwise at any heading. The two values are the
 best fit of that model to the real rescan yaws above (relative yaw of two independent draws: 42 / 21 / 15 / 21 %
-by quadrant, 34 / 33 / 33 % folded). ``python bench/axis_statistics.py --rscan-json 3RScan.json`` prints the
+by quadrant, 34 / 33 / 33 % folded). ``python bench/analyses/axis_statistics.py --rscan-json 3RScan.json`` prints the
 same figures for any 3RScan.json, generated or real.
 
 The frame's +y is the view direction and +x its right: the 3DSSG labels name left (smaller x) and front (smaller

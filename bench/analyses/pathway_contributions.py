@@ -9,17 +9,13 @@ frames comes through z_dep and the merge. For each cardinal frame this prints, o
   from z_ind alone, so dep mR@50 shows what z_dep carries), and with z_ind replaced by its mean over edges;
 - mean |Δp| of the C_ind and C_dep probabilities against 0° (how much the frame moves each group).
 
-    python bench/pathway_contributions.py --checkpoint RUN/best.pt --shards SHARDS [--batch-size 32]
+    python bench/analyses/pathway_contributions.py --checkpoint RUN/best.pt --shards SHARDS [--batch-size 32]
 """
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from anywhere without installing
 
 FRAMES = (0, 90, 180, 270)
 

@@ -10,7 +10,7 @@ and prints PredCls R@50 / mR@50 (observer-dependent and -independent), SGCls R@5
 per frame, with the seconds spent predicting.
 
 Usage (from the repository root; keep it on one core on a shared machine):
-    OMP_NUM_THREADS=1 python bench/predict_whole_vs_subgraphs.py --checkpoint RUN/best.pt \\
+    OMP_NUM_THREADS=1 python bench/analyses/predict_whole_vs_subgraphs.py --checkpoint RUN/best.pt \\
         [--eval DIR | --scans 16 --seed 1] [--frames 0,90,180,270]
 RUN: e.g. `oar train --shards SHARDS --out RUN --epochs 80 --lr 1e-3 --warmup-epochs 1 --threads 1` on
 `oar preprocess --rscan samples/3RScan --ssg samples/3DSSG_subset --out SHARDS` (the `oar demo` settings).
@@ -19,25 +19,22 @@ Without --eval, scans are generated into a temporary folder with `oar make-sampl
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from oar_data.convert import multi_hot, sample_scan_objects  # noqa: E402
-from oar_data.descriptors import all_pairs  # noqa: E402
-from oar_data.frames import permute_labels  # noqa: E402
-from oar_data.rscan import read_3rscan_json, transforms_by_scan  # noqa: E402
-from oar_data.scan import load_scan  # noqa: E402
-from oar_data.ssg import filter_to_classes, read_relationships  # noqa: E402
-from oar_data.vocab import read_vocabulary  # noqa: E402
-from pipelines.checkpoint import load_model  # noqa: E402
-from pipelines.evaluate import frame_metrics  # noqa: E402
-from pipelines.predict_scan import forward_items, frame_item, predict_subgraphs, predict_whole  # noqa: E402
+from oar_data.convert import multi_hot, sample_scan_objects
+from oar_data.descriptors import all_pairs
+from oar_data.frames import permute_labels
+from oar_data.rscan import read_3rscan_json, transforms_by_scan
+from oar_data.scan import load_scan
+from oar_data.ssg import filter_to_classes, read_relationships
+from oar_data.vocab import read_vocabulary
+from pipelines.checkpoint import load_model
+from pipelines.evaluate import frame_metrics
+from pipelines.predict_scan import forward_items, frame_item, predict_subgraphs, predict_whole
 
 MODES = ("given", "whole", "subgraphs")
 

@@ -1,6 +1,6 @@
 """How the scene's x and y axes differ, in labels and in geometry: are the horizontal axes exchangeable?
 
-    PYTHONPATH=. python bench/axis_statistics.py [--real FILE.json ...] [--scans 120 --seed 0 --density 0.05]
+    python bench/analyses/axis_statistics.py [--real FILE.json ...] [--scans 120 --seed 0 --density 0.05]
         [--heading entrance|uniform] [--symmetric-rule R] [--rscan-json 3RScan.json]
         [--dataset RSCAN_DIR SSG_DIR ...] [--keep DIR]
 
@@ -44,12 +44,11 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from oar_data.ids import check_scan_id
+from oar_data.layout import SEMSEG
+from oar_data.rscan import read_3rscan_json, read_semseg, transforms_by_scan
 
-from oar_data.ids import check_scan_id  # noqa: E402
-from oar_data.layout import SEMSEG  # noqa: E402
-from oar_data.rscan import read_3rscan_json, read_semseg, transforms_by_scan  # noqa: E402
+ROOT = Path(__file__).resolve().parents[2]
 
 REAL = ROOT / "tests" / "data" / "real" / "3DSSG_subset" / "relationships_validation.json"
 REAL_RSCAN = ROOT / "tests" / "data" / "real" / "3RScan" / "3RScan.json"

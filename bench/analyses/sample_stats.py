@@ -1,6 +1,6 @@
 """Real vs generated relationship statistics, generation speed and directional agreement of sampled points.
 
-    PYTHONPATH=. python bench/sample_stats.py --scans 60 --seed 0 [--density 1.0] [--out bench/out/samples]
+    python bench/analyses/sample_stats.py --scans 60 --seed 0 [--density 1.0] [--out bench/out/samples]
         [--real PATH/3DSSG_subset/relationships_validation.json]
 
 real = a 3DSSG relationships file: by default the excerpt in tests/data/real/ (73 sub-graphs of the first 25
@@ -13,19 +13,17 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from oar_data.ply import read_ply
+from oar_data.samplegen import SampleConfig, make_samples
+from oar_data.samplegen.stats import RelStats, relationship_stats
+from oar_data.sampling import faces_by_object, sample_surface
 
-from oar_data.ply import read_ply  # noqa: E402
-from oar_data.samplegen import SampleConfig, make_samples  # noqa: E402
-from oar_data.samplegen.stats import RelStats, relationship_stats  # noqa: E402
-from oar_data.sampling import faces_by_object, sample_surface  # noqa: E402
+ROOT = Path(__file__).resolve().parents[2]
 
 REAL = ROOT / "tests" / "data" / "real" / "3DSSG_subset" / "relationships_validation.json"  # the excerpt
 SIDE = {"left": (0, -1), "right": (0, 1), "front": (1, -1), "behind": (1, 1)}
