@@ -15,7 +15,6 @@ from pipelines.threads import passive_wait_env
 passive_wait_env()  # before any command imports torch: idle OpenMP threads sleep instead of spinning
 keep_freed_memory()  # freed arrays' pages are reused, not faulted in again (pipelines/memory.py)
 
-__version__ = "0.1.0"
 
 
 def _fail(e: Exception) -> None:
@@ -61,7 +60,7 @@ class AngleList(click.ParamType):
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(__version__, prog_name="oar")
+@click.version_option(package_name="oar", prog_name="oar")  # the version of pyproject.toml, said there once
 def main() -> None:
     """OAR: observer-aware 3D scene graph generation on 3RScan / 3DSSG."""
 

@@ -20,7 +20,11 @@ from oar_data.atomic import append_line, write_text
 from oar_data.registry import AUGMENTS, DEVICES, PRECISIONS
 from pipelines.checkpoint import check_compatible, load, load_weights, lr_factor, plot_curves, save
 
+# What a run folder holds: `oar train` refuses a folder with any of RUN_FILES unless --resume continues it.
 RUN_FILES = ("last.pt", "best.pt", "log.jsonl")
+CURVES = "curves.png"
+# What a run killed before its first last.pt can leave (the log's temporary name included): nothing to resume.
+RUN_PARTIALS = ("best.pt", "log.jsonl", "log.jsonl.tmp", CURVES)
 # Options that do not change what a run computes: a resumed run may set them anew. Every other TrainConfig field
 # (epochs included: the cosine schedule spans all epochs) must be the checkpoint's.
 FREE_ON_RESUME = ("shards", "out", "resume", "threads", "device", "progress")
@@ -30,7 +34,7 @@ FRAMES = AUGMENTS  # --augment -> the stream's frame option
 CURVES_EVERY_S = 10.0
 # TrainConfig fields added after runs already existed, with the value those runs had: a checkpoint without the
 # field had that value, and at that value the field stays out of identities and hashes (theirs do not change).
-LATER_FIELDS = {"precision": "fp32"}
+ADDED_FIELD_DEFAULTS = {"precision": "fp32"}
 
 
 @dataclass(frozen=True)
@@ -72,8 +76,8 @@ class TrainConfig:
 
 
 def without_later_defaults(train_cfg: dict) -> dict:
-    """``train_cfg`` without the LATER_FIELDS that hold the value runs had before the field existed."""
-    return {k: v for k, v in train_cfg.items() if not (k in LATER_FIELDS and v == LATER_FIELDS[k])}
+    """``train_cfg`` without the ADDED_FIELD_DEFAULTS that hold the value runs had before the field existed."""
+    return {k: v for k, v in train_cfg.items() if not (k in ADDED_FIELD_DEFAULTS and v == ADDED_FIELD_DEFAULTS[k])}
 
 
 def _dist():
@@ -138,7 +142,7 @@ def check_run_folder(cfg: TrainConfig, model_cfg, manifest: dict) -> dict | None
                               f"{manifest['config_hash']!r} of {Path(cfg.shards) / 'manifest.json'}: the run was "
                               "trained on other shards (resume on those, or start anew with another --out)")
     now = asdict(cfg)
-    saved = LATER_FIELDS | ck.get("train_cfg", {})
+    saved = ADDED_FIELD_DEFAULTS | ck.get("train_cfg", {})
     diff = _differences(saved, now, [n for n in now if n not in FREE_ON_RESUME])
     if diff:
         raise CheckpointError(last, "training options differ: " + "; ".join(diff),
@@ -250,6 +254,17 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
             print(f"note: warm-up ({cfg.warmup_epochs:g} epochs) is longer than the run ({cfg.epochs} epochs): the "
                   f"learning rate peaks at {peak:.3g} instead of {cfg.lr:g} (set --warmup-epochs)", flush=True)
     return run
+
+
+def prepare_run_folder(out: Path) -> bool:
+    """Whether the run in ``out`` resumes: True when last.pt is there. Without it the folder holds at most what a
+    run killed during its first epoch leaves (RUN_PARTIALS), which is removed: there is nothing to resume, and
+    train refuses a folder that holds a run. Other files are left alone."""
+    if (out / "last.pt").is_file():
+        return True
+    for name in RUN_PARTIALS:
+        (out / name).unlink(missing_ok=True)
+    return False
 
 
 def train_step(model, batch: dict, model_cfg, opt=None, precision: str = "fp32", device=None) -> tuple[float, dict]:

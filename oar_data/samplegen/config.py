@@ -13,7 +13,7 @@ class SampleConfig:
     rescans); seed: every random draw derives from it; density: scales vertices per m^2 (1.0 = real size,
     0.05 = light); axis_aligned: walls along x/y instead of an arbitrary yaw per environment;
     heading: where a scan's frame faces in its room (samplegen/heading.py): "entrance" (as the real rescan yaws
-    measure: mostly from the door, looking in) or "uniform" (any heading, as before 2026-12); axis_aligned wins;
+    measure: mostly from the door, looking in) or "uniform" (any heading); axis_aligned wins;
     val_fraction: share of scans in the validation split (whole environments, with their rescans);
     overwrite: replace an existing sample set in out; progress: show a progress bar (pipelines only)."""
 

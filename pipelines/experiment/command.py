@@ -56,7 +56,7 @@ def run(cfg: ExperimentConfig) -> dict:
     counts, points = split_counts(manifest), manifest["config"]["points"]
     rec = rec or {"format": FORMAT, "plan": plan.name, "scale": cfg.scale, "benchmark": bench, "runs": {},
                   "rows": {}, "commands": []}
-    if cfg.precision != "fp32":  # absent: fp32, as in work folders from before the option
+    if cfg.precision != "fp32":  # absent means fp32
         rec["precision"] = cfg.precision
     for row in rows:
         rec["rows"][row.name] = sorted(set(rec["rows"].get(row.name, [])) | set(row_seeds(row, seeds)))

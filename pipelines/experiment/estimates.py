@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
-from pipelines.experiment.plan import Plan, Scale, load_plan, row_seeds, selected_rows
+from pipelines.experiment.plan import ExperimentPlan, Scale, load_plan, row_seeds, selected_rows
 from pipelines.experiment.runs import RunSpec, plan_runs
 
 if TYPE_CHECKING:
@@ -21,12 +21,12 @@ def model_kind(model: dict) -> str:
     return encoder_of(model) + ("" if model.get("specialize", True) else "_unspecialised")
 
 
-def speed(plan: Plan, threads: int) -> float:
+def speed(plan: ExperimentPlan, threads: int) -> float:
     """How much faster than one thread a run goes with ``threads`` (timing.speedup_2_threads for 2 or more)."""
     return plan.timing.get("speedup_2_threads", 1.0) if threads >= 2 else 1.0
 
 
-def predicted_seconds(plan: Plan, spec: RunSpec, n_train: int, n_val: int, threads: int = 2) -> float:
+def predicted_seconds(plan: ExperimentPlan, spec: RunSpec, n_train: int, n_val: int, threads: int = 2) -> float:
     """A run's seconds from the plan's measured times, alone on the machine with ``threads`` torch threads:
     per epoch its training steps, one validation pass and timing.epoch_s (checkpoints, curves); then the evaluation
     passes (the frames, and the dense angles of a row with the sweep) and timing.run_s (model, shards, imports).
@@ -43,7 +43,7 @@ def predicted_seconds(plan: Plan, spec: RunSpec, n_train: int, n_val: int, threa
     return spec.train["epochs"] * epoch + angles * n_val * predict + t.get("run_s", 0.0)
 
 
-def prepare_seconds(plan: Plan, scale: Scale) -> float:
+def prepare_seconds(plan: ExperimentPlan, scale: Scale) -> float:
     """Generating and preprocessing the scale's benchmark: timing.prepare_s_per_scan per scan (measured at the
     small scale's density; real-size scans take longer)."""
     return scale.scans * plan.timing.get("prepare_s_per_scan", 0.0)

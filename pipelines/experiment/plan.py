@@ -60,7 +60,7 @@ class Scale:
 
 
 @dataclass(frozen=True)
-class Plan:
+class ExperimentPlan:
     name: str
     path: Path
     data: dict            # the parsed TOML, kept in experiment.json so the report needs nothing else
@@ -80,7 +80,7 @@ def plan_path(plan: str) -> Path:
     return p if p.suffix == ".toml" else PLANS / f"{plan}.toml"
 
 
-def _get(path: Path, table: dict, key: str, kind, where: str, expected: str, default=dataclasses.MISSING):
+def _typed(path: Path, table: dict, key: str, kind, where: str, expected: str, default=dataclasses.MISSING):
     """table[key] checked to be ``kind`` (true / false are not numbers); a missing key gives ``default``, or a
     PlanError naming ``where.key`` when there is none."""
     if key not in table:
@@ -95,7 +95,7 @@ def _get(path: Path, table: dict, key: str, kind, where: str, expected: str, def
 
 
 def _int_list(path: Path, table: dict, key: str, where: str, default=dataclasses.MISSING) -> tuple[int, ...]:
-    values = _get(path, table, key, list, where, "a list of integers >= 0", default)
+    values = _typed(path, table, key, list, where, "a list of integers >= 0", default)
     if not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in values) \
             or len(set(values)) != len(values):
         raise PlanError(path, f"{where}.{key} = {values!r:.60}", "a list of distinct integers >= 0")
@@ -109,8 +109,8 @@ def _parse_row(path: Path, name: str, t: dict) -> Row:
     where = f"rows.{name}"
     if not isinstance(t, dict):
         raise PlanError(path, where, "a table")
-    model = _get(path, t, "model", dict, where, "a table of ModelConfig switches", {})
-    train = _get(path, t, "train", dict, where, "a table of TrainConfig switches", {})
+    model = _typed(path, t, "model", dict, where, "a table of ModelConfig switches", {})
+    train = _typed(path, t, "train", dict, where, "a table of TrainConfig switches", {})
     for key, allowed, what in ((model, MODEL_SWITCHES, "model"), (train, TRAIN_SWITCHES, "train")):
         bad = sorted(set(key) - set(allowed))
         if bad:
@@ -123,40 +123,41 @@ def _parse_row(path: Path, name: str, t: dict) -> Row:
     tables = _int_list(path, t, "tables", where)
     if not set(tables) <= set(TABLES):
         raise PlanError(path, f"{where}.tables = {list(tables)}", f"tables among {list(TABLES)}")
-    max_seeds = _get(path, t, "max_seeds", int, where, "an integer >= 1", None)
+    max_seeds = _typed(path, t, "max_seeds", int, where, "an integer >= 1", None)
     if max_seeds is not None and max_seeds < 1:
         raise PlanError(path, f"{where}.max_seeds = {max_seeds}", "an integer >= 1")
-    return Row(name=name, label=_get(path, t, "label", str, where, "a string", name), tables=tables, model=model,
-               train=train, max_seeds=max_seeds, dense=_get(path, t, "dense", bool, where, "true or false", False),
-               georule=_get(path, t, "georule", bool, where, "true or false", False),
-               derive=_get(path, t, "derive", str, where, "the name of another row", None))
+    return Row(name=name, label=_typed(path, t, "label", str, where, "a string", name), tables=tables,
+               model=model, train=train, max_seeds=max_seeds,
+               dense=_typed(path, t, "dense", bool, where, "true or false", False),
+               georule=_typed(path, t, "georule", bool, where, "true or false", False),
+               derive=_typed(path, t, "derive", str, where, "the name of another row", None))
 
 
 def _parse_scale(path: Path, name: str, t: dict, rows: dict) -> Scale:
     where = f"scales.{name}"
     if not isinstance(t, dict):
         raise PlanError(path, where, "a table")
-    scans = _get(path, t, "scans", int, where, "a number of scans >= 1")
-    density = _get(path, t, "density", (int, float), where, "a density in (0, 4]")
-    epochs = _get(path, t, "epochs", int, where, "an integer >= 1")
-    lr = _get(path, t, "lr", (int, float), where, "a learning rate > 0")
-    warmup = _get(path, t, "warmup_epochs", (int, float), where, "a number of epochs >= 0")
+    scans = _typed(path, t, "scans", int, where, "a number of scans >= 1")
+    density = _typed(path, t, "density", (int, float), where, "a density in (0, 4]")
+    epochs = _typed(path, t, "epochs", int, where, "an integer >= 1")
+    lr = _typed(path, t, "lr", (int, float), where, "a learning rate > 0")
+    warmup = _typed(path, t, "warmup_epochs", (int, float), where, "a number of epochs >= 0")
     if scans < 1 or not 0 < density <= 4 or epochs < 1 or not lr > 0 or warmup < 0:
         raise PlanError(path, where, "scans >= 1, 0 < density <= 4, epochs >= 1, lr > 0, warmup_epochs >= 0")
     seeds = _int_list(path, t, "seeds", where)
     if not seeds:
         raise PlanError(path, f"{where}.seeds", "at least one seed")
-    names = tuple(_get(path, t, "rows", list, where, "a list of row names", []))
+    names = tuple(_typed(path, t, "rows", list, where, "a list of row names", []))
     unknown = [n for n in names if n not in rows]
     if unknown:
         raise PlanError(path, f"{where}.rows: {unknown[0]!r}", f"a row of the plan ({', '.join(rows)})")
-    expect = _get(path, t, "expect", dict, where, "a table {train = N, validation = N}", {})
-    return Scale(name=name, scans=scans, seed=_get(path, t, "seed", int, where, "an integer >= 0"),
+    expect = _typed(path, t, "expect", dict, where, "a table {train = N, validation = N}", {})
+    return Scale(name=name, scans=scans, seed=_typed(path, t, "seed", int, where, "an integer >= 0"),
                  density=float(density), epochs=epochs, warmup_epochs=float(warmup), lr=float(lr), seeds=seeds,
-                 rows=names, expect=expect, note=_get(path, t, "note", str, where, "a string", ""))
+                 rows=names, expect=expect, note=_typed(path, t, "note", str, where, "a string", ""))
 
 
-def load_plan(plan: str) -> Plan:
+def load_plan(plan: str) -> ExperimentPlan:
     """Read and check a plan; every problem is a PlanError naming the file and the key."""
     path = plan_path(plan)
     if not path.is_file():
@@ -166,33 +167,34 @@ def load_plan(plan: str) -> Plan:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise PlanError(path, "TOML", f"a valid UTF-8 TOML file ({e})") from None
-    bench = _get(path, data, "benchmark", dict, "plan", "a [benchmark] table")
-    raw_rows = _get(path, data, "rows", dict, "plan", "a [rows.<name>] table per table row")
+    bench = _typed(path, data, "benchmark", dict, "plan", "a [benchmark] table")
+    raw_rows = _typed(path, data, "rows", dict, "plan", "a [rows.<name>] table per table row")
     rows = {name: _parse_row(path, name, t) for name, t in raw_rows.items()}
     for row in rows.values():
         src = rows.get(row.derive) if row.derive else None
         if row.derive and (src is None or src.derive or not src.georule):
             raise PlanError(path, f"rows.{row.name}.derive = {row.derive!r}",
                             "a row that trains its own runs and is evaluated with georule = true")
-    raw_scales = _get(path, data, "scales", dict, "plan", "[scales.tiny], [scales.small], [scales.full]")
+    raw_scales = _typed(path, data, "scales", dict, "plan", "[scales.tiny], [scales.small], [scales.full]")
     missing = [s for s in SCALES if s not in raw_scales]
     if missing:
         raise PlanError(path, f"scales.{missing[0]}", "a table (every plan has the scales " f"{', '.join(SCALES)})")
     scales = {name: _parse_scale(path, name, t, rows) for name, t in raw_scales.items()}
     frames = _int_list(path, bench, "frames", "benchmark", [0, 90, 180, 270])
-    return Plan(name=_get(path, data, "name", str, "plan", "a string", path.stem), path=path, data=data,
-                points=_get(path, bench, "points", int, "benchmark", "points per object, an integer >= 1", 128),
-                frames=frames, dense_step=_get(path, bench, "dense_step", int, "benchmark", "a divisor of 360", 30),
-                command=_get(path, bench, "command", str, "benchmark", "the make-samples command line"),
-                timing=_get(path, data, "timing", dict, "plan", "a [timing] table", {}), rows=rows, scales=scales,
-                published=_get(path, data, "published", dict, "plan", "a [published] table", {}))
+    return ExperimentPlan(
+        name=_typed(path, data, "name", str, "plan", "a string", path.stem), path=path, data=data,
+        points=_typed(path, bench, "points", int, "benchmark", "points per object, an integer >= 1", 128),
+        frames=frames, dense_step=_typed(path, bench, "dense_step", int, "benchmark", "a divisor of 360", 30),
+        command=_typed(path, bench, "command", str, "benchmark", "the make-samples command line"),
+        timing=_typed(path, data, "timing", dict, "plan", "a [timing] table", {}), rows=rows, scales=scales,
+        published=_typed(path, data, "published", dict, "plan", "a [published] table", {}))
 
 
 def row_seeds(row: Row, seeds: tuple[int, ...]) -> tuple[int, ...]:
     return seeds[:row.max_seeds] if row.max_seeds else seeds
 
 
-def selected_rows(plan: Plan, scale: Scale, only: tuple[str, ...]) -> list[Row]:
+def selected_rows(plan: ExperimentPlan, scale: Scale, only: tuple[str, ...]) -> list[Row]:
     """The rows to run: ``only`` if given, else the scale's, else every row; in plan order."""
     names = only or scale.rows or tuple(plan.rows)
     unknown = [n for n in names if n not in plan.rows]

@@ -7,10 +7,7 @@ import hashlib
 import json
 from dataclasses import dataclass
 
-from pipelines.experiment.plan import Plan, Row, Scale
-
-# TrainConfig fields that do not change what a run computes: left out of its config hash.
-TRAIN_NOT_HASHED = ("shards", "out", "resume", "threads", "device", "progress")
+from pipelines.experiment.plan import ExperimentPlan, Row, Scale
 
 
 @dataclass(frozen=True)
@@ -31,8 +28,11 @@ class RunSpec:
 
     @property
     def views(self) -> int:
-        """Sub-graph views per item and epoch: 4 for the "(aug)" rows (cardinal4), else 1."""
-        return 4 if self.train.get("augment") == "cardinal4" else 1
+        """Sub-graph views per item and epoch, as the training stream counts them (4 for the "(aug)" rows)."""
+        from oar_data.registry import AUGMENTS
+        from oar_data.stream import StreamConfig, views_per_item
+
+        return views_per_item(StreamConfig("-", frame=AUGMENTS[self.train.get("augment", "none")]))
 
 
 def digest(obj) -> str:
@@ -50,16 +50,17 @@ def manifest_vocabulary(manifest: dict):
     return Vocabulary(classes=tuple(manifest["classes"]), relationships=tuple(manifest["relationships"]))
 
 
-def plan_runs(plan: Plan, scale: Scale, selection: list[tuple[Row, tuple[int, ...]]], vocab, points: int,
+def plan_runs(plan: ExperimentPlan, scale: Scale, selection: list[tuple[Row, tuple[int, ...]]], vocab, points: int,
               data: str, precision: str = "fp32") -> list[RunSpec]:
     """The runs of (row, seeds) pairs, in that order; a derived row adds its source's runs (deduplicated).
 
     vocab: the shards' Vocabulary; points: per object; data: shards_fingerprint (all three go into the hash);
-    precision: the trainings' (in the hash unless fp32, so fp32 hashes are those from before the option)."""
+    precision: the trainings' (an added field: in the hash only when it is not fp32, train.ADDED_FIELD_DEFAULTS).
+    The TrainConfig fields that do not change what a run computes (train.FREE_ON_RESUME) stay out of the hash."""
     from dataclasses import asdict
 
     from oar_model import ModelConfig
-    from pipelines.train import TrainConfig, without_later_defaults
+    from pipelines.train import FREE_ON_RESUME, TrainConfig, without_later_defaults
 
     specs: dict[str, RunSpec] = {}
     for row, seeds in selection:
@@ -71,7 +72,7 @@ def plan_runs(plan: Plan, scale: Scale, selection: list[tuple[Row, tuple[int, ..
             evaluate = {"split": "validation", "frames": list(plan.frames), "dense": source.dense,
                         "dense_step": plan.dense_step, "georule": source.georule}
             model_d = {k: v for k, v in model.to_dict().items() if k != "device"}
-            train_d = {k: v for k, v in without_later_defaults(asdict(train)).items() if k not in TRAIN_NOT_HASHED}
+            train_d = {k: v for k, v in without_later_defaults(asdict(train)).items() if k not in FREE_ON_RESUME}
             config = {"data": data, "model": model_d, "train": train_d, "evaluate": evaluate}
             spec = RunSpec(source.name, seed, model_d, train_d, evaluate, config, digest(config))
             specs.setdefault(spec.key, spec)

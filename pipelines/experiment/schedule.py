@@ -9,28 +9,19 @@ from pathlib import Path
 from oar_data.atomic import write_text
 from pipelines.experiment.config import ExperimentConfig
 from pipelines.experiment.estimates import Progress, announce, fmt_duration, predicted_seconds
-from pipelines.experiment.plan import Plan
+from pipelines.experiment.plan import ExperimentPlan
 from pipelines.experiment.runs import RunSpec
-from pipelines.experiment.work import FORMAT, metrics_path, prepare_run_folder, run_dir
-
-
-def best_epoch(history: list) -> int | None:
-    """The epoch best.pt was kept at: the first with the highest validation SGCls mR@50 (train's rule)."""
-    best, epoch = -1.0, None
-    for rec in history:
-        score = rec.get("sgcls_mR@50")
-        if score is not None and score > best:
-            best, epoch = score, rec["epoch"]
-    return epoch
+from pipelines.experiment.work import FORMAT, metrics_path, run_dir
 
 
 def execute(work: str, spec: RunSpec, threads: int, progress: bool) -> dict:
     """Train (resuming from last.pt when there is one) and evaluate one run, then write its metrics file.
     Returns {"key", "seconds"}. Runs in this process, or in a worker process with --parallel."""
     from oar_model import ModelConfig
+    from pipelines.checkpoint import load
     from pipelines.evaluate import GEORULE_SUFFIX, EvaluateConfig
     from pipelines.evaluate import run as evaluate
-    from pipelines.train import TrainConfig
+    from pipelines.train import TrainConfig, prepare_run_folder
     from pipelines.train import run as train
 
     t0 = time.perf_counter()
@@ -56,7 +47,7 @@ def execute(work: str, spec: RunSpec, threads: int, progress: bool) -> dict:
               "dense_angles": res["dense_angles"], "model": entry["model"] | switches,
               "result": {k: entry[k] for k in ("frames", "delta", "dense") if k in entry},
               "georule": None if rule is None else {k: rule[k] for k in ("frames", "delta")},
-              "train": {"epochs": spec.train["epochs"], "best_epoch": best_epoch(trained["history"]),
+              "train": {"epochs": spec.train["epochs"], "best_epoch": load(ckpt).get("best_epoch"),
                         "best_sgcls_mR@50": trained["best_sgcls_mR@50"],
                         "epoch_seconds": sum(r.get("seconds", 0.0) for r in trained["history"]),
                         "resumed": resume, "wall_s": t1 - t0},
@@ -76,8 +67,8 @@ def _execute_in_worker(work: str, spec: RunSpec, threads: int) -> dict:
     return execute(work, spec, threads, False)
 
 
-def run_all(work: Path, todo: list[RunSpec], cfg: ExperimentConfig, plan: Plan, counts: dict, progress: Progress,
-            threads: int) -> None:
+def run_all(work: Path, todo: list[RunSpec], cfg: ExperimentConfig, plan: ExperimentPlan, counts: dict,
+            progress: Progress, threads: int) -> None:
     """The runs of ``todo``: one after another in this process, or ``cfg.parallel`` at once in worker processes
     (longest first). A failing run stops the experiment after the runs already started have ended."""
     predicted = {s.key: predicted_seconds(plan, s, counts["train"], counts["validation"], threads) for s in todo}

@@ -10,14 +10,13 @@ from typing import TYPE_CHECKING
 from oar_data.atomic import write_text
 from oar_data.errors import JSONFormatError
 from pipelines.experiment.estimates import announce
-from pipelines.experiment.plan import Plan, Scale
+from pipelines.experiment.plan import ExperimentPlan, Scale
 from pipelines.experiment.runs import RunSpec
 
 if TYPE_CHECKING:
     from pipelines.experiment.config import ExperimentConfig
 
 FORMAT = 1
-RUN_PARTIALS = ("best.pt", "log.jsonl", "curves.png")  # what a run killed before its first last.pt leaves
 
 
 def _read_json(path: Path, what: str) -> dict:
@@ -42,7 +41,7 @@ def read_record(work: Path) -> dict | None:
     return rec
 
 
-def check_work(work: Path, rec: dict | None, plan: Plan, cfg: ExperimentConfig, benchmark: dict) -> None:
+def check_work(work: Path, rec: dict | None, plan: ExperimentPlan, cfg: ExperimentConfig, benchmark: dict) -> None:
     """A work folder holds one plan at one scale on one benchmark (a generated one, or a dataset wherever its
     folders are now: the shards' fingerprint in each run's hash tells if its contents changed): refuse another
     (nothing is written)."""
@@ -59,19 +58,19 @@ def check_work(work: Path, rec: dict | None, plan: Plan, cfg: ExperimentConfig, 
                              "one plan at one scale on one benchmark, trained at one precision: choose another --work)")
 
 
-def benchmark_spec(plan: Plan, scale: Scale, cfg: ExperimentConfig) -> dict:
+def benchmark_spec(plan: ExperimentPlan, scale: Scale, cfg: ExperimentConfig) -> dict:
     if cfg.rscan is not None:
         return {"kind": "dataset", "rscan": str(Path(cfg.rscan).resolve()), "ssg": str(Path(cfg.ssg).resolve())}
     return {"kind": "generated", "scans": scale.scans, "seed": scale.seed, "density": scale.density}
 
 
-def make_command(plan: Plan, bench: dict, out: str = "WORK/benchmark") -> str:
+def make_command(plan: ExperimentPlan, bench: dict, out: str = "WORK/benchmark") -> str:
     if bench["kind"] != "generated":
         return f"(the dataset at --rscan {bench['rscan']} --ssg {bench['ssg']})"
     return plan.command.format(out=out, scans=bench["scans"], seed=bench["seed"], density=bench["density"])
 
 
-def prepare_data(work: Path, plan: Plan, bench: dict, cfg: ExperimentConfig, jobs: int) -> dict:
+def prepare_data(work: Path, plan: ExperimentPlan, bench: dict, cfg: ExperimentConfig, jobs: int) -> dict:
     """Generate the benchmark (unless a dataset is given) and preprocess it, each once; returns the manifest."""
     from oar_data.manifest import read_manifest
     from pipelines.preprocess import PreprocessConfig
@@ -132,17 +131,6 @@ def read_metrics(path: Path) -> dict:
 def is_finished(work: Path, spec: RunSpec) -> bool:
     path = metrics_path(work, spec.row, spec.seed)
     return path.exists() and read_metrics(path)["config_hash"] == spec.hash
-
-
-def prepare_run_folder(out: Path) -> bool:
-    """Whether the run in ``out`` resumes: True when last.pt is there. Without it the folder holds at most what a
-    run killed during its first epoch leaves (RUN_PARTIALS), which is removed: there is nothing to resume, and
-    train refuses a folder that holds a run. Other files are left alone."""
-    if (out / "last.pt").is_file():
-        return True
-    for name in RUN_PARTIALS:
-        (out / name).unlink(missing_ok=True)
-    return False
 
 
 

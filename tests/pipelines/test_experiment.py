@@ -17,7 +17,8 @@ from pipelines.experiment.plan import PLANS, PlanError, load_plan, row_seeds
 from pipelines.experiment.publish import portable
 from pipelines.experiment.report import READING
 from pipelines.experiment.runs import plan_runs
-from pipelines.experiment.work import prepare_run_folder, read_record
+from pipelines.experiment.work import read_record
+from pipelines.train import prepare_run_folder
 
 SUMMARY_FRAME_KEYS = {"predcls_R@50", "predcls_R@50_std", "dep_mR@50", "ind_mR@50", "sgcls_mR@50"}
 
