@@ -1,7 +1,7 @@
 """glibc's default malloc thresholds against pipelines.memory.keep_freed_memory, in alternating fresh processes.
 
 Each round runs the same child twice, once per setting (the order alternates), so slow drifts of a shared
-machine hit both alike. Children: ``evaluate`` — evaluate_model over bench_evaluate.py's 548 synthetic
+machine hit both alike. Children: ``evaluate`` — evaluate_model over bench/evaluate.py run's 548 synthetic
 validation sub-graphs in the 4 cardinal frames (untrained FSOE model); ``step`` — the median of 30 training
 steps (pipelines.train.train_step) of the paper batch (bench/_common.py). Prints each child's figures, the
 medians and their ratio.
@@ -20,7 +20,7 @@ from _common import fresh_process
 
 
 def child_evaluate() -> dict:
-    from bench_evaluate import bench_inputs
+    from evaluate import bench_inputs
 
     from oar_data.stream import ShardSet
     from pipelines.checkpoint import load_model
