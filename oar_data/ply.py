@@ -4,7 +4,7 @@ The vertex layout is fixed (docs/formats.md): x y z float, red green blue uchar,
 NYU40 Eigen13 RIO27 uchar; faces are optional triangles (``property list uchar uint|int vertex_indices``).
 VERTEX_LAYOUT says it once; the column counts, label ranges and dtypes below are derived from it, and the
 sample generator's writer (oar_data/samplegen/ply_writer.py) uses them too. ASCII is parsed with pandas' C reader
-(faster than trimesh: bench/bench_ply.py, docs/performance.md), with ``np.fromstring`` as the general-whitespace
+(faster than trimesh: bench/data.py ply, docs/performance.md), with ``np.fromstring`` as the general-whitespace
 fallback and a per-row pass only to word an error.
 """
 from __future__ import annotations

@@ -17,7 +17,7 @@ CHUNK_BYTES = 2 << 20
 
 
 def compressors(name: str):
-    """Plain lookup of the codecs we measured (bench/bench_shards.py)."""
+    """Plain lookup of the codecs we measured (python bench/data.py shards)."""
     from zarr.codecs import BloscCodec, ZstdCodec
 
     table = {"none": None, "zstd": [ZstdCodec(level=3)],
