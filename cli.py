@@ -8,7 +8,18 @@ import sys
 
 import click
 
-from oar_data.registry import AUGMENTS, DEVICES, ENCODERS, PRECISIONS, SCALES
+from oar_data.registry import (
+    AUGMENTS,
+    BCE_REDUCTIONS,
+    COMPRESSORS,
+    CONTEXTS,
+    DEVICES,
+    ENCODERS,
+    HEADINGS,
+    PRECISIONS,
+    SCALES,
+    SPLITS,
+)
 from pipelines.memory import keep_freed_memory
 from pipelines.threads import passive_wait_env
 
@@ -72,7 +83,7 @@ def main() -> None:
 @click.option("--density", default=1.0, show_default=True, type=FloatRange(min=0, min_open=True),
               help="Vertex density: 1.0 real size, e.g. 0.05 light.")
 @click.option("--axis-aligned", is_flag=True, help="Walls along x/y instead of an arbitrary yaw per environment.")
-@click.option("--heading", default="entrance", show_default=True, type=click.Choice(["entrance", "uniform"]),
+@click.option("--heading", default="entrance", show_default=True, type=click.Choice(list(HEADINGS)),
               help="Where a scan's frame faces: from the door into the room (as real rescans), or anywhere "
                    "(ignored with --axis-aligned).")
 @click.option("--val-fraction", default=0.25, show_default=True, type=FloatRange(0, 1),
@@ -99,7 +110,7 @@ def make_samples(out, scans, seed, density, axis_aligned, heading, val_fraction,
 @click.option("--rscan", required=True, type=click.Path(file_okay=False), help="3RScan folder (with 3RScan.json).")
 @click.option("--ssg", required=True, type=click.Path(file_okay=False), help="3DSSG_subset folder.")
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Shard folder to write (resumable).")
-@click.option("--split", type=click.Choice(["train", "validation", "all"]), default="all", show_default=True)
+@click.option("--split", type=click.Choice([*SPLITS, "all"]), default="all", show_default=True)
 @click.option("--points", default=128, show_default=True, type=click.IntRange(min=1), help="Points sampled per object.")
 @click.option("--jobs", default=1, show_default=True, type=click.IntRange(min=-1),
               help="Parallel processes (joblib; -1 = one per core).")
@@ -107,7 +118,7 @@ def make_samples(out, scans, seed, density, axis_aligned, heading, val_fraction,
 @click.option("--shard-size-mb", default=64.0, show_default=True, type=FloatRange(min=0, min_open=True),
               help="Uncompressed size of a shard (estimated from the JSON); zstd shards take about half that on disk. "
                    "The writing process holds one shard, so its memory is a few times this, whatever the scan count.")
-@click.option("--compressor", type=click.Choice(["zstd", "lz4", "none"]), default="zstd", show_default=True)
+@click.option("--compressor", type=click.Choice(list(COMPRESSORS)), default="zstd", show_default=True)
 @click.option("--tolerate-failures", is_flag=True, help="Exit 0 even if some scans failed (they are still recorded).")
 def preprocess(rscan, ssg, out, split, points, jobs, seed, shard_size_mb, compressor, tolerate_failures):
     """Convert 3RScan + 3DSSG into zarr shards (points, OAGE descriptors for 0/90/180/270°, labels).
@@ -178,7 +189,7 @@ def inspect_cmd(shards, as_json):
               help="Weight of L_orth (0: the no_orth ablation).")
 @click.option("--lambda-aux", default=0.1, show_default=True, type=FloatRange(min=0),
               help="Weight of L_aux (0: the no_aux ablation).")
-@click.option("--bce-reduction", default="mean", show_default=True, type=click.Choice(["mean", "sum"]),
+@click.option("--bce-reduction", default="mean", show_default=True, type=click.Choice(list(BCE_REDUCTIONS)),
               help="Relation BCE (L_bce, L_aux) per edge: mean or sum over its predicates (docs/model.md).")
 @click.option("--shared-relation-gnn", is_flag=True, help="Both relation pathways share one set of GNN weights.")
 @click.option("--val-every", default=1, show_default=True, type=POSITIVE,
@@ -228,7 +239,7 @@ def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, enc
 @click.option("--checkpoint", "checkpoints", required=True, multiple=True, type=click.Path(exists=True, dir_okay=False),
               help="Repeat to compare models side by side; runs differing only by seed are aggregated.")
 @click.option("--shards", required=True, type=click.Path(exists=True, file_okay=False))
-@click.option("--split", type=click.Choice(["train", "validation"]), default="validation", show_default=True)
+@click.option("--split", type=click.Choice(list(SPLITS)), default="validation", show_default=True)
 @click.option("--frames", default="0,90,180,270", show_default=True, type=AngleList(integers=True),
               help="Cardinal frames, comma-separated.")
 @click.option("--dense", is_flag=True, help="Also every 30 degrees, the scene rotated on the fly.")
@@ -263,7 +274,7 @@ def evaluate(checkpoints, shards, split, frames, dense, georule, out, threads, d
 @click.option("--checkpoint", required=True, type=click.Path(exists=True, dir_okay=False))
 @click.option("--shards", required=True, type=click.Path(exists=True, file_okay=False))
 @click.option("--out", required=True, type=click.Path(file_okay=False))
-@click.option("--split", type=click.Choice(["train", "validation"]), default="validation", show_default=True)
+@click.option("--split", type=click.Choice(list(SPLITS)), default="validation", show_default=True)
 @click.option("--frames", default="0,90,180,270", show_default=True, type=AngleList(integers=False),
               help="Comma-separated angles in degrees.")
 @click.option("--threshold", default=0.5, show_default=True, type=FloatRange(0, 1, max_open=True),
@@ -318,10 +329,10 @@ def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pi
               help="Write predicates with probability above it.")
 @click.option("--points", default=None, type=POSITIVE, help="Points per object (default: the checkpoint's).")
 @click.option("--seed", default=0, show_default=True, type=COUNT, help="Sampling seed (as `oar preprocess --seed`).")
-@click.option("--context", type=click.Choice(["whole", "subgraphs"]), default="whole", show_default=True,
+@click.option("--context", type=click.Choice(list(CONTEXTS)), default="whole", show_default=True,
               help="Predict the whole graph at once, or overlapping 9-object neighbourhoods merged per pair.")
 @click.option("--pictures", is_flag=True, help="A top view in the observer's frame: DIR/view.png.")
-@click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
+@click.option("--device", type=click.Choice(list(DEVICES)), default="auto", show_default=True)
 @click.option("--threads", default=0, show_default=True, type=COUNT, help="torch threads (0: torch's default).")
 def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_json, instances, labels, objects,
             threshold, points, seed, context, pictures, device, threads):

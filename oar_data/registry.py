@@ -5,7 +5,12 @@ them as choices without loading torch. Each name is implemented where its layer 
 - AUGMENTS: training augmentations, as the shard stream's frame option (``oar_data.stream.StreamConfig.frame``);
 - DEVICES: where a command runs the model (``pipelines.device.resolve_device``);
 - PRECISIONS: how `oar train` runs the model's forward (``pipelines.precision``);
-- SCALES: the benchmark sizes of an `oar experiment` plan (``pipelines.experiment.plan``).
+- SCALES: the benchmark sizes of an `oar experiment` plan (``pipelines.experiment.plan``);
+- SPLITS: the dataset splits, in the shards' ``sg_split`` code order (``oar_data.schema``);
+- HEADINGS: where a generated scan's frame faces (``oar_data.samplegen.heading``);
+- COMPRESSORS: the shard codecs (``oar_data.shard_io.compressors``);
+- BCE_REDUCTIONS: how the relation BCE reduces an edge's predicates (``oar_model.config``);
+- CONTEXTS: how `oar predict` groups a scan's objects (``pipelines.predict_scan``).
 """
 from __future__ import annotations
 
@@ -16,3 +21,8 @@ AUGMENTS = {"none": 0, "cardinal": "random", "cardinal4": "all"}
 DEVICES = ("auto", "cpu", "cuda")
 PRECISIONS = ("fp32", "bf16")
 SCALES = ("tiny", "small", "full")
+SPLITS = ("train", "validation")
+HEADINGS = ("entrance", "uniform")
+COMPRESSORS = ("zstd", "lz4", "none")
+BCE_REDUCTIONS = ("mean", "sum")
+CONTEXTS = ("whole", "subgraphs")

@@ -12,10 +12,10 @@ import numpy as np
 
 from oar_data.descriptors import D_DEP, D_ETA, D_IND, D_UNI
 from oar_data.frames import CARDINAL
+from oar_data.registry import SPLITS as SPLITS  # the split codes of sg_split, re-exported for the readers
 from oar_data.vocab import N_PREDICATES
 
 SCHEMA_VERSION = 1
-SPLITS = ("train", "validation")
 
 
 @dataclass(frozen=True)

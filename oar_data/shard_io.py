@@ -9,6 +9,7 @@ import numpy as np
 
 from oar_data.atomic import atomic_path
 from oar_data.errors import ShardError
+from oar_data.registry import COMPRESSORS
 from oar_data.schema import ARRAYS, SCHEMA_VERSION, check_arrays, shape_of
 
 # Chunks along the first axis of about 2 MiB, inside the 1-4 MiB range measured best for reading whole shards:
@@ -22,8 +23,8 @@ def compressors(name: str):
 
     table = {"none": None, "zstd": [ZstdCodec(level=3)],
              "lz4": [BloscCodec(cname="lz4", clevel=5, shuffle="shuffle")]}
-    if name not in table:
-        raise ValueError(f"unknown compressor {name!r}; expected one of {sorted(table)}")
+    if name not in COMPRESSORS:
+        raise ValueError(f"unknown compressor {name!r}; expected one of {list(COMPRESSORS)}")
     return table[name]
 
 

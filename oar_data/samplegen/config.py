@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from oar_data.registry import HEADINGS
+
 # Vertices per square metre of surface at density 1.0: puts a furnished room at the 50k-150k vertices of real scans.
 BASE_VERTICES_PER_M2 = 650.0
 
@@ -32,8 +34,8 @@ class SampleConfig:
             raise ValueError(f"scans: expected at least 1, got {self.scans}")
         if not 0.0 < self.density <= 4.0:
             raise ValueError(f"density: expected a value in (0, 4], got {self.density}")
-        if self.heading not in ("entrance", "uniform"):
-            raise ValueError(f"heading: expected entrance or uniform, got {self.heading!r}")
+        if self.heading not in HEADINGS:
+            raise ValueError(f"heading: expected {' or '.join(HEADINGS)}, got {self.heading!r}")
         if not 0.0 <= self.val_fraction <= 1.0:
             raise ValueError(f"val_fraction: expected a value in [0, 1], got {self.val_fraction}")
 
