@@ -19,12 +19,13 @@ import time
 from collections import defaultdict
 
 import torch
-from _common import paper_batch
+from _common import paper_batch, times
 from torch.autograd.profiler import record_function
 from torch.profiler import ProfilerActivity, profile
 
 import oar_model.fsoe as fsoe
 from oar_model import ModelConfig, build_model, compute_loss
+from pipelines.train import train_step
 
 # (label, attribute of the model) for the module ranges; FSOE's inner steps are labelled in ``wrap_fsoe``.
 MODULE_RANGES = [
@@ -92,7 +93,8 @@ def wrap_fsoe() -> None:
         setattr(fsoe, name, wrapped)
 
 
-def train_step(model, batch, cfg, opt) -> None:
+def labelled_step(model, batch, cfg, opt) -> None:
+    """pipelines.train.train_step with profiler ranges around the forward, the loss and the optimizer."""
     with record_function("forward glue"):
         out = model(batch)
     with record_function("loss"):
@@ -136,18 +138,6 @@ def attribute(events, labels: list[str]) -> tuple[dict, dict]:
     return forward, backward
 
 
-def plain_step_times(model, batch, cfg, opt, steps: int) -> tuple[float, float]:
-    times = []
-    for _ in range(steps):
-        t = time.perf_counter()
-        loss, _ = compute_loss(model(batch), batch, cfg)
-        model.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times), min(times)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--encoder", default="fsoe", choices=["fsoe", "pointnet"])
@@ -162,14 +152,15 @@ def main() -> None:
     opt = torch.optim.AdamW(model.parameters(), lr=1e-4, weight_decay=1e-4, fused=True)
     print(f"load average before: {os.getloadavg()[0]:.2f}; threads={torch.get_num_threads()}")
     for _ in range(args.warmup):
-        train_step(model, batch, cfg, opt)
-    plain = plain_step_times(model, batch, cfg, opt, args.steps)
+        labelled_step(model, batch, cfg, opt)
+    plain_times = times(lambda: train_step(model, batch, cfg, opt), args.steps, warmup=0)
+    plain = (statistics.median(plain_times), min(plain_times))
     wrap_fsoe()
     add_module_ranges(model)
     t0 = time.perf_counter()
     with profile(activities=[ProfilerActivity.CPU]) as prof:
         for _ in range(args.steps):
-            train_step(model, batch, cfg, opt)
+            labelled_step(model, batch, cfg, opt)
     profiled = (time.perf_counter() - t0) / args.steps * 1e3
     forward, backward = attribute(prof.events(), LABELS)
     n = args.steps
