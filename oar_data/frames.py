@@ -35,15 +35,10 @@ def cos_sin(theta: float) -> tuple[float, float]:
     return float(np.cos(rad)), float(np.sin(rad))
 
 
-def yaw_matrix(radians: float) -> np.ndarray:
-    """(3, 3) float64 active rotation by ``radians`` about +z (counter-clockwise seen from above)."""
-    c, s = np.cos(radians), np.sin(radians)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def rotation_z(theta: float) -> np.ndarray:
-    """(3, 3) float64 active rotation by +θ degrees about +z."""
-    c, s = cos_sin(theta)
+def rotation_z(theta: float, *, radians: bool = False) -> np.ndarray:
+    """(3, 3) float64 active rotation by +θ about +z (counter-clockwise seen from above): θ in degrees, exact for
+    multiples of 90°; with ``radians`` θ in radians (the sample generator's yaws), through np.cos / np.sin."""
+    c, s = (np.cos(theta), np.sin(theta)) if radians else cos_sin(theta)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from oar_data.frames import rotation_z
 from oar_data.samplegen import layout
 from oar_data.samplegen.catalog import CLASSES
 from oar_data.samplegen.config import SampleConfig
@@ -17,7 +18,7 @@ from oar_data.samplegen.plan import EnvPlan, env_rng, plan
 from oar_data.samplegen.programs import furnish
 from oar_data.samplegen.relations import object_geometry, scan_relationships
 from oar_data.samplegen.rescan import rescan_objects, rescan_transform
-from oar_data.samplegen.rooms import Obj, Scene, rot_z
+from oar_data.samplegen.rooms import Obj, Scene
 from oar_data.samplegen.subgraphs import sample_subgraphs, subgraph_rows
 from oar_data.vocab import bundled_vocabulary
 
@@ -43,7 +44,7 @@ def scan_yaw(rng: np.random.Generator, scene: Scene, cfg: SampleConfig) -> float
 def env_frame(rng: np.random.Generator, scene: Scene, yaw: float) -> np.ndarray:
     """(4, 4) room -> reference frame: ``yaw`` about the room centre, and a shift of up to a metre."""
     out = np.eye(4)
-    out[:3, :3] = rot_z(yaw)
+    out[:3, :3] = rotation_z(yaw, radians=True)
     out[:3, 3] = -out[:3, :3] @ [scene.W / 2, scene.D / 2, 0.0] + [*rng.uniform(-1.0, 1.0, 2), 0.0]
     return out
 

@@ -8,10 +8,11 @@ from pathlib import Path
 import numpy as np
 
 from oar_data.atomic import write_text
+from oar_data.frames import rotation_z
 from oar_data.layout import ALIGNED, SEGS, SEMSEG, UNALIGNED, encode_transform
 from oar_data.samplegen.meshing import ScanMesh, instance_colors, vertex_labels
 from oar_data.samplegen.ply_writer import write_ply
-from oar_data.samplegen.rooms import Obj, linear, rot_z
+from oar_data.samplegen.rooms import Obj, linear
 from oar_data.vocab import BUNDLED
 
 
@@ -44,7 +45,7 @@ def semseg(scan_id: str, mesh: ScanMesh, objects: list[Obj], room_to_own: np.nda
     """semseg.v2.json content: one segGroup per labelled object, oriented boxes in the scan's own frame."""
     groups = []
     for index, obj in enumerate(o for o in objects if o.oid in mesh.labels):
-        axes = room_to_own[:3, :3] @ rot_z(obj.yaw)  # box axes as columns
+        axes = room_to_own[:3, :3] @ rotation_z(obj.yaw, radians=True)  # box axes as columns
         centre = apply(room_to_own, obj.to_room(((obj.lo + obj.hi) / 2)[None]))[0]
         segs = np.unique(mesh.segments[mesh.object_ids == obj.oid])
         groups.append({"id": obj.oid, "objectId": obj.oid, "partId": obj.oid, "index": index, "label": obj.label,

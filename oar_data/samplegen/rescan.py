@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from oar_data.samplegen.rooms import Obj, Scene, rects_overlap, rot_z
+from oar_data.frames import rotation_z
+from oar_data.samplegen.rooms import Obj, Scene, rects_overlap
 
 MAX_TILT_DEG = 0.9  # real rescans tilt < 1 degree at the median
 
@@ -51,7 +52,7 @@ def rescan_objects(scene: Scene, rng: np.random.Generator) -> tuple[list[Obj], C
         obj = movers[int(k)]
         group = {obj.oid} | {d.oid for d in _descendants(objs, obj.oid)}
         for _ in range(10):
-            turn = rot_z(float(rng.normal(0, 0.5)))
+            turn = rotation_z(float(rng.normal(0, 0.5)), radians=True)
             step = rng.uniform(0.15, 0.8) * np.append(rng.normal(size=2) / np.sqrt(2), 0.0)
             motion = np.eye(4)
             motion[:3, :3], motion[:3, 3] = turn, obj.pos - turn @ obj.pos + step
@@ -79,5 +80,5 @@ def rescan_transform(rng: np.random.Generator, yaw: float, tilted: bool = True) 
     k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
     tilt_m = np.eye(3) + np.sin(tilt) * k + (1 - np.cos(tilt)) * (k @ k)  # Rodrigues
     out = np.eye(4)
-    out[:3, :3], out[:3, 3] = tilt_m @ rot_z(yaw), t
+    out[:3, :3], out[:3, 3] = tilt_m @ rotation_z(yaw, radians=True), t
     return out

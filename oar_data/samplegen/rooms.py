@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from oar_data.frames import yaw_matrix
+from oar_data.frames import rotation_z
 from oar_data.samplegen import recipes
 from oar_data.samplegen.catalog import info, support_predicate
 from oar_data.samplegen.shapes import parts_bounds
@@ -20,7 +20,6 @@ WALL_PREDS = ("attached to", "leaning against", "connected to", "build in", "han
 CLEARANCE = 0.03  # metres kept free between footprints on the floor, along walls and on surfaces
 
 
-rot_z = yaw_matrix  # radians; the one z-rotation of oar_data.frames
 
 
 def linear(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -50,7 +49,7 @@ class Obj:
 
     def to_room(self, local: np.ndarray) -> np.ndarray:
         """local: (N, 3) -> (N, 3) room frame."""
-        return linear(rot_z(self.yaw), local) + self.pos
+        return linear(rotation_z(self.yaw, radians=True), local) + self.pos
 
     def room_rect(self, pad: float = 0.0) -> np.ndarray:
         """xy bounds in the room frame: (4,) x0, y0, x1, y1."""
@@ -279,7 +278,7 @@ class Scene:
         for _ in range(tries):
             host, i, s = options[int(self.rng.integers(len(options)))]
             rel = (float(self.rng.integers(4)) * np.pi / 2 + self.rng.normal(0, 0.1)) if turn else 0.0
-            ext = np.abs(rot_z(rel)[:2, :2]) @ ((obj.hi[:2] - obj.lo[:2]) / 2)
+            ext = np.abs(rotation_z(rel, radians=True)[:2, :2]) @ ((obj.hi[:2] - obj.lo[:2]) / 2)
             if np.any(2 * ext > [s.x1 - s.x0, s.y1 - s.y0]):
                 continue
             x = self.rng.uniform(s.x0 + ext[0], s.x1 - ext[0])

@@ -7,12 +7,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from oar_data.frames import rotation_z
 from oar_data.rscan import read_3rscan_json, read_semseg, transforms_by_scan
 from oar_data.samplegen import SampleConfig, make_samples
 from oar_data.samplegen.catalog import CLASSES, EXTRA_LABELS, label_mapping
 from oar_data.samplegen.plan import plan
 from oar_data.samplegen.relations import ObjGeometry, directional
-from oar_data.samplegen.rooms import rot_z
 from oar_data.samplegen.stats import relationship_stats
 from oar_data.scan import load_scan
 from oar_data.ssg import read_relationships, read_split_list
@@ -195,7 +195,8 @@ def test_entrance_heading_faces_the_door_and_couples_rescans(tmp_path):
     from oar_data.samplegen.rooms import Scene
 
     view = 0.3
-    assert np.allclose(rot_z(frame_yaw(view)) @ [np.cos(view), np.sin(view), 0.0], [0, 1, 0]), "view -> +y"
+    assert np.allclose(rotation_z(frame_yaw(view), radians=True) @ [np.cos(view), np.sin(view), 0.0], [0, 1, 0]), \
+        "view -> +y"
     scene = Scene(np.random.default_rng(0), 4.0, 3.0, 2.6, ceiling=False)
     door = scene.make("door")
     assert scene.against_wall(door, side=2)
