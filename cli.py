@@ -13,6 +13,7 @@ from oar_data.registry import (
     BCE_REDUCTIONS,
     COMPRESSORS,
     CONTEXTS,
+    DEP_HEADS,
     DEVICES,
     ENCODERS,
     HEADINGS,
@@ -22,6 +23,9 @@ from oar_data.registry import (
 )
 from pipelines.memory import keep_freed_memory
 from pipelines.threads import passive_wait_env
+
+FRAME_AVERAGE_HELP = ("Average each prediction over the four cardinal turns of the input, each mapped back by "
+                      "Pi: exactly C4-equivariant for any checkpoint (docs/observer.md).")
 
 passive_wait_env()  # before any command imports torch: idle OpenMP threads sleep instead of spinning
 keep_freed_memory()  # freed arrays' pages are reused, not faulted in again (pipelines/memory.py)
@@ -192,6 +196,10 @@ def inspect_cmd(shards, as_json):
 @click.option("--bce-reduction", default="mean", show_default=True, type=click.Choice(list(BCE_REDUCTIONS)),
               help="Relation BCE (L_bce, L_aux) per edge: mean or sum over its predicates (docs/model.md).")
 @click.option("--shared-relation-gnn", is_flag=True, help="Both relation pathways share one set of GNN weights.")
+@click.option("--dep-head", type=click.Choice(list(DEP_HEADS)), default="plain", show_default=True,
+              help="plain: the paper's observer-dependent pathway; lifted: run on the four cardinal turns of d_dep "
+                   "so that a 90-degree turn of the observer permutes the directional outputs exactly (C_ind from "
+                   "z_ind and the turns' mean; lifted-zind: z_ind alone). docs/observer.md.")
 @click.option("--val-every", default=1, show_default=True, type=POSITIVE,
               help="Validate every N epochs (reference frame).")
 @click.option("--resume", is_flag=True, help="Continue from RUN/last.pt.")
@@ -205,8 +213,8 @@ def inspect_cmd(shards, as_json):
               help="bf16: the training forward under bfloat16 autocast, where bf16 is fast (AVX512-BF16/AMX CPUs, "
                    "CUDA); validation and evaluation stay fp32 (docs/model.md).")
 def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, encoder, specialize, oage, lambda_orth,
-          lambda_aux, bce_reduction, shared_relation_gnn, val_every, resume, threads, device, max_steps_per_epoch,
-          precision):
+          lambda_aux, bce_reduction, shared_relation_gnn, dep_head, val_every, resume, threads, device,
+          max_steps_per_epoch, precision):
     """Train OAR (or an ablation / baseline via the switches) on the CPU, streaming the shards.
 
     AdamW, a linear warm-up then cosine decay; the model config comes from the shards' vocabulary. RUN/best.pt is
@@ -222,7 +230,7 @@ def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, enc
     try:
         model_cfg = model_config(shards, encoder=encoder, specialize=specialize, oage=oage, lambda_orth=lambda_orth,
                                  lambda_aux=lambda_aux, shared_relation_gnn=shared_relation_gnn,
-                                 bce_reduction=bce_reduction)
+                                 bce_reduction=bce_reduction, dep_head=dep_head)
         cfg = TrainConfig(shards=shards, out=out, epochs=epochs, seed=seed, batch_size=batch_size, lr=lr,
                           warmup_epochs=warmup_epochs, augment=augment, val_every=val_every, resume=resume,
                           threads=threads, device=device, max_steps_per_epoch=max_steps_per_epoch,
@@ -244,11 +252,12 @@ def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, enc
               help="Cardinal frames, comma-separated.")
 @click.option("--dense", is_flag=True, help="Also every 30 degrees, the scene rotated on the fly.")
 @click.option("--georule", is_flag=True, help="Add '<model> + GeoRule-Hybrid' rows (the paper's control).")
+@click.option("--frame-average", is_flag=True, help=FRAME_AVERAGE_HELP)
 @click.option("--out", default=None, type=click.Path(file_okay=False), help="metrics.json, CSV, PNGs.")
 @click.option("--threads", default=0, show_default=True, type=COUNT,
               help="torch threads (0: the CPUs this process may use).")
 @click.option("--device", type=click.Choice(list(DEVICES)), default="auto", show_default=True)
-def evaluate(checkpoints, shards, split, frames, dense, georule, out, threads, device):
+def evaluate(checkpoints, shards, split, frames, dense, georule, frame_average, out, threads, device):
     """The benchmark's metrics (Tables 1-3 of the paper) in each observer frame.
 
     Prints the tables (checkpoints that differ only by seed aggregated as mean ± std) and writes metrics.json,
@@ -262,7 +271,8 @@ def evaluate(checkpoints, shards, split, frames, dense, georule, out, threads, d
     try:
         res = run(EvaluateConfig(checkpoints=checkpoints, shards=shards, split=split,
                            frames=frames, dense=dense,
-                           georule=georule, out=out, threads=threads, device=device))
+                           georule=georule, frame_average=frame_average, out=out, threads=threads,
+                           device=device))
     except (OARError, ValueError) as e:
         _fail(e)
     click.echo(render_tables(res))
@@ -281,10 +291,12 @@ def evaluate(checkpoints, shards, split, frames, dense, georule, out, threads, d
               help="Write predicates with probability above it.")
 @click.option("--format", "formats", default="json,h5", show_default=True, help="json, h5 or both.")
 @click.option("--pictures", is_flag=True, help="A top-down PNG per sub-graph and frame.")
+@click.option("--frame-average", is_flag=True, help=FRAME_AVERAGE_HELP)
 @click.option("--threads", default=0, show_default=True, type=COUNT,
               help="torch threads (0: the CPUs this process may use).")
 @click.option("--device", type=click.Choice(list(DEVICES)), default="auto", show_default=True)
-def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pictures, threads, device):
+def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pictures, frame_average, threads,
+                  device):
     """Write predicted scene graphs: 3DSSG-layout JSON per frame, dense HDF5, optional pictures.
 
     The formats: docs/export-format.md. All outputs appear together when the export is complete."""
@@ -293,8 +305,8 @@ def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pi
 
     try:
         res = run(ExportConfig(checkpoint=checkpoint, shards=shards, out=out, split=split, frames=frames,
-                               threshold=threshold, formats=formats, pictures=pictures, threads=threads,
-                               device=device))
+                               threshold=threshold, formats=formats, pictures=pictures,
+                               frame_average=frame_average, threads=threads, device=device))
     except (OARError, ValueError) as e:
         _fail(e)
     for tag, path in res["json"].items():
@@ -373,6 +385,9 @@ def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_
 @click.option("--ssg", type=click.Path(exists=True, file_okay=False), help="Its 3DSSG_subset folder.")
 @click.option("--plan", default="paper", show_default=True, help="A plan name in experiments/ or a .toml file.")
 @click.option("--scale", type=click.Choice(list(SCALES)), default="small", show_default=True)
+@click.option("--benchmark-seed", default=None, type=COUNT,
+              help="Generate the scale's benchmark with this make-samples seed instead of the plan's (a second "
+                   "benchmark made by the same command).")
 @click.option("--seeds", default=None, help="Comma-separated training seeds (default: the scale's).")
 @click.option("--only", default="", help="Comma-separated row names to run.")
 @click.option("--parallel", default=1, show_default=True, type=POSITIVE, help="Trainings side by side.")
@@ -380,8 +395,8 @@ def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_
               help="torch threads in all (0: the CPUs this process may use).")
 @click.option("--precision", type=click.Choice(list(PRECISIONS)), default="fp32", show_default=True,
               help="Every training's --precision (see oar train); a work folder holds one.")
-def experiment(work, report_work, out, restore_from, project, rscan, ssg, plan, scale, seeds, only, parallel, threads,
-               precision):
+def experiment(work, report_work, out, restore_from, project, rscan, ssg, plan, scale, benchmark_seed, seeds, only,
+               parallel, threads, precision):
     """The paper's protocol (Tables 1-4, several seeds) as one resumable command; --report publishes the tables.
 
     The plan (experiments/paper.toml) holds the rows, their switches and seeds, and the scales. A second
@@ -406,7 +421,7 @@ def experiment(work, report_work, out, restore_from, project, rscan, ssg, plan, 
             click.echo(f"restored {len(keys)} finished runs into {work}; continue with: oar experiment --work {work}")
             return keys
         cfg = ExperimentConfig(work=work or "-", rscan=rscan, ssg=ssg, plan=plan, scale=scale, seeds=seeds, only=only,
-                               parallel=parallel, threads=threads, precision=precision)
+                               parallel=parallel, threads=threads, precision=precision, benchmark_seed=benchmark_seed)
         if project:
             p = projected(cfg)
             click.echo(f"{scale}: {p['runs']} runs on {p['subgraphs']['train']} train / "
