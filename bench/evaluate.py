@@ -1,4 +1,4 @@
-"""`oar evaluate`, its metrics and `oar predict`, timed on inputs of real size. One tool, a subcommand each:
+"""`oar evaluate`, its metrics, `oar predict` and exact turning, timed on inputs of real size. A subcommand each:
 
     python bench/evaluate.py run [--encoder fsoe|pointnet] [--batch-size 32] [--georule] [--dense] [--items 548]
         [--threads 0] [--compare [--repeat 3]]
@@ -17,6 +17,11 @@
         with the most objects is used; without --checkpoint an untrained model (the time does not depend on the
         weights).
 
+    python bench/evaluate.py turns [--rounds 3] [--items 548] [--threads 1] [--steps 10]
+        what exact turning costs: the lifted head and --frame-average against the plain model on the `run`
+        split, alternating rounds of evaluate_model for 1 and 4 cardinal frames (goal: the lifted head's 4 frames
+        <= 1.1x its 1 frame) and of a training step (pipelines.train.train_step), plain and lifted
+
 As the `oar` command, idle OpenMP threads sleep instead of spinning (pipelines.threads.passive_wait_env).
 Figures: docs/performance.md.
 """
@@ -34,6 +39,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
+from _common import seconds
 
 from oar_data.convert import ScanResult, subgraph_arrays
 from oar_data.types import SubGraph
@@ -341,6 +347,60 @@ def run_predict(args) -> None:
               f"CPU (user + system) median {statistics.median(cpus):.2f} s")
 
 
+
+# ----------------------------------------------------------------------------------------------- turns
+def timed_evaluate(model, shardset, frames, frame_average: bool) -> float:
+    from pipelines.evaluate import EvaluateConfig, evaluate_model
+
+    cfg = EvaluateConfig(checkpoints=("x",), shards=str(shardset.root), frames=frames, batch_size=32,
+                         frame_average=frame_average, progress=False)
+    t0 = time.perf_counter()
+    evaluate_model(model, shardset, cfg, {})
+    return time.perf_counter() - t0
+
+
+def run_turns(args) -> None:
+    import torch
+
+    from oar_data.stream import ShardSet, collate
+    from oar_model import ModelConfig, build_model
+    from pipelines.memory import keep_freed_memory
+    from pipelines.train import train_step
+
+    keep_freed_memory()
+    torch.set_num_threads(args.threads)
+    shards, _ = bench_inputs(args.items, "fsoe")
+    shardset = ShardSet(shards, "validation")
+    cfgs = {"plain": ModelConfig(), "lifted": ModelConfig(dep_head="lifted")}
+    models = {}
+    for name, cfg in cfgs.items():
+        torch.manual_seed(0)
+        models[name] = build_model(cfg)
+    cases = {"plain 1": ("plain", (0,), False), "plain 4": ("plain", (0, 90, 180, 270), False),
+             "plain FA 4": ("plain", (0, 90, 180, 270), True), "lifted 1": ("lifted", (0,), False),
+             "lifted 4": ("lifted", (0, 90, 180, 270), False)}
+    batch = collate(shardset.items(range(8), 0))
+    opts = {n: torch.optim.AdamW(m.parameters(), lr=1e-4, fused=True) for n, m in models.items()}
+    rounds: dict[str, list[float]] = {k: [] for k in [*cases, "step plain", "step lifted"]}
+    for r in range(args.rounds):
+        for key, (name, frames, fa) in cases.items():
+            rounds[key].append(timed_evaluate(models[name], shardset, frames, fa))
+        for name, model in models.items():
+            model.train()
+            rounds[f"step {name}"].append(seconds(lambda m=model, n=name: train_step(m, batch, cfgs[n], opts[n]),
+                                                  args.steps, warmup=0))
+        print(f"round {r + 1}: " + ", ".join(f"{k} {v[-1]:.3f} s" for k, v in rounds.items()))
+    med = {k: statistics.median(v) for k, v in rounds.items()}
+    print(f"{len(shardset)} sub-graphs, {args.threads} thread(s), medians of {args.rounds} alternating rounds:")
+    for key, value in med.items():
+        print(f"  {key:<12} {value:7.3f} s")
+    print(f"lifted 4 / lifted 1 frames {med['lifted 4'] / med['lifted 1']:.2f} (goal <= 1.1); "
+          f"plain 4 / 1 {med['plain 4'] / med['plain 1']:.2f}; frame average 4 / plain 4 "
+          f"{med['plain FA 4'] / med['plain 4']:.2f}; lifted 4 / plain 4 {med['lifted 4'] / med['plain 4']:.2f}; "
+          f"training step lifted / plain {med['step lifted'] / med['step plain']:.2f}")
+
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], formatter_class=argparse.RawTextHelpFormatter)
     sub = ap.add_subparsers(dest="what", required=True)
@@ -365,8 +425,13 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--context", default="whole", choices=("whole", "subgraphs"))
+    p = sub.add_parser("turns")
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--items", type=int, default=548)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--steps", type=int, default=10, help="training steps per model and round (median taken)")
     args = ap.parse_args()
-    {"run": run_evaluate, "metrics": run_metrics, "predict": run_predict}[args.what](args)
+    {"run": run_evaluate, "metrics": run_metrics, "predict": run_predict, "turns": run_turns}[args.what](args)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,5 @@
-"""bench/frame_regularities.py: the angle inference, the frame-blind class-pair prior under the cardinal protocol,
-and the figures it reads from the real excerpts in tests/data/real."""
+"""bench/analyses/frame_regularities.py: the angle inference, the frame-blind class-pair prior under the cardinal
+protocol, and the figures it reads from the real excerpts in tests/data/real."""
 import importlib.util
 import sys
 from pathlib import Path
@@ -10,8 +10,9 @@ import pytest
 from oar_data.types import SubGraph
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "bench"))
-_spec = importlib.util.spec_from_file_location("frame_regularities", ROOT / "bench" / "frame_regularities.py")
+ANALYSES = ROOT / "bench" / "analyses"
+sys.path.insert(0, str(ANALYSES))  # the script imports its sibling axis_statistics, as when it is run
+_spec = importlib.util.spec_from_file_location("frame_regularities", ANALYSES / "frame_regularities.py")
 fr = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(fr)
 

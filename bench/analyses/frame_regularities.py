@@ -1,6 +1,6 @@
 """Frame-bound regularities of the labels: what a model that is not invariant could learn from the scene frame.
 
-    PYTHONPATH=. python bench/frame_regularities.py [--real-train FILE] [--real-val FILE] [--rscan-json FILE]
+    python bench/analyses/frame_regularities.py [--real-train FILE] [--real-val FILE] [--rscan-json FILE]
         [--scans 320 --seed 2 --density 0.05 | --generated DIR] [--train-cap N] [--keep DIR]
 
 A model that loses points at 90° but not at 180° has learnt something in which x and y are not exchangeable. This
@@ -40,12 +40,7 @@ from collections import Counter, defaultdict
 from pathlib import Path
 
 import numpy as np
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "bench"))
-
-from axis_statistics import (  # noqa: E402
+from axis_statistics import (
     REAL,
     REAL_RSCAN,
     X_PREDICATES,
@@ -59,14 +54,15 @@ from axis_statistics import (  # noqa: E402
     sample_benchmark,
 )
 
-from oar_data.frames import CARDINAL, permute_labels  # noqa: E402
-from oar_data.rscan import read_3rscan_json  # noqa: E402
-from oar_data.samplegen.subgraphs import SUPPORT  # noqa: E402
-from oar_data.ssg import filter_to_classes, read_relationships  # noqa: E402
-from oar_data.types import SubGraph  # noqa: E402
-from oar_data.vocab import bundled_vocabulary  # noqa: E402
-from oar_eval.metrics import mean_recall_over, scene_recall  # noqa: E402
+from oar_data.frames import CARDINAL, permute_labels
+from oar_data.rscan import read_3rscan_json
+from oar_data.samplegen.subgraphs import SUPPORT
+from oar_data.ssg import filter_to_classes, read_relationships
+from oar_data.types import SubGraph
+from oar_data.vocab import bundled_vocabulary
+from oar_eval.metrics import mean_recall_over, scene_recall
 
+ROOT = Path(__file__).resolve().parents[2]
 REAL_TRAIN = ROOT / "tests" / "data" / "real" / "3DSSG_subset_trimmed" / "relationships_train.json"
 SMOOTHING = 2.0  # pseudo-counts of the global rate added to a class pair's counts (priors below)
 X_ONLY, Y_ONLY, BOTH = 0, 1, 2
