@@ -28,7 +28,6 @@ RUN_PARTIALS = ("best.pt", "log.jsonl", "log.jsonl.tmp", CURVES)
 # Options that do not change what a run computes: a resumed run may set them anew. Every other TrainConfig field
 # (epochs included: the cosine schedule spans all epochs) must be the checkpoint's.
 FREE_ON_RESUME = ("shards", "out", "resume", "threads", "device", "progress")
-FRAMES = AUGMENTS  # --augment -> the stream's frame option
 # curves.png is redrawn after an epoch only when this many seconds have passed since it was last drawn, and after
 # the last epoch: one drawing takes 0.3-0.45 s, which short epochs (the demo's: ~1.3 s of steps) felt.
 CURVES_EVERY_S = 10.0
@@ -47,7 +46,7 @@ class TrainConfig:
     lr: float = 1e-4
     weight_decay: float = 1e-4
     warmup_epochs: float = 5.0
-    augment: str = "none"          # see FRAMES
+    augment: str = "none"          # a name of AUGMENTS (its value: the stream's frame option)
     val_every: int = 1
     resume: bool = False
     threads: int = 0               # 0: all cores of this process's share
@@ -215,7 +214,7 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
     set_threads(cfg.threads, share=world)
     device = resolve_device(cfg.device)
     check_precision(cfg.precision, device)
-    stream = SubgraphStream(StreamConfig(cfg.shards, "train", cfg.batch_size, cfg.seed, True, FRAMES[cfg.augment],
+    stream = SubgraphStream(StreamConfig(cfg.shards, "train", cfg.batch_size, cfg.seed, True, AUGMENTS[cfg.augment],
                                          rank, world))
     if len(stream.set) == 0:
         raise ValueError(f"{cfg.shards}: no train sub-graphs; expected shards made with --split train or all")
