@@ -14,12 +14,13 @@ def _is(*types):
 
 
 # The manifest keys `oar inspect` shows beyond those read_manifest checks: (check, what is expected).
-SHOWN = {"n_subgraphs": (_is(int), "a count"), "n_objects": (_is(int), "a count"), "n_edges": (_is(int), "a count"),
-         "predicate_counts": (_is(dict), "counts per predicate"),
-         "label_consistency": (_is(dict), "an object per frame"), "permutation": (_is(dict), "an object per frame"),
-         "permutation_from_data": (_is(dict, type(None)), "an object per frame, or null"),
-         "failed": (_is(list), "a list of failed scans"), "skipped_objects": (_is(list), "a list of skipped objects"),
-         "timing_s": (_is(dict), "seconds per stage"), "dropped": (_is(dict), "the counts dropped from the JSON")}
+SHOWN_KEY_CHECKS = {
+    "n_subgraphs": (_is(int), "a count"), "n_objects": (_is(int), "a count"), "n_edges": (_is(int), "a count"),
+    "predicate_counts": (_is(dict), "counts per predicate"),
+    "label_consistency": (_is(dict), "an object per frame"), "permutation": (_is(dict), "an object per frame"),
+    "permutation_from_data": (_is(dict, type(None)), "an object per frame, or null"),
+    "failed": (_is(list), "a list of failed scans"), "skipped_objects": (_is(list), "a list of skipped objects"),
+    "timing_s": (_is(dict), "seconds per stage"), "dropped": (_is(dict), "the counts dropped from the JSON")}
 
 
 @dataclass(frozen=True)
@@ -76,7 +77,7 @@ def render(s: dict) -> str:
 def run(cfg: InspectConfig) -> str:
     m = read_manifest(cfg.shards)
     path = Path(cfg.shards) / "manifest.json"
-    check_keys(path, m, "", SHOWN)
+    check_keys(path, m, "", SHOWN_KEY_CHECKS)
     try:
         s = summary(m)
         return json.dumps(s, indent=1) if cfg.as_json else render(s)
