@@ -29,7 +29,7 @@ RUN_PARTIALS = ("best.pt", "log.jsonl", "log.jsonl.tmp", CURVES)
 # (epochs included: the cosine schedule spans all epochs) must be the checkpoint's.
 FREE_ON_RESUME = ("shards", "out", "resume", "threads", "device", "progress")
 # curves.png is redrawn after an epoch only when this many seconds have passed since it was last drawn, and after
-# the last epoch: one drawing takes 0.3-0.45 s, which short epochs (the demo's: ~1.3 s of steps) felt.
+# the last epoch: a drawing costs a sizeable share of a short epoch (the demo's).
 CURVES_EVERY_S = 10.0
 # TrainConfig fields added after runs already existed, with the value those runs had: a checkpoint without the
 # field had that value, and at that value the field stays out of identities and hashes (theirs do not change).
