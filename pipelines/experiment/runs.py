@@ -3,10 +3,9 @@ one the plan asks for. The hash digests the shards' contents, every model and tr
 the run computes, and the evaluation options, so the same run hashes the same on any machine."""
 from __future__ import annotations
 
-import hashlib
-import json
 from dataclasses import dataclass
 
+from oar_data.hashing import digest
 from pipelines.experiment.plan import ExperimentPlan, Row, Scale
 
 
@@ -34,10 +33,6 @@ class RunSpec:
         from oar_data.stream import StreamConfig, views_per_item
 
         return views_per_item(StreamConfig(root="-", frame=AUGMENTS[self.train.get("augment", "none")]))
-
-
-def digest(obj) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def shards_fingerprint(manifest: dict) -> str:
