@@ -1,5 +1,5 @@
-"""The on-disk layout of 3RScan v2 that oar reads and the sample generator writes (docs/formats.md), in one place:
-file names, and the encoding of 3RScan.json's rescan -> reference transforms."""
+"""The on-disk layout of 3RScan v2 and 3DSSG that oar reads and the sample generator writes (docs/formats.md), in
+one place: folder and file names, and the encoding of 3RScan.json's rescan -> reference transforms."""
 from __future__ import annotations
 
 import numpy as np
@@ -9,6 +9,20 @@ ALIGNED = "labels.instances.align.annotated.v2.ply"   # in the reference scan's 
 UNALIGNED = "labels.instances.annotated.v2.ply"       # in the scan's own frame (moved by its transform)
 SEMSEG = "semseg.v2.json"
 SEGS = "mesh.refined.0.010000.segs.v2.json"
+# The two folders of a download, and of a sample set `oar make-samples` writes.
+RSCAN_DIR = "3RScan"
+SSG_DIR = "3DSSG_subset"
+# 3DSSG_subset: the vocabularies, and per split the relationships and the scan list.
+CLASSES_TXT = "classes.txt"
+RELATIONSHIPS_TXT = "relationships.txt"
+
+
+def relationships_file(split: str) -> str:
+    return f"relationships_{split}.json"
+
+
+def scans_file(split: str) -> str:
+    return f"{split}_scans.txt"
 
 
 def decode_transform(values) -> np.ndarray:

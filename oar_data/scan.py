@@ -9,7 +9,7 @@ import numpy as np
 
 from oar_data.errors import JSONFormatError, MissingFileError
 from oar_data.ids import check_scan_id
-from oar_data.layout import ALIGNED, UNALIGNED
+from oar_data.layout import ALIGNED, RSCAN_JSON, UNALIGNED
 from oar_data.ply import read_ply
 from oar_data.types import PlyScan
 
@@ -53,7 +53,7 @@ def load_scan(rscan_dir: str | os.PathLike, scan_id: str, transforms: dict[str, 
     """The aligned PLY if present; otherwise the unaligned one moved by its 3RScan.json transform."""
     check_scan_id(rscan_dir, "scan id", scan_id)  # the readers check too; never build a path that leaves rscan_dir
     folder = Path(rscan_dir) / scan_id
-    meta = Path(rscan_dir) / "3RScan.json"
+    meta = Path(rscan_dir) / RSCAN_JSON
     if (folder / ALIGNED).is_file():
         return read_ply(folder / ALIGNED)
     if not (folder / UNALIGNED).is_file():

@@ -6,6 +6,7 @@ import os
 from pathlib import Path
 
 from oar_data.errors import VocabularyError
+from oar_data.layout import CLASSES_TXT, RELATIONSHIPS_TXT
 from oar_data.ssg import read_text_lines
 from oar_data.types import DIRECTIONAL, Vocabulary
 
@@ -31,13 +32,13 @@ def read_names(path: str | os.PathLike, expected: int) -> tuple[str, ...]:
 def read_vocabulary(ssg_dir: str | os.PathLike) -> Vocabulary:
     """Read ``classes.txt`` and ``relationships.txt`` from a 3DSSG_subset folder."""
     ssg_dir = Path(ssg_dir)
-    classes = read_names(ssg_dir / "classes.txt", N_CLASSES)
-    rels = read_names(ssg_dir / "relationships.txt", N_RELATIONSHIPS)
+    classes = read_names(ssg_dir / CLASSES_TXT, N_CLASSES)
+    rels = read_names(ssg_dir / RELATIONSHIPS_TXT, N_RELATIONSHIPS)
     if rels[0] != "none":
-        raise VocabularyError(ssg_dir / "relationships.txt", f"line 0 is {rels[0]!r}", "'none' on line 0")
+        raise VocabularyError(ssg_dir / RELATIONSHIPS_TXT, f"line 0 is {rels[0]!r}", "'none' on line 0")
     missing = [d for d in DIRECTIONAL if d not in rels]
     if missing:
-        raise VocabularyError(ssg_dir / "relationships.txt", f"missing {missing}", "the directional predicates")
+        raise VocabularyError(ssg_dir / RELATIONSHIPS_TXT, f"missing {missing}", "the directional predicates")
     return Vocabulary(classes=classes, relationships=rels)
 
 

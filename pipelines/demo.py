@@ -6,6 +6,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from oar_data.layout import RSCAN_DIR, RSCAN_JSON, SSG_DIR, scans_file
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -35,8 +37,8 @@ def observer_view(ckpt: Path, samples: Path, out: Path, progress: bool) -> dict:
     from pipelines.predict_scan import PredictConfig
     from pipelines.predict_scan import run as predict
 
-    scan = read_split_list(samples / "3DSSG_subset" / "validation_scans.txt")[0]
-    return predict(PredictConfig(checkpoint=str(ckpt), scan=str(samples / "3RScan" / scan), out=str(out),
+    scan = read_split_list(samples / SSG_DIR / scans_file("validation"))[0]
+    return predict(PredictConfig(checkpoint=str(ckpt), scan=str(samples / RSCAN_DIR / scan), out=str(out),
                                  yaw=OBSERVER_YAW, pictures=True, progress=progress))
 
 
@@ -45,12 +47,12 @@ def run(cfg: DemoConfig) -> dict:
     from pipelines import evaluate, export_graphs, preprocess, train
 
     samples, out = Path(cfg.samples), Path(cfg.out)
-    if not (samples / "3RScan" / "3RScan.json").is_file():
-        raise MissingFileError(samples / "3RScan" / "3RScan.json", "samples",
+    if not (samples / RSCAN_DIR / RSCAN_JSON).is_file():
+        raise MissingFileError(samples / RSCAN_DIR / RSCAN_JSON, "samples",
                                "the sample scans shipped in the repository's samples/ (or pass --samples DIR)")
     t0 = time.perf_counter()
     shards = out / "shards"
-    preprocess.run(preprocess.PreprocessConfig(rscan=str(samples / "3RScan"), ssg=str(samples / "3DSSG_subset"),
+    preprocess.run(preprocess.PreprocessConfig(rscan=str(samples / RSCAN_DIR), ssg=str(samples / SSG_DIR),
                                                out=str(shards), jobs=cfg.jobs, seed=cfg.seed, progress=cfg.progress))
     _step("preprocess", t0)
     run_dir = out / "run"

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from oar_data.frames import rotation_z
+from oar_data.layout import RSCAN_DIR, RSCAN_JSON, SSG_DIR
 from oar_data.samplegen import layout
 from oar_data.samplegen.catalog import CLASSES
 from oar_data.samplegen.config import SampleConfig
@@ -104,7 +105,7 @@ def _environment(cfg: SampleConfig, env: EnvPlan, rscan: Path, rel_index: dict, 
 
 def _prepare(out: Path, overwrite: bool) -> None:
     """Refuse to mix a new set with an existing one, unless asked to replace it."""
-    existing = [out / name for name in ("3RScan", "3DSSG_subset") if (out / name).exists()]
+    existing = [out / name for name in (RSCAN_DIR, SSG_DIR) if (out / name).exists()]
     if existing and not overwrite:
         raise FileExistsError(f"{existing[0]}: already there; expected an output folder without 3RScan/ and "
                               "3DSSG_subset/ (or overwrite=True to replace them)")
@@ -115,7 +116,7 @@ def _prepare(out: Path, overwrite: bool) -> None:
 def make_samples(cfg: SampleConfig, on_scan: Callable[[str], None] | None = None) -> Summary:
     """Write cfg.scans synthetic scans in the real 3RScan + 3DSSG layout under cfg.out; on_scan(scan_id) after each."""
     out = Path(cfg.out)
-    rscan = out / "3RScan"
+    rscan = out / RSCAN_DIR
     _prepare(out, cfg.overwrite)
     rscan.mkdir(parents=True)
     vocab = bundled_vocabulary()
@@ -128,7 +129,7 @@ def make_samples(cfg: SampleConfig, on_scan: Callable[[str], None] | None = None
         entries[env.split] += sg
         split_ids[env.split] += list(env.scan_ids)
         counts += n
-    layout.write_rscan_json(rscan / "3RScan.json", envs)
-    layout.write_ssg(out / "3DSSG_subset", entries, split_ids)
+    layout.write_rscan_json(rscan / RSCAN_JSON, envs)
+    layout.write_ssg(out / SSG_DIR, entries, split_ids)
     return Summary(str(out), len(envs), {k: len(v) for k, v in split_ids.items()},
                    {k: len(v) for k, v in entries.items()}, tuple(counts))

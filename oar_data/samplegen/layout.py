@@ -9,7 +9,17 @@ import numpy as np
 
 from oar_data.atomic import write_text
 from oar_data.frames import rotation_z
-from oar_data.layout import ALIGNED, SEGS, SEMSEG, UNALIGNED, encode_transform
+from oar_data.layout import (
+    ALIGNED,
+    CLASSES_TXT,
+    RELATIONSHIPS_TXT,
+    SEGS,
+    SEMSEG,
+    UNALIGNED,
+    encode_transform,
+    relationships_file,
+    scans_file,
+)
 from oar_data.samplegen.meshing import ScanMesh, instance_colors, vertex_labels
 from oar_data.samplegen.ply_writer import write_ply
 from oar_data.samplegen.rooms import Obj, linear
@@ -85,8 +95,8 @@ def subgraph_entry(scan_id: str, split: int, members: list[int], labels: dict, r
 def write_ssg(folder: Path, entries: dict[str, list[dict]], split_ids: dict[str, list[str]]) -> None:
     """3DSSG_subset: vocabularies (byte copies), relationships_{train,validation}.json and the split lists."""
     folder.mkdir(parents=True, exist_ok=True)
-    for name in ("classes.txt", "relationships.txt"):
+    for name in (CLASSES_TXT, RELATIONSHIPS_TXT):
         shutil.copyfile(BUNDLED / name, folder / name)
     for split in ("train", "validation"):
-        write_text(folder / f"relationships_{split}.json", json.dumps({"scans": entries[split]}))
-        write_text(folder / f"{split}_scans.txt", "".join(f"{s}\n" for s in split_ids[split]))
+        write_text(folder / relationships_file(split), json.dumps({"scans": entries[split]}))
+        write_text(folder / scans_file(split), "".join(f"{s}\n" for s in split_ids[split]))

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 
 from oar_data.atomic import write_text
 from oar_data.errors import JSONFormatError
+from oar_data.layout import RSCAN_DIR, SSG_DIR
 from pipelines.experiment.estimates import announce
 from pipelines.experiment.plan import ExperimentPlan, Scale
 from pipelines.experiment.runs import RunSpec
@@ -83,7 +84,7 @@ def prepare_data(work: Path, plan: ExperimentPlan, bench: dict, cfg: ExperimentC
             _read_json(stamp, "the data stamp of oar experiment").get("prepared") == want:
         return read_manifest(work / "shards")
     if bench["kind"] == "generated":
-        rscan, ssg = work / "benchmark" / "3RScan", work / "benchmark" / "3DSSG_subset"
+        rscan, ssg = work / "benchmark" / RSCAN_DIR, work / "benchmark" / SSG_DIR
         made = work / "benchmark" / "benchmark.json"
         if not made.exists() or _read_json(made, "the benchmark stamp of oar experiment") != bench:
             from oar_data.samplegen import SampleConfig
