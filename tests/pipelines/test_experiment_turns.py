@@ -58,6 +58,7 @@ def test_the_convergence_rule(curve, want):
     assert converged(curve) is want
 
 
+@pytest.mark.slow  # a whole experiment folder at the tiny scale
 def test_a_frame_average_row_runs_on_a_finished_work_folder(tmp_path):
     work = tmp_path / "work"
     first = ex.run(ex.ExperimentConfig(work=str(work), scale="tiny", threads=1, progress=False, only=("baseline",)))
