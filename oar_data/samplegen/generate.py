@@ -12,7 +12,7 @@ import numpy as np
 from oar_data.frames import rotation_z
 from oar_data.layout import RSCAN_DIR, RSCAN_JSON, SSG_DIR
 from oar_data.rule_labels import RULE_ANGLES, RULE_FILE, write_rule_file
-from oar_data.samplegen import layout
+from oar_data.samplegen import dataset_files
 from oar_data.samplegen.catalog import CLASSES
 from oar_data.samplegen.config import SampleConfig
 from oar_data.samplegen.heading import frame_yaw, scan_heading
@@ -67,15 +67,16 @@ def _scan(folder: Path, scan_id: str, objects: list[Obj], unlabelled: list, fram
     """Mesh, write and annotate one scan; returns its sub-graph entries, vertex count and rule rows at every 15°."""
     room_to_ref, room_to_own = frames
     mesh = mesh_scene(objects, unlabelled, spacing, rng)
-    layout.write_scan(folder / scan_id, scan_id, mesh, objects, room_to_ref, room_to_own, reference)
-    ref_vertices = layout.apply(room_to_ref, mesh.vertices)
+    dataset_files.write_scan(folder / scan_id, scan_id, mesh, objects, room_to_ref, room_to_own, reference)
+    ref_vertices = dataset_files.apply(room_to_ref, mesh.vertices)
     labelled = [o for o in objects if o.label in CLASSES]
     geom = object_geometry(ref_vertices, mesh.vertices, mesh.faces, mesh.object_ids, [o.oid for o in labelled])
     rows = scan_relationships(labelled, geom, rng)
     entries = []
     for k, members in enumerate(sample_subgraphs(labelled, geom, rng), start=1):
         labels = {m: mesh.labels[m] for m in members}
-        entries.append(layout.subgraph_entry(scan_id, k, members, labels, subgraph_rows(rows, members, rel_index)))
+        rows_k = subgraph_rows(rows, members, rel_index)
+        entries.append(dataset_files.subgraph_entry(scan_id, k, members, labels, rows_k))
     return entries, len(mesh.vertices), turned_directional(labelled, geom, RULE_ANGLES)
 
 
@@ -98,14 +99,14 @@ def _environment(cfg: SampleConfig, env: EnvPlan, rscan: Path, rel_index: dict, 
             objects, changes = rescan_objects(scene, r)
             transform = rescan_transform(r, ref_yaw - scan_yaw(r, scene, cfg), tilted=not cfg.axis_aligned)
             room_to_own = np.linalg.inv(transform) @ room_to_ref
-            rescans.append(layout.rescan_entry(scan_id, transform, changes.removed, changes.moved, room_to_ref))
+            rescans.append(dataset_files.rescan_entry(scan_id, transform, changes.removed, changes.moved, room_to_ref))
         e, n, rule[scan_id] = _scan(rscan, scan_id, objects, lumps, (room_to_ref, room_to_own), spacing, r, j == 0,
                                     rel_index)
         entries += e
         counts.append(n)
         if on_scan is not None:
             on_scan(scan_id)
-    return layout.environment_entry(env.scan_ids[0], env.split, rescans), entries, counts
+    return dataset_files.environment_entry(env.scan_ids[0], env.split, rescans), entries, counts
 
 
 def _prepare(out: Path, overwrite: bool) -> None:
@@ -135,8 +136,8 @@ def make_samples(cfg: SampleConfig, on_scan: Callable[[str], None] | None = None
         entries[env.split] += sg
         split_ids[env.split] += list(env.scan_ids)
         counts += n
-    layout.write_rscan_json(rscan / RSCAN_JSON, envs)
-    layout.write_ssg(out / SSG_DIR, entries, split_ids)
+    dataset_files.write_rscan_json(rscan / RSCAN_JSON, envs)
+    dataset_files.write_ssg(out / SSG_DIR, entries, split_ids)
     write_rule_file(out / SSG_DIR / RULE_FILE, rule)
     return Summary(str(out), len(envs), {k: len(v) for k, v in split_ids.items()},
                    {k: len(v) for k, v in entries.items()}, tuple(counts))
