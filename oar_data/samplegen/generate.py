@@ -138,6 +138,7 @@ def make_samples(cfg: SampleConfig, on_scan: Callable[[str], None] | None = None
         counts += n
     dataset_files.write_rscan_json(rscan / RSCAN_JSON, envs)
     dataset_files.write_ssg(out / SSG_DIR, entries, split_ids)
-    write_rule_file(out / SSG_DIR / RULE_FILE, rule)
+    if cfg.rule_labels:
+        write_rule_file(out / SSG_DIR / RULE_FILE, rule)
     return Summary(str(out), len(envs), {k: len(v) for k, v in split_ids.items()},
                    {k: len(v) for k, v in entries.items()}, tuple(counts))
