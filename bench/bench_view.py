@@ -1,6 +1,6 @@
 """Size and opening time of `oar view`'s page for a real-size scan: `oar predict --yaw` at several yaws on the
-50-object generated scan of bench_predict.py, then `oar view`, then the page opened in headless Chromium (from
-file://, the network refused) until its 3D canvas is drawn.
+50-object generated scan of `bench/evaluate.py predict`, then `oar view`, then the page opened in headless
+Chromium (from file://, the network refused) until its 3D canvas is drawn.
 
 Usage (from the repository root):
     python bench/bench_view.py [--checkpoint CKPT] [--scan SCAN_DIR] [--yaws 0,45,90,135,180,225,270,315]
@@ -16,7 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench_predict import largest_generated_scan, untrained_checkpoint
+from evaluate import largest_generated_scan, untrained_predict_checkpoint
 
 
 def open_seconds(html: Path, repeats: int) -> list[float]:
@@ -58,7 +58,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         scan = Path(args.scan) if args.scan else largest_generated_scan(tmp / "samples")
-        ck = args.checkpoint or str(untrained_checkpoint(tmp / "untrained.pt"))
+        ck = args.checkpoint or str(untrained_predict_checkpoint(tmp / "untrained.pt"))
         res = predict(PredictConfig(checkpoint=ck, scan=str(scan), out=str(tmp / "p"), yaw=args.yaws,
                                     progress=False))
         page = view(ViewConfig(input=str(tmp / "p"), out=str(tmp / "view.html")))

@@ -9,21 +9,11 @@ from pathlib import Path
 from oar_data.atomic import write_text
 from pipelines.experiment.config import ExperimentConfig
 from pipelines.experiment.estimates import Progress, announce, fmt_duration, predicted_seconds
-from pipelines.experiment.plan import Plan
+from pipelines.experiment.plan import ExperimentPlan
 from pipelines.experiment.runs import RunSpec
-from pipelines.experiment.work import FORMAT, metrics_path, prepare_run_folder, read_metrics, run_dir
+from pipelines.experiment.work import FORMAT, metrics_path, read_metrics, run_dir
 
 CONVERGED_WITHIN = 0.3  # SGCls mR@50 points: the medium scale's convergence rule
-
-
-def best_epoch(history: list) -> int | None:
-    """The epoch best.pt was kept at: the first with the highest validation SGCls mR@50 (train's rule)."""
-    best, epoch = -1.0, None
-    for rec in history:
-        score = rec.get("sgcls_mR@50")
-        if score is not None and score > best:
-            best, epoch = score, rec["epoch"]
-    return epoch
 
 
 def converged(curve: list, within: float = CONVERGED_WITHIN) -> bool | None:
@@ -39,7 +29,8 @@ def converged(curve: list, within: float = CONVERGED_WITHIN) -> bool | None:
 def _training(work: Path, spec: RunSpec, threads: int, progress: bool) -> tuple[Path, dict]:
     """Train (resuming from last.pt when there is one): (run folder, the metrics record's "train" entry)."""
     from oar_model import ModelConfig
-    from pipelines.train import TrainConfig
+    from pipelines.checkpoint import load
+    from pipelines.train import TrainConfig, prepare_run_folder
     from pipelines.train import run as train
 
     t0 = time.perf_counter()
@@ -50,7 +41,7 @@ def _training(work: Path, spec: RunSpec, threads: int, progress: bool) -> tuple[
     trained = train(train_cfg, ModelConfig(**spec.model))
     curve = [r.get("sgcls_mR@50") for r in trained["history"]]
     return out, {"epochs": spec.train["epochs"], "steps": trained["steps"],
-                 "best_epoch": best_epoch(trained["history"]), "best_sgcls_mR@50": trained["best_sgcls_mR@50"],
+                 "best_epoch": load(out / "best.pt").get("best_epoch"), "best_sgcls_mR@50": trained["best_sgcls_mR@50"],
                  "val_sgcls_mR@50": curve, "converged": converged(curve),
                  "epoch_seconds": sum(r.get("seconds", 0.0) for r in trained["history"]),
                  "resumed": resume, "wall_s": time.perf_counter() - t0}
@@ -115,8 +106,8 @@ def _execute_in_worker(work: str, spec: RunSpec, threads: int) -> dict:
     return execute(work, spec, threads, False)
 
 
-def run_all(work: Path, todo: list[RunSpec], cfg: ExperimentConfig, plan: Plan, counts: dict, progress: Progress,
-            threads: int) -> None:
+def run_all(work: Path, todo: list[RunSpec], cfg: ExperimentConfig, plan: ExperimentPlan, counts: dict,
+            progress: Progress, threads: int) -> None:
     """The runs of ``todo``: one after another in this process, or ``cfg.parallel`` at once in worker processes
     (longest first). A failing run stops the experiment after the runs already started have ended."""
     predicted = {s.key: predicted_seconds(plan, s, counts["train"], counts["validation"], threads) for s in todo}

@@ -9,15 +9,15 @@ from typing import TYPE_CHECKING
 
 from oar_data.atomic import write_text
 from oar_data.errors import JSONFormatError
+from oar_data.layout import RSCAN_DIR, SSG_DIR
 from pipelines.experiment.estimates import announce
-from pipelines.experiment.plan import Plan, Scale
+from pipelines.experiment.plan import ExperimentPlan, Scale
 from pipelines.experiment.runs import RunSpec
 
 if TYPE_CHECKING:
     from pipelines.experiment.config import ExperimentConfig
 
 FORMAT = 1
-RUN_PARTIALS = ("best.pt", "log.jsonl", "curves.png")  # what a run killed before its first last.pt leaves
 
 
 def _read_json(path: Path, what: str) -> dict:
@@ -42,7 +42,7 @@ def read_record(work: Path) -> dict | None:
     return rec
 
 
-def check_work(work: Path, rec: dict | None, plan: Plan, cfg: ExperimentConfig, benchmark: dict) -> None:
+def check_work(work: Path, rec: dict | None, plan: ExperimentPlan, cfg: ExperimentConfig, benchmark: dict) -> None:
     """A work folder holds one plan at one scale on one benchmark (a generated one, or a dataset wherever its
     folders are now: the shards' fingerprint in each run's hash tells if its contents changed): refuse another
     (nothing is written)."""
@@ -59,7 +59,7 @@ def check_work(work: Path, rec: dict | None, plan: Plan, cfg: ExperimentConfig, 
                              "one plan at one scale on one benchmark, trained at one precision: choose another --work)")
 
 
-def benchmark_spec(plan: Plan, scale: Scale, cfg: ExperimentConfig) -> dict:
+def benchmark_spec(plan: ExperimentPlan, scale: Scale, cfg: ExperimentConfig) -> dict:
     if cfg.rscan is not None:
         return {"kind": "dataset", "rscan": str(Path(cfg.rscan).resolve()), "ssg": str(Path(cfg.ssg).resolve())}
     seed = scale.seed if cfg.benchmark_seed is None else cfg.benchmark_seed
@@ -68,14 +68,14 @@ def benchmark_spec(plan: Plan, scale: Scale, cfg: ExperimentConfig) -> dict:
         | ({"rule_labels": True} if scale.rule_labels else {})
 
 
-def make_command(plan: Plan, bench: dict, out: str = "WORK/benchmark") -> str:
+def make_command(plan: ExperimentPlan, bench: dict, out: str = "WORK/benchmark") -> str:
     if bench["kind"] != "generated":
         return f"(the dataset at --rscan {bench['rscan']} --ssg {bench['ssg']})"
     return plan.command.format(out=out, scans=bench["scans"], seed=bench["seed"], density=bench["density"]) \
         + ("" if bench.get("rule_labels") else " --no-rule-labels")
 
 
-def prepare_data(work: Path, plan: Plan, bench: dict, cfg: ExperimentConfig, jobs: int) -> dict:
+def prepare_data(work: Path, plan: ExperimentPlan, bench: dict, cfg: ExperimentConfig, jobs: int) -> dict:
     """Generate the benchmark (unless a dataset is given) and preprocess it, each once; returns the manifest."""
     from oar_data.manifest import read_manifest
     from pipelines.preprocess import PreprocessConfig
@@ -87,7 +87,7 @@ def prepare_data(work: Path, plan: Plan, bench: dict, cfg: ExperimentConfig, job
             _read_json(stamp, "the data stamp of oar experiment").get("prepared") == want:
         return read_manifest(work / "shards")
     if bench["kind"] == "generated":
-        rscan, ssg = work / "benchmark" / "3RScan", work / "benchmark" / "3DSSG_subset"
+        rscan, ssg = work / "benchmark" / RSCAN_DIR, work / "benchmark" / SSG_DIR
         made = work / "benchmark" / "benchmark.json"
         if not made.exists() or _read_json(made, "the benchmark stamp of oar experiment") != bench:
             from oar_data.samplegen import SampleConfig
@@ -137,17 +137,6 @@ def read_metrics(path: Path) -> dict:
 def is_finished(work: Path, spec: RunSpec) -> bool:
     path = metrics_path(work, spec.row, spec.seed)
     return path.exists() and read_metrics(path)["config_hash"] == spec.hash
-
-
-def prepare_run_folder(out: Path) -> bool:
-    """Whether the run in ``out`` resumes: True when last.pt is there. Without it the folder holds at most what a
-    run killed during its first epoch leaves (RUN_PARTIALS), which is removed: there is nothing to resume, and
-    train refuses a folder that holds a run. Other files are left alone."""
-    if (out / "last.pt").is_file():
-        return True
-    for name in RUN_PARTIALS:
-        (out / name).unlink(missing_ok=True)
-    return False
 
 
 

@@ -1,7 +1,7 @@
 """How the two protocols label a turned observer on a generated benchmark: the rule's own labels at 90 / 180 /
 270° against its 0° labels re-indexed by Π_θ (oar_data.rule_labels.protocol_disagreement), per predicate.
 
-    PYTHONPATH=. python bench/rule_vs_permuted.py --shards SHARDS [--split validation|train|all]
+    python bench/analyses/rule_vs_permuted.py --shards SHARDS [--split validation|train|all]
 
 SHARDS: `oar preprocess` output of a benchmark made by `oar make-samples` (its shards hold the rule labels).
 Counts run over the edges the benchmark scores (every ordered pair of every sub-graph). Prints a markdown table.
@@ -9,18 +9,13 @@ Counts run over the edges the benchmark scores (every ordered pair of every sub-
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from oar_data.rule_labels import protocol_disagreement  # noqa: E402
-from oar_data.schema import RULE_ARRAY, SPLITS  # noqa: E402
-from oar_data.stream import ShardSet  # noqa: E402
-from oar_data.types import DIRECTIONAL  # noqa: E402
+from oar_data.rule_labels import protocol_disagreement
+from oar_data.schema import RULE_ARRAY, SPLITS
+from oar_data.stream import ShardSet
+from oar_data.types import DIRECTIONAL
 
 
 def rule_edges(shards: str, split: str) -> np.ndarray:
