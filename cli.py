@@ -392,10 +392,11 @@ def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pi
               help="Predict the whole graph at once, or overlapping 9-object neighbourhoods merged per pair.")
 @click.option("--pictures", is_flag=True, help="A top view in the observer's frame: DIR/view.png "
               "(DIR/view_<θ>.png per frame with several yaws).")
+@click.option("--frame-average", is_flag=True, help=FRAME_AVERAGE_HELP)
 @click.option("--device", type=click.Choice(list(DEVICES)), default="auto", show_default=True)
 @click.option("--threads", default=0, show_default=True, type=COUNT, help="torch threads (0: torch's default).")
 def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_json, instances, labels, objects,
-            threshold, points, seed, context, pictures, device, threads):
+            threshold, points, seed, context, pictures, frame_average, device, threads):
     """The scene graph of one scan as an observer at a given pose sees it (every object, every pair).
 
     The pose is one of --yaw, --heading, --observer with --look-at, or --pose; any mesh with --instances. Poses,
@@ -408,7 +409,7 @@ def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_
                                 observer=observer, look_at=look_at, pose=pose, rscan_json=rscan_json,
                                 instances=instances, labels=labels, objects=objects, threshold=threshold,
                                 points=points, seed=seed, context=context, pictures=pictures, device=device,
-                                threads=threads))
+                                threads=threads, frame_average=frame_average))
     except (OARError, ValueError) as e:
         _fail(e)
     for f in res["frames"]:

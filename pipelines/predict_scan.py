@@ -75,7 +75,8 @@ class PredictConfig:
     """One of ``yaw`` / ``heading`` / ``look_at`` (with ``observer``) / ``pose`` gives the heading (none: yaw 90°,
     the reference frame); ``observer`` alone with ``yaw`` or ``heading`` only places the observer in the picture.
     ``yaw`` may hold several yaws (a graph per yaw). Vectors may be the CLI's comma-separated text. ``points``
-    None: the checkpoint's n_points."""
+    None: the checkpoint's n_points. ``frame_average``: each frame's predictions averaged over its four cardinal
+    turns (exactly C4-equivariant for any checkpoint; graph.json says so)."""
 
     checkpoint: str
     scan: str
@@ -98,6 +99,7 @@ class PredictConfig:
     threads: int = 0
     max_arrows: int = 12
     progress: bool = True
+    frame_average: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "objects", _ids(self.objects))
@@ -362,9 +364,21 @@ def predict_subgraphs(model, points0: np.ndarray, theta: float,
     return (obj_sum / obj_w[:, None]).astype(np.float32), rel, edges, covered
 
 
-def predict_frame(model, points0: np.ndarray, theta: float, context: str) -> tuple[np.ndarray, np.ndarray,
-                                                                                np.ndarray, dict]:
-    """The scan's objects in frame θ with ``context``: (obj_probs, rel_probs, edges, what graph.json adds)."""
+def predict_frame(model, points0: np.ndarray, theta: float, context: str,
+                  frame_average: tuple[str, ...] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """The scan's objects in frame θ with ``context``: (obj_probs, rel_probs, edges, what graph.json adds).
+    ``frame_average``: the predicates (the checkpoint's): the average over the four cardinal turns of θ, each
+    mapped back by Π (``predict_shards.average_turns``)."""
+    if frame_average is not None:
+        from pipelines.predict_shards import average_turns, turns_of
+
+        turns = [predict_frame(model, points0, t, context) for t in turns_of(theta)]
+        # Which objects and pairs a turn predicts does not depend on the heading (all pairs; neighbourhoods by
+        # distances), so their edges are the same rows.
+        if any(not np.array_equal(t[2], turns[0][2]) for t in turns):
+            raise AssertionError("predict_frame: the turns of a frame gave different edges")
+        obj, rel = average_turns([(o, r) for o, r, _, _ in turns], frame_average)
+        return obj, rel, turns[0][2], turns[0][3] | {"frame_average": True}
     if context == "whole":
         return *predict_whole(model, points0, theta), {}
     obj, rel, edges, covered = predict_subgraphs(model, points0, theta)
@@ -506,7 +520,8 @@ def run(cfg: PredictConfig) -> dict:
         stages.done("sample")
         frames = []
         for observer in observers:
-            obj, rel, edges, extra = predict_frame(model, points0, observer.theta, cfg.context)
+            obj, rel, edges, extra = predict_frame(model, points0, observer.theta, cfg.context,
+                                                   relationships[1:] if cfg.frame_average else None)
             item = {"obj_probs": obj, "rel_probs": rel, "edges": edges, "object_ids": np.array(ids, np.int64),
                     "gt_obj": np.array([classes.index(given[i]) if given.get(i) in classes else -1 for i in ids]),
                     "gt_rel": np.zeros(rel.shape, np.uint8), "scan": src.scan_id, "sg_number": 0,

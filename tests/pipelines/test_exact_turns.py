@@ -3,9 +3,13 @@ C4-equivariant: at θ + 90° they are Π_90 of those at θ, objects unchanged; e
 cardinal frame and export writes what predict_items gives."""
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
+from tiny_dataset import REF
 
 from oar_data.frames import column_permutation
 from oar_data.stream import ShardSet
@@ -137,3 +141,30 @@ def test_resume_refuses_the_other_head(lifted_run, tiny_shards):
     with pytest.raises(OARError, match="dep_head"):
         train(TrainConfig(shards=str(tiny_shards), out=str(lifted_run), epochs=1, warmup_epochs=0, resume=True,
                           progress=False), ModelConfig(**SMALL))
+
+
+@pytest.mark.parametrize("context", ["whole", "subgraphs"])
+def test_predict_with_frame_average_turns_exactly_with_the_observer(tiny_checkpoint, tiny_shards, tmp_path, context):
+    """`oar predict --frame-average`: the graph for an observer turned by 90° is Π_90 of the first, at a cardinal
+    heading and at 37°; without it the tiny checkpoint's probabilities move."""
+    from pipelines.export_graphs import read_h5_items
+    from pipelines.predict_scan import PredictConfig
+    from pipelines.predict_scan import run as predict
+
+    scan = Path(tiny_shards).parent / "3RScan" / REF
+    preds = tuple(ShardSet(tiny_shards, "validation").predicates)
+    perm = column_permutation(90, preds)
+
+    def probs(yaws, fa):
+        out = tmp_path / f"{context}-{fa}-{'_'.join(map(str, yaws))}"
+        res = predict(PredictConfig(checkpoint=str(tiny_checkpoint), scan=str(scan), out=str(out), progress=False,
+                                    yaw=",".join(map(str, yaws)), context=context, frame_average=fa))
+        return [read_h5_items(res["h5"], f["theta"])[0] for f in res["frames"]], res
+
+    for yaws in ((90, 0), (53, -37)):  # the observer turned right by 90°: frame θ + 90°
+        (a, b), res = probs(yaws, True)
+        assert np.abs(b["rel_probs"][:, perm] - a["rel_probs"]).max() <= 1e-6
+        assert np.abs(b["obj_probs"] - a["obj_probs"]).max() <= 1e-6
+    assert json.loads(Path(res["json"]).read_text())["scans"][0]["frame_average"] is True
+    (a, b), _ = probs((53, -37), False)
+    assert np.abs(b["rel_probs"][:, perm] - a["rel_probs"]).max() > 1e-5
