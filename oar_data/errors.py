@@ -15,6 +15,11 @@ class OARError(Exception):
         self.expected = expected
         super().__init__(f"{self.path}: {item}: expected {expected}")
 
+    def __reduce__(self):
+        # Rebuilt from its three parts: an error raised in a worker process (`oar experiment --parallel`, preprocess
+        # --jobs) reaches the parent as itself, not as a broken pool.
+        return type(self), (self.path, self.item, self.expected)
+
 
 class OARDataError(OARError):
     """A dataset file, a shard folder or a write of them is not as expected."""

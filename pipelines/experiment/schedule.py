@@ -3,6 +3,7 @@ file, and the runs of a plan one after another or side by side in worker process
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 
@@ -47,15 +48,25 @@ def _training(work: Path, spec: RunSpec, threads: int, progress: bool) -> tuple[
                  "resumed": resume, "wall_s": time.perf_counter() - t0}
 
 
-def _trained_source(work: Path, spec: RunSpec) -> tuple[Path, dict]:
-    """An evaluation-only run's source: its run folder and the "train" entry of its metrics file (it has run)."""
+def _trained_source(work: Path, spec: RunSpec, threads: int, progress: bool) -> tuple[Path, dict]:
+    """An evaluation-only run's source: its run folder and the "train" entry of its metrics file (it has run).
+    A folder restored from a publication holds the metrics but no checkpoint: the source is trained again
+    (training is deterministic: the same checkpoint, the same metrics)."""
     row, digest_ = spec.source
     path = metrics_path(work, row, spec.seed)
     if not path.exists() or read_metrics(path)["config_hash"] != digest_:
         raise ValueError(f"{path}: missing or of another run; {spec.key} evaluates the finished run {row}/seed"
                          f"{spec.seed} (run the experiment with that row)")
-    out = run_dir(work, RunSpec(row, spec.seed, spec.model, spec.train, {}, {}, digest_))
-    return out, read_metrics(path).get("train", {}) | {"evaluates": f"{row}/seed{spec.seed}"}
+    source = RunSpec(row, spec.seed, spec.model, spec.train, {}, {}, digest_)
+    out = run_dir(work, source)
+    recorded = read_metrics(path).get("train", {})
+    if not (out / "best.pt").is_file():
+        announce(f"{spec.key}: training {source.key} again for its checkpoint (not in this work folder)")
+        out, again = _training(work, source, threads, progress)
+        if again["best_sgcls_mR@50"] != recorded.get("best_sgcls_mR@50"):
+            raise ValueError(f"{out}: trained again, best validation SGCls mR@50 {again['best_sgcls_mR@50']}; "
+                             f"expected {recorded.get('best_sgcls_mR@50')} as {path} records (not the same run)")
+    return out, recorded | {"evaluates": source.key}
 
 
 def execute(work: str, spec: RunSpec, threads: int, progress: bool) -> dict:
@@ -69,7 +80,7 @@ def execute(work: str, spec: RunSpec, threads: int, progress: bool) -> dict:
     work_p = Path(work)
     shards = str(work_p / "shards")
     if spec.source:
-        out, trained = _trained_source(work_p, spec)
+        out, trained = _trained_source(work_p, spec, threads, progress)
     else:
         out, trained = _training(work_p, spec, threads, progress)
     t1 = time.perf_counter()
@@ -95,6 +106,19 @@ def execute(work: str, spec: RunSpec, threads: int, progress: bool) -> dict:
     path.parent.mkdir(parents=True, exist_ok=True)
     write_text(path, json.dumps(record, indent=1, allow_nan=False))
     return {"key": spec.key, "seconds": time.perf_counter() - t0}
+
+
+def _end_with(parent: int) -> None:
+    """A worker ends when the `oar experiment` that started it is gone (killed, or its terminal closed): it would
+    otherwise go on training into a work folder that a rerun then finds half written by another process."""
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
 
 
 def _execute_in_worker(work: str, spec: RunSpec, threads: int) -> dict:
@@ -142,7 +166,8 @@ def _run_part(work: Path, todo: list[RunSpec], cfg: ExperimentConfig, threads: i
 
     queue = list(todo)  # run_all's order: longest first
     failure = None
-    with ProcessPoolExecutor(max_workers=cfg.parallel, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=cfg.parallel, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=_end_with, initargs=(os.getpid(),)) as pool:
         running = {}
         k = progress.done
         while queue or running:

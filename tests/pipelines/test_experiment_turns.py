@@ -115,3 +115,60 @@ def test_make_samples_leaves_the_rule_file_out_when_asked(tmp_path):
     assert (tmp_path / "b" / "3DSSG_subset" / RULE_FILE).is_file()
     same = ["3DSSG_subset/relationships_train.json", "3RScan/3RScan.json"]
     assert all((tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes() for f in same)
+
+
+def test_an_error_in_a_worker_process_reaches_the_parent_as_itself():
+    import pickle
+
+    from oar_data.errors import MissingFileError
+
+    e = pickle.loads(pickle.dumps(MissingFileError("/x/best.pt", "checkpoint", "a .pt file")))
+    assert type(e) is MissingFileError and str(e) == "/x/best.pt: checkpoint: expected a .pt file"
+
+
+def test_a_frame_average_row_trains_its_source_again_when_the_checkpoint_is_gone(tmp_path):
+    """A work folder restored from a publication has metrics but no checkpoints: the source run is trained again,
+    to the same result, and then evaluated."""
+    import shutil
+
+    work = tmp_path / "work"
+    cfg = dict(work=str(work), scale="tiny", threads=1, progress=False)
+    ex.run(ex.ExperimentConfig(**cfg, only=("baseline",)))
+    shutil.rmtree(work / "runs")
+    res = ex.run(ex.ExperimentConfig(**cfg, only=("baseline_fa",)))
+    assert res["ran"] == ["baseline_fa/seed0"] and (work / "metrics" / "baseline_fa" / "seed0.json").is_file()
+    assert list((work / "runs" / "baseline").glob("seed0-*/best.pt"))
+
+
+def test_a_worker_ends_when_its_experiment_is_killed(tmp_path):
+    """A worker process of `--parallel` does not outlive the command that started it."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = tmp_path / "parent.py"
+    script.write_text(
+        "import multiprocessing, os, sys, time\n"
+        "from concurrent.futures import ProcessPoolExecutor\n"
+        "from pipelines.experiment.schedule import _end_with\n"
+        "if __name__ == '__main__':\n"
+        "    pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context('spawn'), initializer=_end_with,\n"
+        "                               initargs=(os.getpid(),))\n"
+        "    print(pool.submit(os.getpid).result(), flush=True)\n"
+        "    time.sleep(60)\n")
+    root = Path(__file__).resolve().parents[2]
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True, cwd=root,
+                            env={**os.environ, "PYTHONPATH": str(root)})
+    worker = int(proc.stdout.readline())
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    for _ in range(100):
+        try:
+            os.kill(worker, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.1)
+    os.kill(worker, signal.SIGKILL)
+    raise AssertionError(f"worker {worker} outlived its killed parent")
