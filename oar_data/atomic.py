@@ -4,17 +4,23 @@
 the temporary is renamed onto ``path``; on any failure it is removed and the error re-raised, and a full disk
 becomes a ``DiskFullError`` that names the path. A kill -9 can leave a ``.tmp``; the next write of the same path
 replaces it.
+
+Inside a folder a command holds (``held``, taken by oar_data.folders.owned_folder) no write goes through a link:
+a target, its temporary or a folder between the held one and it that is a symbolic link raises FolderError
+before anything is opened. A folder that cannot be written (read-only, no permission) is a FolderError too.
+JSON is written strictly (``dumps``): NaN and infinities, which JSON does not have, are refused.
 """
 from __future__ import annotations
 
 import errno
+import json
 import os
 import shutil
 import uuid
 from contextlib import contextmanager
 from pathlib import Path
 
-from oar_data.errors import DiskFullError
+from oar_data.errors import DiskFullError, FolderError, NonFiniteError
 
 _FULL = (errno.ENOSPC, errno.EDQUOT)
 # torch.save reports a full disk as a RuntimeError from its zip writer, with no errno.
@@ -41,6 +47,57 @@ def is_disk_full(e: BaseException) -> bool:
     return isinstance(e, (OSError, RuntimeError)) and any(t in str(e) for t in _FULL_TEXT)
 
 
+_NOT_WRITABLE = (errno.EROFS, errno.EACCES, errno.EPERM)
+_HELD: list[str] = []  # absolute paths of the folders this process holds (oar_data.folders.owned_folder)
+
+
+@contextmanager
+def held(root: str | os.PathLike):
+    """For the block, ``root`` is a folder this process writes: ``check_target`` refuses links under it."""
+    _HELD.append(os.path.abspath(root))
+    try:
+        yield
+    finally:
+        _HELD.remove(os.path.abspath(root))
+
+
+def check_target(path: str | os.PathLike) -> None:
+    """FolderError if ``path``, or a folder between a held folder and it, is a symbolic link (oar would write
+    outside the folder it was given). Paths outside every held folder are the caller's to judge."""
+    target = os.path.abspath(path)
+    for root in _HELD:
+        if os.path.commonpath([root, target]) != root:
+            continue
+        here = Path(root)
+        for part in Path(os.path.relpath(target, root)).parts:
+            here = here / part
+            if here.is_symlink():
+                raise FolderError(here, "a symbolic link", f"a plain file or folder inside {root}, which oar writes "
+                                  "(it never writes through a link, which may lead outside): remove the link, "
+                                  "then rerun")
+
+
+def writable_error(path: str | os.PathLike, e: OSError) -> OSError:
+    """The error to raise for an OSError writing ``path``: DiskFullError for a full disk, FolderError for a folder
+    that is read-only or not ours to write, else ``e`` itself."""
+    if is_disk_full(e):
+        return DiskFullError(path, "writing", "free disk space (the disk is full; the partial file was removed)")
+    if isinstance(e, OSError) and e.errno in _NOT_WRITABLE:
+        return FolderError(path, f"not writable ({e.strerror})",
+                           "a folder oar may write in: make it writable, or choose another one")
+    return e
+
+
+def dumps(obj, path: str | os.PathLike = "<json>", **kwargs) -> str:
+    """json.dumps that refuses NaN and infinities (``allow_nan=False``): every JSON oar writes is strict JSON. A
+    non-finite number raises NonFiniteError naming ``path``, the file it was meant for."""
+    try:
+        return json.dumps(obj, allow_nan=False, **kwargs)
+    except ValueError as e:
+        raise NonFiniteError(path, f"a number that is NaN or infinite ({e})",
+                             "finite numbers only (JSON has no NaN); nothing was written") from None
+
+
 @contextmanager
 def atomic_path(path: str | os.PathLike, unique: bool = False):
     """Yield ``<path>.tmp`` to write (a file or a folder); rename it onto ``path`` when the block succeeds.
@@ -51,15 +108,24 @@ def atomic_path(path: str | os.PathLike, unique: bool = False):
     """
     path = Path(path)
     tmp = temp_name(path, unique)
+    check_target(path)
+    check_target(tmp)
     remove(tmp)
     try:
         yield tmp
         if tmp.is_dir() and path.is_dir():
             shutil.rmtree(path)
+        elif path.is_dir() and not path.is_symlink():
+            raise FolderError(path, "a folder", "a file (or nothing) under this name, which oar writes: move the "
+                              "folder away, then rerun")
         os.replace(tmp, path)
     except BaseException as e:
         remove(tmp)
-        if is_disk_full(e):
+        if isinstance(e, OSError) and not isinstance(e, (DiskFullError, FolderError)):
+            mapped = writable_error(path, e)
+            if mapped is not e:
+                raise mapped from e
+        elif is_disk_full(e):
             raise DiskFullError(path, "writing",
                                 "free disk space (the disk is full; the partial file was removed)") from e
         raise
@@ -87,23 +153,43 @@ def write_text(path: str | os.PathLike, text: str) -> None:
         tmp.write_text(text, encoding="utf-8")
 
 
+def write_json(path: str | os.PathLike, obj, **kwargs) -> None:
+    """``obj`` as strict JSON (``dumps``) at ``path``, atomically."""
+    write_text(path, dumps(obj, path, **kwargs))
+
+
 def append_line(path: str | os.PathLike, line: str) -> None:
-    """Append ``line`` and a newline (a log; not atomic, but a full disk is a DiskFullError naming the file)."""
+    """Append ``line`` and a newline (a log; not atomic, but a full disk is a DiskFullError naming the file). The
+    log is opened without following a link (a link there is a FolderError)."""
+    check_target(path)
     try:
-        with open(path, "a", encoding="utf-8") as f:
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+    except OSError as e:
+        if e.errno == errno.ELOOP:
+            raise FolderError(path, "a symbolic link", "the log oar appends to, a plain file (oar never writes "
+                              "through a link): remove the link, then rerun") from None
+        raise writable_error(path, e) from e
+    try:
+        with open(fd, "a", encoding="utf-8") as f:
             f.write(line + "\n")
     except OSError as e:
         if is_disk_full(e):
             raise DiskFullError(path, "appending", "free disk space (the disk is full)") from e
-        raise
+        raise writable_error(path, e) from e
 
 
 def make_dirs(folders: list[Path]) -> list[Path]:
     """Create ``folders`` (in order, parents first) where missing; returns those this made, outermost first, so that
     a failed run can remove exactly them again (``remove_empty``)."""
     made = [d for d in folders if not d.exists()]
-    for d in made:
-        d.mkdir(exist_ok=True)
+    for d in folders:
+        check_target(d)
+    for k, d in enumerate(made):
+        try:
+            d.mkdir(exist_ok=True)
+        except OSError as e:
+            remove_empty(made[:k])
+            raise writable_error(d, e) from e
     return made
 
 

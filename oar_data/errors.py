@@ -58,3 +58,8 @@ class ShardError(OARDataError):
 
 class DiskFullError(OARDataError, OSError):
     """A write failed because the disk (or the user's quota) is full; the partial file was removed."""
+
+
+class FolderError(OARDataError):
+    """A folder oar writes cannot be used: another oar command holds it, a path in it is a link, or it is not
+    writable."""

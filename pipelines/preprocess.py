@@ -7,30 +7,28 @@ inputs and no failed scan; it redoes the others and removes shards numbered beyo
 
 The output folder is the user's disk: it must be empty or one this module wrote (its config.json stamp); inside
 it only what oar writes is replaced or removed, and anything else under oar's names is refused, not deleted.
-One run at a time holds ``<out>/.lock``.
+One run at a time holds ``<out>/.lock`` (oar_data.folders).
 """
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import json
 import math
 import os
 import re
 import shutil
-import socket
 import time
 from collections import OrderedDict
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from oar_data.atomic import is_disk_full, write_text
+from oar_data.atomic import write_json
 from oar_data.consistency import count_consistency
 from oar_data.convert import ScanJob, convert_scan, process_peak_rss_mb
-from oar_data.errors import DiskFullError, JSONFormatError, MissingFileError, ShardError
+from oar_data.errors import JSONFormatError, MissingFileError, ShardError
+from oar_data.folders import LOCK, is_our_lock, owned_folder
 from oar_data.rscan import read_3rscan_json, transforms_by_scan
 from oar_data.schema import ARRAYS, SPLITS
 from oar_data.ssg import filter_to_classes, read_relationships
@@ -190,8 +188,8 @@ def shard_stats(arrays: dict, vocab) -> dict:
 
 
 def atomic_write_json(path: Path, obj) -> None:
-    """``obj`` as JSON at ``path``, atomically (a full disk raises DiskFullError naming ``path``)."""
-    write_text(path, json.dumps(obj, indent=1, sort_keys=False))
+    """``obj`` as strict JSON at ``path``, atomically (a full disk raises DiskFullError naming ``path``)."""
+    write_json(path, obj, indent=1)
 
 
 def run_shard(cfg, plan, s, vocab, transforms, parallel, bar) -> dict:
@@ -333,55 +331,6 @@ def remove_stale(out: Path, n_shards: int) -> None:
             remove_ours(path)
 
 
-def _is_our_lock(path: Path) -> bool:
-    if path.is_symlink() or not path.is_file():
-        return False
-    text = path.read_text(encoding="utf-8", errors="replace")
-    try:
-        holder = json.loads(text) if text else {"pid": None}  # empty: a run that has not written its pid yet
-    except json.JSONDecodeError:
-        return False
-    return isinstance(holder, dict) and "pid" in holder
-
-
-def _holder(path: Path) -> str:
-    try:
-        h = json.loads(path.read_text(encoding="utf-8"))
-        return f"pid {h['pid']} on {h['host']}, since {h['since']}"
-    except (OSError, ValueError, KeyError, TypeError):
-        return "another process (it has not written its pid yet)"
-
-
-@contextmanager
-def folder_lock(out: Path):
-    """Hold ``<out>/.lock`` (fcntl.flock, without waiting) for the block, writing pid, host and start time into it.
-    Held by another process: ShardError saying who holds it. The kernel releases the lock when the process ends,
-    kill -9 included; the file stays (removing it would let a third run lock a different file)."""
-    path = out / ".lock"
-    try:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-    except OSError as e:
-        raise ShardError(path, f"cannot be opened ({e.strerror})", "a lock file `oar preprocess` can create") from None
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise ShardError(path, f"held by {_holder(path)}",
-                             "no other `oar preprocess` writing this --out: that run must finish first (or be "
-                             "stopped); then rerun") from None
-        try:
-            os.ftruncate(fd, 0)
-            os.write(fd, json.dumps({"pid": os.getpid(), "host": socket.gethostname(),
-                                     "since": time.strftime("%Y-%m-%d %H:%M:%S %z")}).encode())
-        except OSError as e:
-            if is_disk_full(e):
-                raise DiskFullError(path, "writing", "free disk space (the disk is full)") from e
-            raise
-        yield
-    finally:
-        os.close(fd)  # releases the lock
-
-
 def read_stamp(out: Path) -> dict:
     """config.json as this module writes it: {"fingerprint", "config"}, the fingerprint that of the config. Anything
     else raises ShardError naming it: the folder is not one oar wrote, so nothing in it is touched."""
@@ -410,7 +359,7 @@ def claim_folder(out: Path) -> None:
     if not out.is_dir():
         raise ShardError(out, "not a folder", "a folder for the shards (choose a new --out)")
     names = sorted(p.name for p in out.iterdir()
-                   if not (p.name == ".lock" and _is_our_lock(p) or p.name == "config.json.tmp" and p.is_file()))
+                   if not (p.name == LOCK and is_our_lock(p) or p.name == "config.json.tmp" and p.is_file()))
     if not names:
         return
     if not (out / "config.json").exists():
@@ -454,8 +403,7 @@ def run(cfg: PreprocessConfig) -> dict:
     plan = make_plan(cfg, vocab)
     out = Path(cfg.out)
     claim_folder(out)  # before anything is written, so a folder that is not ours stays as it was
-    out.mkdir(parents=True, exist_ok=True)
-    with folder_lock(out):
+    with owned_folder(out, "oar preprocess"):
         return write_shards(cfg, plan, vocab, transforms, prepare_out(cfg))
 
 

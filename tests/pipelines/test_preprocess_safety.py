@@ -14,7 +14,7 @@ from shard_helpers import cfg, checksums
 from tiny_dataset import REF, RESCAN
 
 import pipelines.preprocess as pp
-from oar_data.errors import DiskFullError, JSONFormatError, ShardError
+from oar_data.errors import DiskFullError, FolderError, JSONFormatError, ShardError
 from oar_data.schema import ARRAYS
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -94,10 +94,7 @@ def test_foreign_file_in_a_stale_shard_refused_not_deleted(tiny_dataset, tmp_pat
                                          r"shard folder shard-00001\.zarr\): expected only zarr's files .*nothing was "
                                          r"deleted"):
         pp.run(cfg(rscan, ssg, out, shard_size_mb=1e-6))
-    before.pop(".lock")
-    after = listing(out)
-    after.pop(".lock")  # rewritten by each run: who holds the lock, since when
-    assert after == before
+    assert listing(out) == before
 
 
 def test_foreign_file_in_a_shard_to_redo_refused_not_deleted(tiny_dataset, tmp_path):
@@ -136,7 +133,7 @@ def test_stale_shards_records_and_temporaries_of_ours_removed_the_users_files_ke
     (out / "manifest.json.tmp").write_text("{")
     m = pp.run(cfg(rscan, ssg, out, shard_size_mb=1e-6))
     assert checksums(out) == [s["checksum"] for s in fresh["shards"]] and len(m["shards"]) == 2
-    assert sorted(p.name for p in out.iterdir()) == [".lock", "config.json", "manifest.json", "notes.txt", "records",
+    assert sorted(p.name for p in out.iterdir()) == ["config.json", "manifest.json", "notes.txt", "records",
                                                      "shard-00000.zarr", "shard-00001.zarr"]
     assert sorted(p.name for p in (out / "records").iterdir()) == ["README", "shard-00000.json", "shard-00001.json"]
 
@@ -179,7 +176,7 @@ def test_full_disk_while_writing_a_shard_names_it(tiny_dataset, tmp_path, monkey
     out = tmp_path / "sh"
     with pytest.raises(DiskFullError, match=r"sh/shard-00000\.zarr: writing: expected free disk space"):
         pp.run(cfg(*tiny_dataset, out))
-    assert sorted(p.name for p in out.iterdir()) == [".lock", "config.json", "records"]
+    assert sorted(p.name for p in out.iterdir()) == ["config.json", "records"]
     monkeypatch.setattr(shard_io, "write_file", real)
     pp.run(cfg(*tiny_dataset, out))  # space freed: the rerun completes
     assert len(checksums(out)) == 1
@@ -189,8 +186,8 @@ HOLDER = """
 import sys
 from pathlib import Path
 sys.path.insert(0, {root!r})
-import pipelines.preprocess as pp
-with pp.folder_lock(Path({out!r})):
+from oar_data.folders import folder_lock
+with folder_lock(Path({out!r}), "oar preprocess"):
     print("locked", flush=True)
     sys.stdin.read()
 """
@@ -203,9 +200,10 @@ def test_second_run_on_a_locked_folder_refused_until_the_holder_dies(tiny_datase
                               stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline() == "locked\n"
-        with pytest.raises(ShardError, match=rf"sh/\.lock: held by pid {holder.pid} on .+, since \d{{4}}-\d\d-\d\d "
-                                             rf"\d\d:\d\d:\d\d.*: expected no other `oar preprocess` writing this "
-                                             rf"--out: that run must finish first"):
+        with pytest.raises(FolderError, match=rf"sh/\.lock: held by `oar preprocess`, pid {holder.pid} on .+, since "
+                                              rf"\d{{4}}-\d\d-\d\d \d\d:\d\d:\d\d.*: expected no other oar command "
+                                              rf"writing this folder \(oar preprocess writes here only alone\): that "
+                                              rf"run must finish first"):
             pp.run(cfg(*tiny_dataset, out))
         assert sorted(p.name for p in out.iterdir()) == [".lock"]  # nothing written
     finally:
@@ -213,7 +211,7 @@ def test_second_run_on_a_locked_folder_refused_until_the_holder_dies(tiny_datase
         holder.wait()
     m = pp.run(cfg(*tiny_dataset, out))
     assert m["n_subgraphs"] == 3
-    assert json.loads((out / ".lock").read_text())["pid"] == os.getpid()
+    assert not (out / ".lock").exists()  # removed by the run that held it
 
 
 @pytest.mark.parametrize("where", ["one file", "train and validation"])
