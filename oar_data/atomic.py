@@ -77,6 +77,16 @@ def check_target(path: str | os.PathLike) -> None:
                                   "then rerun")
 
 
+def check_file_targets(paths) -> None:
+    """Before a command's work: each of ``paths``, the files it will write, passes ``check_target`` and is not a
+    folder (FolderError naming it), so that the results are not lost at the end."""
+    for path in paths:
+        check_target(path)
+        if Path(path).is_dir() and not Path(path).is_symlink():
+            raise FolderError(path, "a folder", "a file (or nothing) under this name, which oar writes: move the "
+                              "folder away, then rerun")
+
+
 def writable_error(path: str | os.PathLike, e: OSError) -> OSError:
     """The error to raise for an OSError writing ``path``: DiskFullError for a full disk, FolderError for a folder
     that is read-only or not ours to write, else ``e`` itself."""
@@ -115,9 +125,8 @@ def atomic_path(path: str | os.PathLike, unique: bool = False):
         yield tmp
         if tmp.is_dir() and path.is_dir():
             shutil.rmtree(path)
-        elif path.is_dir() and not path.is_symlink():
-            raise FolderError(path, "a folder", "a file (or nothing) under this name, which oar writes: move the "
-                              "folder away, then rerun")
+        else:
+            check_file_targets([path])
         os.replace(tmp, path)
     except BaseException as e:
         remove(tmp)

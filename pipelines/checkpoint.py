@@ -203,7 +203,43 @@ def load_weights(model, state: dict, source: str | os.PathLike, shown: int = 3) 
     if parts:
         raise CheckpointError(source, "model weights: " + "; ".join(parts),
                               "the weights of the model its model_cfg describes")
+    check_weight_values(state, mine, source)
     model.load_state_dict(state)
+
+
+def check_weight_values(state: dict, mine: dict, source: str | os.PathLike) -> None:
+    """Every tensor of ``state`` has the dtype of the model's own (float32 weights: an int64 or complex one would be
+    cast silently, losing what it held) and finite values; else CheckpointError naming ``source`` and the tensor."""
+    import torch
+
+    from pipelines.errors import CheckpointError
+
+    for key, want in mine.items():
+        got = state[key]
+        if not isinstance(got, torch.Tensor) or got.dtype != want.dtype:
+            kind = got.dtype if isinstance(got, torch.Tensor) else type(got).__name__
+            raise CheckpointError(source, f"model weights: {key} of dtype {kind}",
+                                  f"{want.dtype}, as `oar train` saves it (a cast would change or drop values)")
+        if got.is_floating_point() and not bool(torch.isfinite(got).all()):
+            bad = int((~torch.isfinite(got)).sum())
+            raise CheckpointError(source, f"model weights: {key} holds {bad} NaN or infinite value(s)",
+                                  "finite weights (a run that diverged saves such weights: use an earlier "
+                                  "checkpoint, or retrain with a lower --lr)")
+
+
+def check_finite_outputs(item: dict, source: str | os.PathLike, where: str) -> None:
+    """The model's probabilities for one sub-graph (``where`` names it) are finite; else NonFiniteError naming the
+    checkpoint ``source``: NaN must stop the command, never become a result."""
+    import numpy as np
+
+    from oar_data.errors import NonFiniteError
+
+    for key in ("obj_probs", "rel_probs"):
+        values = np.asarray(item[key])
+        if not np.isfinite(values).all():
+            raise NonFiniteError(source, f"{key} of {where}: {int((~np.isfinite(values)).sum())} NaN or infinite",
+                                 "finite probabilities from the model (its weights or this sub-graph's inputs are "
+                                 "not finite); nothing was written")
 
 
 def plot_curves(log_path: Path, png_path: Path) -> None:

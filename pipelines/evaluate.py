@@ -9,6 +9,7 @@ seed groups (mean ± std over checkpoints whose configs differ only by seed). Ou
 from __future__ import annotations
 
 import json
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,8 +52,10 @@ class EvaluateConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "checkpoints", tuple(str(c) for c in self.checkpoints))
         object.__setattr__(self, "frames", tuple(sorted(int(f) for f in self.frames)))
-        if not self.checkpoints or len(set(self.checkpoints)) != len(self.checkpoints):
-            raise ValueError(f"checkpoints: expected one or more distinct paths, got {list(self.checkpoints)}")
+        real = [os.path.realpath(c) for c in self.checkpoints]
+        if not self.checkpoints or len(set(real)) != len(real):
+            raise ValueError(f"checkpoints: expected one or more distinct files, got {list(self.checkpoints)} "
+                             "(the same file under two names would count as two seeds)")
         if self.split not in SPLITS:
             raise ValueError(f"split: expected one of {SPLITS}, got {self.split!r}")
         bad = [f for f in self.frames if f not in CARDINAL]
@@ -171,15 +174,17 @@ def angle_metrics(items: list[dict], theta: int, predicates: tuple[str, ...], cf
             "seconds": {"metrics": t1 - t0, "georule": time.perf_counter() - t1}}
 
 
-def evaluate_model(model, shardset, cfg: EvaluateConfig, timing: dict, bar=None) -> dict:
+def evaluate_model(model, shardset, cfg: EvaluateConfig, timing: dict, bar=None, source: str = "the model") -> dict:
     """One model over ``shardset``: {"frames", "georule" (or None), "dense" (or None)}; adds seconds to timing.
 
     One prediction pass over the sub-graphs for all angles of frames ∪ dense angles together
     (``predict_batches``: what the model's switches make frame-invariant is computed once per batch, not once per
     angle); GeoRule rows reuse that pass's outputs. Then the metrics of the angles, side by side in threads.
+    Non-finite probabilities stop it (NonFiniteError naming ``source``, the checkpoint, and the sub-graph).
     """
     from concurrent.futures import ThreadPoolExecutor
 
+    from pipelines.checkpoint import check_finite_outputs
     from pipelines.predict import predict_batches
     from pipelines.threads import usable_cpus
 
@@ -190,6 +195,8 @@ def evaluate_model(model, shardset, cfg: EvaluateConfig, timing: dict, bar=None)
     items: dict[int, list[dict]] = {theta: [] for theta in angles}
     for batch in predict_batches(model, shardset, angles, cfg.batch_size, keep_points=cfg.georule):
         for theta in angles:
+            for item in batch[theta]:
+                check_finite_outputs(item, source, f"sub-graph {item['scan']}_{item['sg_number']} at {theta}°")
             items[theta] += batch[theta]
         if bar is not None:
             bar.update(len(batch[angles[0]]))
@@ -292,7 +299,21 @@ def build_groups(entries: dict, keys: dict) -> dict:
 
 
 def run(cfg: EvaluateConfig) -> dict:
-    """Evaluate every checkpoint; returns the metrics.json object (and writes the outputs when cfg.out is set)."""
+    """Evaluate every checkpoint; returns the metrics.json object (and writes the outputs when cfg.out is set,
+    holding cfg.out for the whole run: one writer per folder, its outputs checked before any work)."""
+    from oar_data.atomic import check_file_targets
+    from oar_data.folders import owned_folder
+    from pipelines.evaluate_report import output_names
+
+    if cfg.out is None:
+        return evaluate(cfg)
+    with owned_folder(cfg.out, "oar evaluate") as out:
+        check_file_targets(out / n for n in output_names(cfg.dense))
+        return evaluate(cfg)
+
+
+def evaluate(cfg: EvaluateConfig) -> dict:
+    """``run`` once cfg.out, if any, is held."""
     from tqdm import tqdm
 
     from oar_data.stream import ShardSet
@@ -319,7 +340,8 @@ def run(cfg: EvaluateConfig) -> dict:
     bar = tqdm(total=len(cfg.checkpoints) * len(shardset), desc="evaluate", unit="sub-graph", disable=not cfg.progress)
     for path, ck in checkpoints.items():
         model = models.pop(path)
-        for name, entry in checkpoint_entries(path, ck, evaluate_model(model, shardset, cfg, timing, bar)).items():
+        res = evaluate_model(model, shardset, cfg, timing, bar, path)
+        for name, entry in checkpoint_entries(path, ck, res).items():
             entries[name] = entry
             keys[name] = identity_key(ck) + ("|georule" if entry["georule"] else "")
     bar.close()

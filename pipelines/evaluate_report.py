@@ -7,11 +7,14 @@ from __future__ import annotations
 
 import csv
 import io
-import json
+from contextlib import ExitStack
 from pathlib import Path
 
-from oar_data.atomic import atomic_path, write_text
+from oar_data.atomic import atomic_path, check_file_targets, dumps, names_full_disk
 from oar_eval.metrics import SCENE_KEYS
+
+OUTPUTS = ("metrics.json", "metrics.csv", "tables.txt", "overall_r50.png", "per_predicate_r50.png")
+DENSE_OUTPUTS = ("dense.csv", "dense.png")
 
 _FAMILIES = (("predcls", SCENE_KEYS), ("sgcls", SCENE_KEYS), ("object", ("R@1", "R@5")),
              ("predicate", ("R@1", "R@3")), ("triplet", ("R@50", "R@100")))
@@ -357,14 +360,26 @@ def to_csv(head: list[str], rows: list[list]) -> str:
     return buf.getvalue()
 
 
+def output_names(dense: bool) -> tuple[str, ...]:
+    """The files ``write_outputs`` writes into --out."""
+    return OUTPUTS + (DENSE_OUTPUTS if dense else ())
+
+
 def write_outputs(result: dict, out: Path) -> None:
-    """metrics.json, metrics.csv, tables.txt, overall_r50.png, per_predicate_r50.png (+ dense.csv, dense.png)."""
+    """metrics.json, metrics.csv, tables.txt, overall_r50.png, per_predicate_r50.png (+ dense.csv, dense.png): all
+    written at their temporary names, then renamed together, so that a failure (a full disk) leaves all the old
+    outputs or all the new ones, never a mix."""
     out.mkdir(parents=True, exist_ok=True)
-    write_text(out / "metrics.json", json.dumps(result, indent=1, allow_nan=False))
-    write_text(out / "metrics.csv", to_csv(*csv_rows(result)))
-    write_text(out / "tables.txt", render_tables(result))
-    plot_overall(result, out / "overall_r50.png")
-    plot_per_predicate(result, out / "per_predicate_r50.png")
-    if result["dense_angles"]:
-        write_text(out / "dense.csv", to_csv(*dense_rows(result)))
-        plot_dense(result, out / "dense.png")
+    names = output_names(bool(result["dense_angles"]))
+    check_file_targets(out / n for n in names)
+    with ExitStack() as stack:
+        tmp = {n: stack.enter_context(atomic_path(out / n)) for n in names}
+        with names_full_disk(out / "metrics.json"):
+            tmp["metrics.json"].write_text(dumps(result, out / "metrics.json", indent=1), encoding="utf-8")
+            tmp["metrics.csv"].write_text(to_csv(*csv_rows(result)), encoding="utf-8")
+            tmp["tables.txt"].write_text(render_tables(result), encoding="utf-8")
+        plot_overall(result, tmp["overall_r50.png"])
+        plot_per_predicate(result, tmp["per_predicate_r50.png"])
+        if "dense.csv" in tmp:
+            tmp["dense.csv"].write_text(to_csv(*dense_rows(result)), encoding="utf-8")
+            plot_dense(result, tmp["dense.png"])

@@ -19,8 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from oar_data.atomic import atomic_path, make_dirs, names_full_disk, remove_empty
+from oar_data.atomic import atomic_path, dumps, make_dirs, names_full_disk, remove_empty
 from oar_data.errors import ShardError
+from oar_data.folders import owned_folder
 from oar_data.ids import check_scan_id
 from oar_data.schema import SPLITS
 from pipelines.errors import ExportFileError
@@ -212,7 +213,7 @@ def output_paths(cfg: ExportConfig, names: list[str]) -> dict:
 # ----------------------------------------------------------------------------------------------- writing
 def _write_json(path: Path, tmp: Path, entries: list[dict]) -> None:
     with names_full_disk(path), open(tmp, "w", encoding="utf-8") as f:
-        json.dump({"scans": entries}, f)
+        json.dump({"scans": entries}, f, allow_nan=False)  # strict JSON (check_finite_outputs ran on every item)
 
 
 def _open_h5(stack: ExitStack, path: Path, cfg: ExportConfig, ck: dict):
@@ -236,7 +237,7 @@ def _open_h5(stack: ExitStack, path: Path, cfg: ExportConfig, ck: dict):
                         "relationships": list(ck["relationships"]), "set": cfg.split,
                         "threshold": float(cfg.threshold), "frames": [frame_tag(t) for t in cfg.frames],
                         "checkpoint": str(cfg.checkpoint), "shards": str(cfg.shards),
-                        "model_cfg": json.dumps(ck.get("model_cfg", {}))})
+                        "model_cfg": dumps(ck.get("model_cfg", {}), path)})
     return f
 
 
@@ -245,6 +246,7 @@ def _export_items(model, shardset, names: list[str], cfg: ExportConfig, ck: dict
     """Predict every frame of each batch together (``predict_batches``: the frame-invariant part once per batch);
     write the HDF5 groups and pictures at their temporary names (``picture_dirs``: frame tag -> folder). Returns the
     JSON entries per frame tag, in shard order."""
+    from pipelines.checkpoint import check_finite_outputs
     from pipelines.graph_pictures import draw_subgraph
     from pipelines.predict import predict_batches
 
@@ -262,6 +264,7 @@ def _export_items(model, shardset, names: list[str], cfg: ExportConfig, ck: dict
             for item in batch[theta]:
                 index = len(entries[tag])
                 name = names[index]  # the checked name, not the item's own
+                check_finite_outputs(item, cfg.checkpoint, f"sub-graph {name} in frame {tag}")
                 if groups:
                     with names_full_disk(h5_path):
                         write_h5_item(groups[tag], item, index, name)
@@ -300,14 +303,15 @@ def run(cfg: ExportConfig) -> dict:
     shardset = ShardSet(cfg.shards, cfg.split)
     names = _check_inputs(cfg, shardset, ck)
     paths = output_paths(cfg, names)
-    out = Path(cfg.out)
-    made = make_dirs([*reversed(out.parents), out] + ([out / "pictures"] if cfg.pictures else []))
     written = {"json": {}, "h5": None, "pictures": [], "n_subgraphs": len(shardset)}
     bar = tqdm(total=len(shardset) * len(cfg.frames), desc="export", unit="sub-graph", disable=not cfg.progress)
     try:
-        # Every atomic_path stays open until the stack unwinds: on success all temporaries are renamed onto their
-        # final names together, on any failure (KeyboardInterrupt included) all are removed.
-        with ExitStack() as stack:
+        # One export per --out at a time (owned_folder). Every atomic_path stays open until the stack unwinds: on
+        # success all temporaries are renamed onto their final names together, on any failure (KeyboardInterrupt
+        # included) all are removed.
+        with owned_folder(cfg.out, "oar export-graphs") as out, ExitStack() as stack:
+            made = make_dirs([out / "pictures"] if cfg.pictures else [])
+            stack.callback(remove_empty, made)
             h5 = _open_h5(stack, paths["h5"], cfg, ck) if paths["h5"] is not None else None
             picture_dirs = {}
             for tag, final in (paths["pictures"].items() if cfg.pictures else ()):
@@ -322,9 +326,6 @@ def run(cfg: ExportConfig) -> dict:
                 with names_full_disk(paths["h5"]):
                     h5.close()
                 written["h5"] = str(paths["h5"])
-    except BaseException:
-        remove_empty(made)
-        raise
     finally:
         bar.close()
     return written

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from oar_data.atomic import atomic_path, make_dirs, names_full_disk, remove_empty
+from oar_data.atomic import atomic_path, dumps, names_full_disk
 from oar_data.descriptors import all_pairs, pair_descriptors
 from oar_data.errors import (
     JSONFormatError,
@@ -32,10 +32,12 @@ from oar_data.errors import (
     OARDataError,
     UnknownObjectError,
 )
+from oar_data.folders import owned_folder
 from oar_data.frames import rotate_points
 from oar_data.ids import is_scan_id
 from oar_data.layout import ALIGNED, SEMSEG, UNALIGNED
 from oar_data.vocab import N_PREDICATES
+from pipelines.checkpoint import check_finite_outputs
 from pipelines.observer import Observer, from_heading, from_look_at, from_pose, from_yaw
 
 CONTEXTS = ("whole", "subgraphs")
@@ -486,7 +488,7 @@ def write_h5(tmp: Path, item: dict, ck: dict, cfg: PredictConfig, observer: Obse
                         "relationships": list(ck["relationships"]), "set": "predict",
                         "threshold": float(cfg.threshold), "frames": [frame_tag(observer.theta)],
                         "checkpoint": str(cfg.checkpoint), "scan": str(src.path),
-                        "model_cfg": json.dumps(ck.get("model_cfg", {})), "observer": json.dumps(observer.to_json()),
+                        "model_cfg": dumps(ck.get("model_cfg", {})), "observer": dumps(observer.to_json()),
                         "context": cfg.context})
         group = f.create_group(frame_tag(observer.theta), track_order=True)
         group.attrs["theta"] = float(observer.theta)
@@ -595,21 +597,16 @@ def run(cfg: PredictConfig) -> dict:
 def write_outputs(cfg: PredictConfig, paths: dict[str, Path], entry: dict, item: dict, ck: dict,
                   observer: Observer, src: ScanSource, relationships) -> dict:
     """graph.json, graph.h5 (and view.png) at their temporary names, renamed together when all are complete."""
-    out_dir = Path(cfg.out)
-    made = make_dirs([*reversed(out_dir.parents), out_dir])
-    try:
-        with ExitStack() as stack:
-            tmp = {n: stack.enter_context(atomic_path(p)) for n, p in paths.items()}
-            with names_full_disk(paths["graph.json"]), open(tmp["graph.json"], "w", encoding="utf-8") as f:
-                json.dump({"scans": [entry]}, f)
-            with names_full_disk(paths["graph.h5"]):
-                write_h5(tmp["graph.h5"], item, ck, cfg, observer, src)
-            if "view.png" in tmp:
-                with names_full_disk(paths["view.png"]):
-                    draw_view(item, entry, tuple(ck["classes"]), relationships[1:], observer, cfg, tmp["view.png"])
-    except BaseException:
-        remove_empty(made)
-        raise
+    check_finite_outputs(item, cfg.checkpoint, f"scan {src.scan_id}")
+    with owned_folder(cfg.out, "oar predict"), ExitStack() as stack:
+        tmp = {n: stack.enter_context(atomic_path(p)) for n, p in paths.items()}
+        with names_full_disk(paths["graph.json"]), open(tmp["graph.json"], "w", encoding="utf-8") as f:
+            json.dump({"scans": [entry]}, f, allow_nan=False)  # strict JSON
+        with names_full_disk(paths["graph.h5"]):
+            write_h5(tmp["graph.h5"], item, ck, cfg, observer, src)
+        if "view.png" in tmp:
+            with names_full_disk(paths["view.png"]):
+                draw_view(item, entry, tuple(ck["classes"]), relationships[1:], observer, cfg, tmp["view.png"])
     return {"json": str(paths["graph.json"]), "h5": str(paths["graph.h5"]),
             "picture": str(paths["view.png"]) if "view.png" in paths else None}
 

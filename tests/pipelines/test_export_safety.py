@@ -192,7 +192,8 @@ def test_outputs_appear_only_when_the_whole_export_is_complete(tiny_checkpoint, 
 
     monkeypatch.setattr(ShardSet, "item", watching)
     written = run(export_cfg(tiny_checkpoint, tiny_shards, out, frames="0,90", pictures=True))
-    assert seen and not [n for n in seen[0] if not n.endswith(".tmp") and ".tmp/" not in n and n != "pictures"]
+    assert seen and not [n for n in seen[0]
+                         if not n.endswith(".tmp") and ".tmp/" not in n and n not in ("pictures", ".lock")]
     assert sorted(Path(p).name for p in written["json"].values()) == ["graphs_0.json", "graphs_90.json"]
     assert not [n for n in listing(out) if ".tmp" in n]
 
@@ -204,7 +205,7 @@ def enospc() -> OSError:
 def test_a_full_disk_while_writing_the_json_leaves_nothing(tiny_checkpoint, tiny_shards, tmp_path, monkeypatch):
     import pipelines.export_graphs as export_graphs
 
-    def dump(obj, f):
+    def dump(obj, f, **kwargs):
         f.write('{"scans": [')  # some bytes reach the file, then the disk is full
         raise enospc()
 

@@ -274,7 +274,7 @@ def test_missing_inputs_and_mismatched_options_are_named(tiny_checkpoint, rscan,
 
 
 def test_a_full_disk_names_the_file_and_leaves_nothing(tiny_checkpoint, rscan, tmp_path, monkeypatch):
-    def dump(obj, f):
+    def dump(obj, f, **kwargs):
         f.write('{"scans": [')
         raise OSError(errno.ENOSPC, "No space left on device")
 
