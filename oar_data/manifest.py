@@ -1,6 +1,7 @@
 """manifest.json: what a shard folder holds, written last, read first by every consumer."""
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
@@ -107,6 +108,15 @@ def check_manifest(path: Path, m) -> None:
         if sh["name"] in names:
             raise ShardError(path, f"shards[{i}].name = {sh['name']!r}", f"a name no other shard record has ({REDO})")
         names.add(sh["name"])
+
+
+def data_digest(m: dict) -> str:
+    """What a shard folder holds, by content: a digest of its config hash and every shard's checksum, the same on
+    any machine and different for shards of other scans made with the same options. Runs, evaluation groups and
+    experiment records identify their data by it (`oar inspect` shows it)."""
+    shards = [s.get("checksum") for s in m["shards"]]
+    return hashlib.sha256(json.dumps({"config_hash": m["config_hash"], "shards": shards},
+                                     sort_keys=True).encode()).hexdigest()[:16]
 
 
 def read_manifest(root: str | os.PathLike) -> dict:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -58,7 +59,10 @@ class ModelConfig:
 
     def __post_init__(self) -> None:
         # JSON round trips turn tuples into lists; keep the dataclass hashable and comparable.
-        object.__setattr__(self, "dep_columns", tuple(int(c) for c in self.dep_columns))
+        cols = self.dep_columns
+        if not isinstance(cols, (list, tuple)) or not all(isinstance(c, int) and not isinstance(c, bool) for c in cols):
+            raise ValueError(f"ModelConfig.dep_columns: got {cols!r}, expected a list of column numbers")
+        object.__setattr__(self, "dep_columns", tuple(cols))
         self._validate()
 
     def _validate(self) -> None:
@@ -69,6 +73,14 @@ class ModelConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"ModelConfig.{name}: got {value!r}, expected a positive int")
+        for name in ("dropout", "lambda_obj", "lambda_rel", "lambda_orth", "lambda_aux", "beta"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) \
+                    or value < 0:
+                raise ValueError(f"ModelConfig.{name}: got {value!r}, expected a finite number >= 0")
+        for name in ("specialize", "oage", "shared_relation_gnn"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"ModelConfig.{name}: got {getattr(self, name)!r}, expected true or false")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"ModelConfig.dropout: got {self.dropout!r}, expected 0 <= dropout < 1")
         if self.bce_reduction not in BCE_REDUCTIONS:

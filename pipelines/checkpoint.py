@@ -6,6 +6,7 @@ since unpickling an arbitrary object can run code.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -19,6 +20,10 @@ from oar_data.schema import SCHEMA_VERSION
 
 RESAVE = "python -m pipelines.checkpoint resave-trusted OLD.pt NEW.pt"
 _WRITTEN_BY = "a .pt file written by `oar train`"
+# The containers a checkpoint's readers index into: (key, type, what it is).
+SHAPES = (("model", dict, "a state dict"), ("model_cfg", dict, "a mapping of ModelConfig fields"),
+          ("train_cfg", dict, "a mapping of TrainConfig fields"), ("classes", list, "a list of class names"),
+          ("relationships", list, "a list of predicate names"), ("history", list, "a list of epoch records"))
 # What numpy arrays and scalars pickle as: the only globals in a checkpoint of an older oar (np.random.get_state()).
 _NUMPY = re.compile(r"numpy\.(_?core\.multiarray\.(_reconstruct|scalar)|ndarray|dtype|dtypes\.\w+)")
 
@@ -44,16 +49,19 @@ def numpy_rng_state() -> tuple:
 def training_payload(model, opt, sched, epoch: int, best: float, history: list, train_cfg: dict, model_cfg,
                      manifest: dict) -> dict:
     """What ``oar train`` saves after each epoch: weights, optimiser and schedule state, progress, both configs, the
-    shards' vocabularies, schema version and config hash (what ``check_compatible`` and ``--resume`` compare).
+    shards' vocabularies, schema version, config hash and content digest (what ``check_compatible`` and
+    ``--resume`` compare).
     Only tensors, numbers, strings and plain containers, so that ``load`` can use ``weights_only=True``."""
     import torch
+
+    from oar_data.manifest import data_digest
 
     return {"model": model.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
             "torch_rng": torch.get_rng_state(), "numpy_rng": numpy_rng_state(),
             "epoch": epoch, "best": best, "history": history, "train_cfg": train_cfg,
             "model_cfg": model_cfg.to_dict(), "classes": manifest["classes"],
             "relationships": manifest["relationships"], "schema_version": manifest["schema_version"],
-            "shards_config_hash": manifest["config_hash"]}
+            "shards_config_hash": manifest["config_hash"], "shards_digest": data_digest(manifest)}
 
 
 def save(path: Path, payload: dict) -> None:
@@ -118,6 +126,12 @@ def load(path: str | os.PathLike) -> dict:
         raise CheckpointError(path, f"contents {got}", "a checkpoint of `oar train` (model, model_cfg, vocabularies)")
     if ck.get("schema_version") != SCHEMA_VERSION:
         raise ShardError(path, f"schema version {ck.get('schema_version')}", f"schema version {SCHEMA_VERSION}")
+    for key, kind, what in SHAPES:
+        if key in ck and not isinstance(ck[key], kind):
+            raise CheckpointError(path, f"{key} of type {type(ck[key]).__name__}", f"{what}, as `oar train` saves it")
+    for key in ("classes", "relationships"):
+        if not all(isinstance(x, str) for x in ck[key]):
+            raise CheckpointError(path, f"{key} holding a non-string", "a list of names, as `oar train` saves it")
     return ck
 
 
@@ -176,9 +190,19 @@ def load_model(path: str | os.PathLike):
 
 def model_from(ck: dict, source: str | os.PathLike):
     """The model in eval mode from a checkpoint dict already read by ``load`` (``source`` names it in errors)."""
-    from oar_model import ModelConfig, build_model
+    import torch
 
-    model = build_model(ModelConfig.from_dict(ck["model_cfg"], source=str(source)))
+    from oar_model import ModelConfig, build_model
+    from pipelines.errors import CheckpointError
+
+    try:
+        cfg = ModelConfig.from_dict(ck["model_cfg"], source=str(source))
+    except (ValueError, TypeError) as e:
+        raise CheckpointError(source, f"model_cfg ({str(e).removeprefix(f'{source}: ')})",
+                              "the ModelConfig `oar train` saves") from None
+    with torch.device("meta"):  # shapes only, no memory: a model_cfg of absurd sizes is refused before allocating
+        check_weights(build_model(dataclasses.replace(cfg, device="meta")).state_dict(), ck["model"], source)
+    model = build_model(cfg)
     load_weights(model, ck["model"], source)
     model.eval()
     return model
@@ -187,11 +211,19 @@ def model_from(ck: dict, source: str | os.PathLike):
 def load_weights(model, state: dict, source: str | os.PathLike, shown: int = 3) -> None:
     """``model.load_state_dict(state)``, refusing first, in one short CheckpointError naming ``source`` and the
     first ``shown`` keys of each kind, a state dict that does not fit (torch would list every key)."""
+    mine = model.state_dict()
+    check_weights(mine, state, source, shown)
+    check_weight_values(state, mine, source)
+    model.load_state_dict(state)
+
+
+def check_weights(mine: dict, state: dict, source: str | os.PathLike, shown: int = 3) -> None:
+    """``state`` has the keys and shapes of the model's state dict ``mine``; else CheckpointError (see
+    ``load_weights``)."""
     from pipelines.errors import CheckpointError
 
     if not isinstance(state, dict):
         raise CheckpointError(source, f"model weights of type {type(state).__name__}", "a state dict")
-    mine = model.state_dict()
     missing = [k for k in mine if k not in state]
     unexpected = [k for k in state if k not in mine]
     shape = lambda v: tuple(getattr(v, "shape", ()))  # noqa: E731
@@ -203,8 +235,6 @@ def load_weights(model, state: dict, source: str | os.PathLike, shown: int = 3) 
     if parts:
         raise CheckpointError(source, "model weights: " + "; ".join(parts),
                               "the weights of the model its model_cfg describes")
-    check_weight_values(state, mine, source)
-    model.load_state_dict(state)
 
 
 def check_weight_values(state: dict, mine: dict, source: str | os.PathLike) -> None:

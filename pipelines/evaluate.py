@@ -235,7 +235,10 @@ def identity_key(ck: dict) -> str:
 
     model = {k: v for k, v in ck["model_cfg"].items() if k != "device"}
     train = {k: v for k, v in without_later_defaults(ck.get("train_cfg", {})).items() if k not in _NOT_IDENTITY}
-    return json.dumps({"model": model, "train": train, "shards": ck.get("shards_config_hash")}, sort_keys=True)
+    key = {"model": model, "train": train, "shards": ck.get("shards_config_hash")}
+    if "shards_digest" in ck:  # the data by content; checkpoints of an older oar lack it and keep their key
+        key["data"] = ck["shards_digest"]
+    return json.dumps(key, sort_keys=True)
 
 
 def checkpoint_entries(path: str, ck: dict, res: dict) -> dict:

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from oar_data.errors import ShardError
-from oar_data.manifest import REDO, check_keys, read_manifest
+from oar_data.manifest import REDO, check_keys, data_digest, read_manifest
 
 
 def _is(*types):
@@ -35,7 +35,8 @@ def summary(m: dict) -> dict:
             "permutation": m["permutation"], "permutation_from_data": m["permutation_from_data"],
             "bytes": sum(s["bytes"] for s in m["shards"]), "n_shards": len(m["shards"]),
             "split_counts": {k: sum(s["split_counts"].get(k, 0) for s in m["shards"]) for k in m["splits"]},
-            "config_hash": m["config_hash"], "failed": m["failed"], "skipped_objects": len(m["skipped_objects"]),
+            "config_hash": m["config_hash"], "data_digest": data_digest(m), "failed": m["failed"],
+            "skipped_objects": len(m["skipped_objects"]),
             "timing_s": m["timing_s"], "peak_rss_mb": m.get("peak_rss_mb"), "dropped": m["dropped"]}
 
 
@@ -46,7 +47,8 @@ def _fmt(v) -> str:
 def render(s: dict) -> str:
     lines = [f"sub-graphs {s['n_subgraphs']} ({', '.join(f'{k} {v}' for k, v in s['split_counts'].items())}), "
              f"objects {s['n_objects']}, edges {s['n_edges']}, "
-             f"{s['n_shards']} shards, {s['bytes'] / 2**20:.1f} MiB, config {s['config_hash']}", "predicates:"]
+             f"{s['n_shards']} shards, {s['bytes'] / 2**20:.1f} MiB, config {s['config_hash']}, "
+             f"data {s['data_digest']}", "predicates:"]
     for name, n in sorted(s["predicate_counts"].items(), key=lambda kv: -kv[1]):
         lines.append(f"  {name:<18}{n:>8}")
     lines.append("label consistency (% of directional labels whose sign agrees with the centroid displacement):")

@@ -13,14 +13,18 @@ import json
 import math
 import os
 import time
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from oar_data.atomic import append_line, write_text
+from oar_data.atomic import append_line, dumps, write_text
+from oar_data.errors import NonFiniteError
+from oar_data.folders import owned_folder
 from oar_data.registry import AUGMENTS, DEVICES, PRECISIONS
 from pipelines.checkpoint import check_compatible, load, load_weights, lr_factor, plot_curves, save
 
-RUN_FILES = ("last.pt", "best.pt", "log.jsonl")
+CHECKPOINTS = ("last.pt", "best.pt")
+RUN_FILES = (*CHECKPOINTS, "log.jsonl")
 # Options that do not change what a run computes: a resumed run may set them anew. Every other TrainConfig field
 # (epochs included: the cosine schedule spans all epochs) must be the checkpoint's.
 FREE_ON_RESUME = ("shards", "out", "resume", "threads", "device", "progress")
@@ -31,6 +35,7 @@ CURVES_EVERY_S = 10.0
 # TrainConfig fields added after runs already existed, with the value those runs had: a checkpoint without the
 # field had that value, and at that value the field stays out of identities and hashes (theirs do not change).
 LATER_FIELDS = {"precision": "fp32"}
+DIVERGED = "finite values: the run diverged (try a lower --lr); last.pt, if any, holds the last finished epoch"
 
 
 @dataclass(frozen=True)
@@ -89,9 +94,13 @@ def _dist():
 def validate(model, val_set, batch_size: int) -> dict:
     """Reference-frame metrics that select the checkpoint (rotated frames never do)."""
     from oar_eval.metrics import evaluate_all
+    from pipelines.checkpoint import check_finite_outputs
     from pipelines.predict import predict_items
 
-    m = evaluate_all(predict_items(model, val_set, 0, batch_size))
+    items = predict_items(model, val_set, 0, batch_size)
+    for it in items:
+        check_finite_outputs(it, "the model", f"validation sub-graph {it['scan']}_{it['sg_number']}")
+    m = evaluate_all(items)
     # float(): plain numbers, not numpy scalars, which a checkpoint may not hold (see pipelines.checkpoint)
     return {"sgcls_mR@50": float(m["sgcls"]["mR@50"]), "sgcls_R@50": float(m["sgcls"]["R@50"]),
             "predcls_R@50": float(m["predcls"]["R@50"]), "predcls_mR@50": float(m["predcls"]["mR@50"]),
@@ -108,24 +117,26 @@ def _differences(saved: dict, now: dict, names) -> list[str]:
 def check_run_folder(cfg: TrainConfig, model_cfg, manifest: dict) -> dict | None:
     """Refuse to overwrite a run, or to resume what is not the same run; returns last.pt to resume, or None.
 
-    Without ``resume`` the folder must hold none of last.pt / best.pt / log.jsonl. With it, last.pt must exist
-    and agree with this call on the vocabularies and schema (check_compatible), on every model_cfg field, on the
-    shards' config hash and on every TrainConfig field but FREE_ON_RESUME. Reads only; writes nothing.
+    A folder with no checkpoint (a run stopped before its first epoch ended: log.jsonl at most) starts anew, with
+    or without ``resume``. Otherwise, without ``resume``, it is refused; with it, last.pt must exist and agree with
+    this call on the vocabularies and schema (check_compatible), on every model_cfg field, on the shards' config
+    hash and data digest (their content) and on every TrainConfig field but FREE_ON_RESUME. Reads only.
     """
     from oar_data.errors import MissingFileError
+    from oar_data.manifest import data_digest
     from pipelines.errors import CheckpointError
 
     out = Path(cfg.out)
     last = out / "last.pt"
-    if not cfg.resume:
-        found = [n for n in RUN_FILES if (out / n).exists()]
-        if found:
-            raise ValueError(f"{out}: holds a run ({', '.join(found)}); expected a new or empty folder: pass --resume "
-                             "to continue that run, or choose another --out")
-        return None
-    if not last.is_file():
+    saved = [n for n in CHECKPOINTS if (out / n).exists()]
+    if cfg.resume and not last.is_file() and (saved or not (out / "log.jsonl").exists()):
         raise MissingFileError(last, "checkpoint to resume", "last.pt of an interrupted run, written at the end of "
                                "each epoch (without it there is nothing to resume: start anew with another --out)")
+    if not saved:
+        return None  # a run stopped before its first checkpoint: nothing to keep, it starts again from epoch 0
+    if not cfg.resume:
+        raise ValueError(f"{out}: holds a run ({', '.join(n for n in RUN_FILES if (out / n).exists())}); expected a "
+                         "new or empty folder: pass --resume to continue that run, or choose another --out")
     ck = load(last)
     check_compatible(ck, last, manifest, cfg.shards)
     now = model_cfg.to_dict()
@@ -137,6 +148,11 @@ def check_run_folder(cfg: TrainConfig, model_cfg, manifest: dict) -> dict | None
         raise CheckpointError(last, f"shards config hash {ck.get('shards_config_hash')!r} in the checkpoint",
                               f"{manifest['config_hash']!r} of {Path(cfg.shards) / 'manifest.json'}: the run was "
                               "trained on other shards (resume on those, or start anew with another --out)")
+    if "shards_digest" in ck and ck["shards_digest"] != data_digest(manifest):  # older runs lack it: hash only
+        raise CheckpointError(last, f"shards data digest {ck['shards_digest']!r} in the checkpoint",
+                              f"{data_digest(manifest)!r} of {Path(cfg.shards) / 'manifest.json'} (`oar inspect` "
+                              "shows it): the run was trained on shards of other data, made with the same options "
+                              "(resume on those, or start anew with another --out)")
     now = asdict(cfg)
     saved = LATER_FIELDS | ck.get("train_cfg", {})
     diff = _differences(saved, now, [n for n in now if n not in FREE_ON_RESUME])
@@ -151,8 +167,25 @@ def keep_log_before(log_path: Path, epoch: int) -> None:
     """Rewrite log.jsonl (atomically) with only the records of epochs before ``epoch`` (all gone when 0)."""
     kept = []
     if epoch > 0 and log_path.exists():
-        kept = [line for line in log_path.read_text().splitlines() if line and json.loads(line)["epoch"] < epoch]
+        for k, line in enumerate(log_path.read_text(encoding="utf-8", errors="replace").splitlines()):
+            if line and log_epoch(log_path, k, line) < epoch:
+                kept.append(line)
     write_text(log_path, "".join(line + "\n" for line in kept))
+
+
+def log_epoch(log_path: Path, k: int, line: str) -> int:
+    """The epoch of line ``k`` of log.jsonl; JSONFormatError naming the file and line when it is not a record."""
+    from oar_data.errors import JSONFormatError
+
+    try:
+        rec = json.loads(line)
+        epoch = rec["epoch"]
+    except (ValueError, RecursionError, KeyError, TypeError):
+        rec, epoch = None, None
+    if not isinstance(epoch, int) or isinstance(epoch, bool):
+        raise JSONFormatError(log_path, f"line {k + 1} ({line[:60]!r})", "a JSON record with an integer epoch, as "
+                              "`oar train` writes it (restore the log, or start anew with another --out)")
+    return epoch
 
 
 def model_config(shards: str | os.PathLike, **switches):
@@ -281,6 +314,9 @@ def train_epoch(run: Run, epoch: int) -> dict:
         run.opt.zero_grad(set_to_none=True)
         loss.backward()
         loss_value = float(loss.detach())
+        if not math.isfinite(loss_value):  # before the step: the weights stay those of the last finite step
+            raise NonFiniteError(run.log_path, f"loss {loss_value} at step {run.step + 1} (epoch {epoch + 1})",
+                                 DIVERGED)
         lr_used = run.opt.param_groups[0]["lr"]
         run.opt.step()
         run.sched.step()
@@ -290,13 +326,24 @@ def train_epoch(run: Run, epoch: int) -> dict:
         items += int(batch["obj_batch"].max()) + 1
         run.step += 1
         if run.rank == 0:
-            append_line(run.log_path, json.dumps({"kind": "step", "epoch": epoch, "step": run.step, "loss": loss_value,
-                                                  **parts, "lr": lr_used}))
+            append_line(run.log_path, dumps({"kind": "step", "epoch": epoch, "step": run.step, "loss": loss_value,
+                                             **parts, "lr": lr_used}, run.log_path))
             bar.set_postfix(loss=f"{loss_value:.3f}", items_s=f"{items / max(wait + compute, 1e-9):.1f}")
             bar.update(1)
     bar.close()
     return {"kind": "epoch", "epoch": epoch, "data_wait_share": wait / max(wait + compute, 1e-9),
             "items_per_s": items / max(wait + compute, 1e-9), "seconds": wait + compute}
+
+
+def check_finite_weights(run: Run, epoch: int) -> None:
+    """A step can turn the weights non-finite with a finite loss (its last one): the run diverged. Checked once
+    per epoch, before validating or saving (NonFiniteError naming the first such tensor and the step)."""
+    import torch
+
+    for name, value in run.model.state_dict().items():
+        if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+            raise NonFiniteError(run.log_path, f"weights {name} after step {run.step} (epoch {epoch + 1})",
+                                 DIVERGED)
 
 
 def end_epoch(run: Run, epoch: int, rec: dict) -> None:
@@ -308,10 +355,15 @@ def end_epoch(run: Run, epoch: int, rec: dict) -> None:
     if run.dist:
         run.dist.barrier()
     if run.rank == 0:
+        check_finite_weights(run, epoch)
         if len(run.val_set) and ((epoch + 1) % cfg.val_every == 0 or epoch + 1 == cfg.epochs):
-            rec |= {"kind": "val", **validate(run.model, run.val_set, cfg.batch_size)}
+            try:
+                rec |= {"kind": "val", **validate(run.model, run.val_set, cfg.batch_size)}
+            except NonFiniteError as e:  # finite weights whose outputs overflow
+                raise NonFiniteError(run.log_path, f"validation after step {run.step} (epoch {epoch + 1}): {e.item}",
+                                     DIVERGED) from None
         run.history.append(rec)
-        append_line(run.log_path, json.dumps(rec))
+        append_line(run.log_path, dumps(rec, run.log_path))
         payload = training_payload(run.model, run.opt, run.sched, epoch, run.best, run.history, asdict(cfg),
                                    run.model_cfg, run.manifest)
         score = rec.get("sgcls_mR@50")
@@ -327,12 +379,15 @@ def end_epoch(run: Run, epoch: int, rec: dict) -> None:
 
 
 def run(cfg: TrainConfig, model_cfg) -> dict:
-    """Train ``model_cfg`` (see ``model_config``) as ``cfg`` says; returns the run folder and the best score."""
-    r = setup(cfg, model_cfg)
-    for epoch in range(r.start_epoch, cfg.epochs):
-        end_epoch(r, epoch, train_epoch(r, epoch))
-    if r.rank == 0 and not (r.out / "best.pt").exists():  # no validation split: keep the last one
-        save(r.out / "best.pt", load(r.out / "last.pt"))
+    """Train ``model_cfg`` (see ``model_config``) as ``cfg`` says; returns the run folder and the best score. Rank 0
+    holds the run folder throughout (one writer per folder, no write through a link in it)."""
+    _, rank, _ = _dist()
+    with owned_folder(cfg.out, "oar train") if rank == 0 else nullcontext():
+        r = setup(cfg, model_cfg)
+        for epoch in range(r.start_epoch, cfg.epochs):
+            end_epoch(r, epoch, train_epoch(r, epoch))
+        if r.rank == 0 and not (r.out / "best.pt").exists():  # no validation split: keep the last one
+            save(r.out / "best.pt", load(r.out / "last.pt"))
     if r.dist:
         r.dist.destroy_process_group()
     return {"out": str(r.out), "best_sgcls_mR@50": r.best, "history": r.history, "rank": r.rank}

@@ -83,10 +83,6 @@ def test_an_existing_run_is_not_overwritten_without_resume(copy, no_steps):
                                          r"empty folder: pass --resume to continue that run, or choose another --out$"):
         run(cfg, SMALL)
     assert snapshot(out) == before
-    (out / "last.pt").unlink()
-    (out / "best.pt").unlink()
-    with pytest.raises(ValueError, match=r"holds a run \(log.jsonl\)"):  # a run killed in its first epoch
-        run(cfg, SMALL)
 
 
 def test_resume_without_last_pt_is_refused_naming_it(copy, tmp_path, no_steps):
