@@ -4,13 +4,16 @@ from __future__ import annotations
 import os
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from oar_data.descriptors import all_pairs, pair_descriptors
+from oar_data.errors import NonFiniteError
 from oar_data.frames import CARDINAL, rotate_points
 from oar_data.sampling import faces_by_object, object_rng, sample_object
 from oar_data.scan import load_scan
+from oar_data.schema import ARRAYS
 from oar_data.types import SubGraph, Vocabulary
 
 
@@ -84,6 +87,30 @@ def subgraph_arrays(sg: SubGraph, split: int, pts: dict[int, np.ndarray], vocab:
             "d_uni": np.stack([f["d_uni"] for f in per_frame], axis=1)}
 
 
+# The floating-point arrays of the schema, with the dtype the shard stores them in (a value finite in float64 can
+# overflow float32).
+FLOATS = {spec.name: spec.dtype for spec in ARRAYS if np.issubdtype(np.dtype(spec.dtype), np.floating)}
+
+
+def check_finite(arrays: dict, where: Path, sg: SubGraph) -> None:
+    """Every float array of one sub-graph is finite in the dtype the shard stores; else NonFiniteError naming the
+    scan, the sub-graph, the field and the first object (or pair of objects) concerned, which fails that scan."""
+    ids = arrays["obj_instance"]
+    for name, dtype in FLOATS.items():
+        with np.errstate(over="ignore", invalid="ignore"):
+            bad = ~np.isfinite(np.asarray(arrays[name]).astype(dtype))
+        if bad.any():
+            row = int(np.argwhere(bad)[0][0])
+            if name.startswith("obj_"):
+                what = f"object {int(ids[row])}"
+            else:
+                s, o = arrays["edge_pairs"][row]
+                what = f"the pair of objects {int(ids[s])} -> {int(ids[o])}"
+            raise NonFiniteError(where, f"sub-graph {sg.split}: {name} of {what} ({int(bad.sum())} values in all)",
+                                 "finite coordinates and descriptors (is the scan's transform or mesh far out of "
+                                 "range?)")
+
+
 def convert_scan(rscan_dir: str | os.PathLike, job: ScanJob, vocab: Vocabulary, transforms: dict,
                  points: int, seed: int) -> ScanResult:
     """Never raises for bad data: the reason goes into ``error`` so one scan cannot stop a run."""
@@ -103,7 +130,10 @@ def convert_scan(rscan_dir: str | os.PathLike, job: ScanJob, vocab: Vocabulary, 
                 res.skipped.append(f"scan {sg.scan} split {sg.split}: fewer than 2 objects with vertices, "
                                    "sub-graph skipped")
                 continue
-            res.subgraphs.append(subgraph_arrays(sg, split, pts, vocab))
+            with np.errstate(over="ignore", invalid="ignore"):  # check_finite names what overflowed
+                arrays = subgraph_arrays(sg, split, pts, vocab)
+            check_finite(arrays, Path(rscan_dir) / job.scan_id, sg)
+            res.subgraphs.append(arrays)
         t3 = time.perf_counter()
         res.timing = {"parse": t1 - t0, "sample": t2 - t1, "descriptors": t3 - t2}
     except Exception as e:  # recorded per scan; the run goes on
