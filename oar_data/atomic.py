@@ -147,7 +147,9 @@ def names_full_disk(path: str | os.PathLike):
     always the file being written."""
     try:
         yield
-    except DiskFullError:
+    except DiskFullError as e:
+        if e.path.startswith(os.fspath(path) + ".tmp"):  # a temporary of ``path`` itself: name the file meant
+            raise DiskFullError(path, e.item, e.expected) from e
         raise
     except BaseException as e:
         if is_disk_full(e):

@@ -10,6 +10,7 @@ from pathlib import Path
 from oar_data.consistency import merge_counts, summarize
 from oar_data.errors import MissingFileError, ShardError
 from oar_data.ids import SCAN_ID_FORM, is_scan_id
+from oar_data.jsonio import load_json
 from oar_data.schema import ARRAYS, SCHEMA_VERSION, SPLITS
 
 
@@ -126,11 +127,22 @@ def read_manifest(root: str | os.PathLike) -> dict:
     if not path.is_file():
         raise MissingFileError(path, "manifest",
                                "a shard folder written by `oar preprocess` (manifest.json is written last)")
-    try:
-        m = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
-        raise ShardError(path, f"line {e.lineno}: {e.msg}", "valid JSON") from None
-    except UnicodeDecodeError:
-        raise ShardError(path, "text", "UTF-8 JSON") from None
+    m = load_json(path, ShardError)
     check_manifest(path, m)
+    check_against_records(Path(root), m)
     return m
+
+
+def check_against_records(root: Path, m: dict) -> None:
+    """Each shard's scan list (outside its checksummed bytes: sg_scan indexes it) as its record
+    ``records/shard-N.json``, written with the shard, has it; else ShardError naming both. A folder copied without
+    its records is not checked."""
+    for i, sh in enumerate(m["shards"]):
+        record = root / "records" / sh["name"].replace(".zarr", ".json")
+        if not record.is_file():
+            continue
+        rec = load_json(record, ShardError)
+        if isinstance(rec, dict) and rec.get("scans") != sh["scans"]:
+            raise ShardError(root / "manifest.json", f"shards[{i}].scans",
+                             f"the scan list of {record}, written with the shard (sub-graphs index it: another order "
+                             f"would give them other scans' ids) ({REDO})")

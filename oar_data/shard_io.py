@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -27,9 +28,23 @@ def compressors(name: str):
     return table[name]
 
 
+def check_plain_tree(folder: Path) -> None:
+    """Every entry of a shard folder is a plain folder or a regular file; else ShardError naming it. zarr would
+    block forever on a FIFO, and follow a link out of the folder; neither is anything oar writes."""
+    for top, dirs, files in os.walk(folder):
+        for name in sorted(dirs) + sorted(files):
+            p = Path(top) / name
+            mode = p.lstat().st_mode
+            if not (stat.S_ISDIR(mode) or stat.S_ISREG(mode)):
+                kind = "a symbolic link" if stat.S_ISLNK(mode) else "not a regular file (a FIFO, socket or device)"
+                raise ShardError(p, kind, "only the plain files and folders `oar preprocess` writes (a damaged or "
+                                 "replaced shard: rerun `oar preprocess` with the same --out)")
+
+
 def checksum(folder: str | os.PathLike) -> tuple[str, int]:
     """sha256 over every file of a shard (relative path + bytes, sorted) and the total bytes."""
     folder = Path(folder)
+    check_plain_tree(folder)
     h, total = hashlib.sha256(), 0
     for f in sorted(p for p in folder.rglob("*") if p.is_file()):
         data = f.read_bytes()
@@ -94,6 +109,7 @@ def read_array(path: str | os.PathLike, name: str) -> np.ndarray:
     if not path.is_dir():
         raise ShardError(path, "shard folder missing",
                          "every shard that manifest.json lists (rerun `oar preprocess` with the same --out)")
+    check_plain_tree(path)
     try:
         return _open(path)[name][...]
     except ShardError:
@@ -126,6 +142,7 @@ def read_shard(path: str | os.PathLike, expected_checksum: str | None = None,
     path = Path(path)
     if not path.is_dir():
         raise ShardError(path, "shard", "a zarr group folder listed in manifest.json")
+    check_plain_tree(path)
     if expected_checksum is not None:
         digest, _ = checksum(path)
         if digest != expected_checksum:

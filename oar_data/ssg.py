@@ -1,56 +1,19 @@
 """Reader for the 3DSSG_subset relationships JSON and split lists."""
 from __future__ import annotations
 
-import codecs
-import json
 import math
 import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from oar_data.errors import JSONFormatError, MissingFileError, RelIndexError, UnknownObjectError
+from oar_data.errors import JSONFormatError, RelIndexError, UnknownObjectError
 from oar_data.ids import check_scan_id
+from oar_data.jsonio import load_json, read_utf8
 from oar_data.types import SubGraph, Vocabulary
 
 OBJECT_ID = re.compile(r"0|[1-9][0-9]*")  # the canonical decimal form, so "1" and "01" cannot both name object 1
 INT32_MAX = 2**31 - 1  # sub-graph numbers and instance ids are stored as int32 in the shards
-
-
-def decode_utf8(path: Path, data: bytes, error: type, what: str) -> str:
-    """``data`` as UTF-8 (a leading byte-order mark dropped); else ``error`` (an OARDataError class) naming ``path``
-    and the line and byte offset of the first bad byte."""
-    bom = len(codecs.BOM_UTF8) if data.startswith(codecs.BOM_UTF8) else 0
-    try:
-        return data[bom:].decode("utf-8")  # not json's guess among UTF-8/16/32: the dataset's files are UTF-8
-    except UnicodeDecodeError as e:
-        at = e.start + bom
-        line = data.count(b"\n", 0, at) + 1
-        raise error(path, f"line {line} byte {at} ({data[at:at + 1]!r})", f"UTF-8 text: {what}") from None
-
-
-def read_utf8(path: Path, error: type, what: str) -> str:
-    """The text of a UTF-8 file; MissingFileError when it is missing or unreadable, ``error`` when not UTF-8."""
-    if not path.is_file():
-        raise MissingFileError(path, "file", what)
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise MissingFileError(path, f"file ({e.strerror})", what) from None
-    return decode_utf8(path, data, error, what)
-
-
-def load_json(path: str | os.PathLike):
-    """json.load with the dataset's errors: a missing file, bytes that are not UTF-8 or malformed JSON name the
-    file and the position."""
-    path = Path(path)
-    text = read_utf8(path, JSONFormatError, "an existing JSON file (UTF-8)")
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as e:
-        raise JSONFormatError(path, f"line {e.lineno} column {e.colno}: {e.msg}", "valid JSON") from None
-    except (ValueError, RecursionError) as e:  # an integer of > 4300 digits, nesting deeper than Python's stack
-        raise JSONFormatError(path, f"content ({type(e).__name__}: {str(e)[:80]})", "valid JSON") from None
 
 
 @dataclass(frozen=True)

@@ -374,12 +374,13 @@ def write_outputs(result: dict, out: Path) -> None:
     check_file_targets(out / n for n in names)
     with ExitStack() as stack:
         tmp = {n: stack.enter_context(atomic_path(out / n)) for n in names}
-        with names_full_disk(out / "metrics.json"):
-            tmp["metrics.json"].write_text(dumps(result, out / "metrics.json", indent=1), encoding="utf-8")
-            tmp["metrics.csv"].write_text(to_csv(*csv_rows(result)), encoding="utf-8")
-            tmp["tables.txt"].write_text(render_tables(result), encoding="utf-8")
-        plot_overall(result, tmp["overall_r50.png"])
-        plot_per_predicate(result, tmp["per_predicate_r50.png"])
-        if "dense.csv" in tmp:
-            tmp["dense.csv"].write_text(to_csv(*dense_rows(result)), encoding="utf-8")
-            plot_dense(result, tmp["dense.png"])
+        writers = {"metrics.json": lambda p: p.write_text(dumps(result, out / "metrics.json", indent=1), "utf-8"),
+                   "metrics.csv": lambda p: p.write_text(to_csv(*csv_rows(result)), "utf-8"),
+                   "tables.txt": lambda p: p.write_text(render_tables(result), "utf-8"),
+                   "overall_r50.png": lambda p: plot_overall(result, p),
+                   "per_predicate_r50.png": lambda p: plot_per_predicate(result, p),
+                   "dense.csv": lambda p: p.write_text(to_csv(*dense_rows(result)), "utf-8"),
+                   "dense.png": lambda p: plot_dense(result, p)}
+        for name in names:
+            with names_full_disk(out / name):
+                writers[name](tmp[name])

@@ -29,6 +29,7 @@ from oar_data.consistency import count_consistency
 from oar_data.convert import ScanJob, convert_scan, process_peak_rss_mb
 from oar_data.errors import JSONFormatError, MissingFileError, ShardError
 from oar_data.folders import LOCK, is_our_lock, owned_folder
+from oar_data.jsonio import load_json
 from oar_data.rscan import read_3rscan_json, transforms_by_scan
 from oar_data.schema import ARRAYS, SPLITS
 from oar_data.ssg import filter_to_classes, read_relationships
@@ -225,7 +226,7 @@ def finished_record(out: Path, rec_path: Path, inputs: str) -> dict | None:
     retries those, e.g. after a missing scan folder is restored) and names a shard folder that exists."""
     if not rec_path.exists():
         return None
-    rec = json.loads(rec_path.read_text(encoding="utf-8"))
+    rec = load_json(rec_path, ShardError)  # check_ours has found it to be one of ours
     if rec.get("inputs") != inputs or rec["failed"]:
         return None
     return rec if rec.get("name") is not None and (out / rec["name"]).is_dir() else None
@@ -284,10 +285,11 @@ def is_our_record(path: Path) -> bool:
     if path.name.endswith(".tmp"):
         return True
     try:
-        rec = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError):
+        rec = load_json(path, ShardError)
+    except ShardError:
         return False
     return (isinstance(rec, dict) and {"inputs", "name", "scans", "failed"} <= set(rec)
+            and isinstance(rec["scans"], list) and isinstance(rec["failed"], list)
             and (rec["name"] is None or isinstance(rec["name"], str) and SHARD_DIR.fullmatch(rec["name"]) is not None
                  and not rec["name"].endswith(".tmp")))
 
@@ -345,6 +347,8 @@ def read_stamp(out: Path) -> dict:
         raise ShardError(path, "not UTF-8 text", how) from None
     except json.JSONDecodeError as e:
         raise ShardError(path, f"line {e.lineno} column {e.colno}: {e.msg}", how) from None
+    except (ValueError, RecursionError) as e:  # an integer of > 4300 digits, nesting deeper than Python's stack
+        raise ShardError(path, f"content ({type(e).__name__})", how) from None
     if not (isinstance(stamp, dict) and isinstance(stamp.get("config"), dict)
             and stamp.get("fingerprint") == fingerprint(stamp["config"])):
         raise ShardError(path, "not a stamp of `oar preprocess` (its fingerprint is not that of its config)", how)

@@ -90,7 +90,7 @@ def test_not_an_object_or_not_json(shards):
     with pytest.raises(ShardError, match=r"manifest\.json: top level: expected a JSON object"):
         read_manifest(shards)
     (shards / "manifest.json").write_text('{"schema_version": 1,')
-    with pytest.raises(ShardError, match=r"manifest\.json: line 1: .*expected valid JSON"):
+    with pytest.raises(ShardError, match=r"manifest\.json: line 1 column \d+: .*expected valid JSON"):
         read_manifest(shards)
 
 

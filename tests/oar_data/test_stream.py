@@ -1,3 +1,5 @@
+import shutil
+
 import numpy as np
 import pytest
 
@@ -145,6 +147,7 @@ def test_arrays_checked_against_the_manifest_without_checksum(shards):
 def test_scan_index_beyond_the_manifest_scans_refused(shards):
     from oar_data.errors import ShardError
 
+    shutil.rmtree(shards / "records")  # with them, the list is checked against its record first
     _edit_manifest(shards, lambda m: m["shards"][0].update(scans=m["shards"][0]["scans"][:1]))
     with pytest.raises(ShardError, match=r"sh/shard-00000\.zarr: sg_scan from 0 to 1: expected indices into the 1 "
                                          r"scans manifest\.json lists"):

@@ -93,6 +93,7 @@ def test_a_subgraph_listed_twice_is_refused_before_anything_is_written(tiny_chec
 
 
 def test_a_scan_index_beyond_the_manifests_scan_list_is_refused(tiny_checkpoint, shards_copy, tmp_path):
+    shutil.rmtree(shards_copy / "records")  # with them, the list is checked against its record first
     edit_manifest(shards_copy, lambda m: m["shards"][0]["scans"].__setitem__(slice(None), [m["shards"][0]["scans"][0]]))
     before = listing(tmp_path)
     with pytest.raises(ShardError) as e:
@@ -289,4 +290,4 @@ def test_evaluate_report_a_full_disk_on_a_png_names_it_and_leaves_no_temporary(e
     with pytest.raises(DiskFullError) as e:
         write_outputs(evaluation, tmp_path)
     assert str(e.value).startswith(f"{tmp_path / 'overall_r50.png'}: writing: expected free disk space")
-    assert listing(tmp_path) == ["metrics.csv", "metrics.json", "tables.txt"]  # each complete, no .tmp
+    assert listing(tmp_path) == []  # all outputs or none, no .tmp
