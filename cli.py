@@ -24,6 +24,9 @@ def _fail(e: Exception) -> None:
 
 POSITIVE = click.IntRange(min=1)
 COUNT = click.IntRange(min=0)
+# Seeds and thread counts reach torch and numpy as C integers (the train seed times 100003, see pipelines.train).
+SEED = click.IntRange(0, 2**31 - 1)
+THREADS = click.IntRange(0, 4096)
 
 
 class FloatRange(click.FloatRange):
@@ -69,7 +72,7 @@ def main() -> None:
 @main.command("make-samples")
 @click.argument("out", type=click.Path(file_okay=False))
 @click.option("--scans", default=12, show_default=True, type=POSITIVE, help="Scans in all (references and rescans).")
-@click.option("--seed", default=0, show_default=True, type=COUNT)
+@click.option("--seed", default=0, show_default=True, type=SEED)
 @click.option("--density", default=1.0, show_default=True, type=FloatRange(min=0, min_open=True),
               help="Vertex density: 1.0 real size, e.g. 0.05 light.")
 @click.option("--axis-aligned", is_flag=True, help="Walls along x/y instead of an arbitrary yaw per environment.")
@@ -99,7 +102,7 @@ def make_samples(out, scans, seed, density, axis_aligned, heading, val_fraction,
 @click.option("--points", default=128, show_default=True, type=click.IntRange(min=1), help="Points sampled per object.")
 @click.option("--jobs", default=1, show_default=True, type=click.IntRange(min=-1),
               help="Parallel processes (joblib; -1 = one per core).")
-@click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0))
+@click.option("--seed", default=0, show_default=True, type=SEED)
 @click.option("--shard-size-mb", default=64.0, show_default=True, type=FloatRange(min=0, min_open=True),
               help="Uncompressed size of a shard (estimated from the JSON); zstd shards take about half that on disk. "
                    "The writing process holds one shard, so its memory is a few times this, whatever the scan count.")
@@ -145,7 +148,7 @@ def inspect_cmd(shards, as_json):
               help="Folder from `oar preprocess`.")
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Run folder: *.pt, log.jsonl, curves.png.")
 @click.option("--epochs", default=100, show_default=True, type=POSITIVE)
-@click.option("--seed", default=0, show_default=True, type=COUNT)
+@click.option("--seed", default=0, show_default=True, type=SEED)
 @click.option("--batch-size", default=8, show_default=True, type=POSITIVE, help="Sub-graphs per batch (per rank).")
 @click.option("--lr", default=1e-4, show_default=True, type=FloatRange(min=0, min_open=True))
 @click.option("--warmup-epochs", default=5.0, show_default=True, type=FloatRange(min=0))
@@ -167,7 +170,7 @@ def inspect_cmd(shards, as_json):
 @click.option("--val-every", default=1, show_default=True, type=POSITIVE,
               help="Validate every N epochs (reference frame).")
 @click.option("--resume", is_flag=True, help="Continue from RUN/last.pt.")
-@click.option("--threads", default=0, show_default=True, type=COUNT,
+@click.option("--threads", default=0, show_default=True, type=THREADS,
               help="torch threads (0: the CPUs this process may use, divided among the ranks).")
 @click.option("--device", type=click.Choice(list(DEVICES)), default="auto", show_default=True,
               help="auto: CUDA when torch sees a GPU, else the CPU.")
@@ -209,7 +212,7 @@ def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, enc
 @click.option("--dense", is_flag=True, help="Also every 30 degrees, the scene rotated on the fly.")
 @click.option("--georule", is_flag=True, help="Add '<model> + GeoRule-Hybrid' rows (the paper's control).")
 @click.option("--out", default=None, type=click.Path(file_okay=False), help="metrics.json, CSV, PNGs.")
-@click.option("--threads", default=0, show_default=True, type=COUNT,
+@click.option("--threads", default=0, show_default=True, type=THREADS,
               help="torch threads (0: the CPUs this process may use).")
 @click.option("--device", type=click.Choice(list(DEVICES)), default="auto", show_default=True)
 def evaluate(checkpoints, shards, split, frames, dense, georule, out, threads, device):
@@ -240,7 +243,7 @@ def evaluate(checkpoints, shards, split, frames, dense, georule, out, threads, d
               help="Write predicates with probability above it.")
 @click.option("--format", "formats", default="json,h5", show_default=True, help="json, h5 or both.")
 @click.option("--pictures", is_flag=True, help="A top-down PNG per sub-graph and frame.")
-@click.option("--threads", default=0, show_default=True, type=COUNT,
+@click.option("--threads", default=0, show_default=True, type=THREADS,
               help="torch threads (0: the CPUs this process may use).")
 @click.option("--device", type=click.Choice(list(DEVICES)), default="auto", show_default=True)
 def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pictures, threads, device):
@@ -285,12 +288,12 @@ def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pi
 @click.option("--threshold", default=0.5, show_default=True, type=FloatRange(0, 1, max_open=True),
               help="Write predicates with probability above it.")
 @click.option("--points", default=None, type=POSITIVE, help="Points per object (default: the checkpoint's).")
-@click.option("--seed", default=0, show_default=True, type=COUNT, help="Sampling seed (as `oar preprocess --seed`).")
+@click.option("--seed", default=0, show_default=True, type=SEED, help="Sampling seed (as `oar preprocess --seed`).")
 @click.option("--context", type=click.Choice(["whole", "subgraphs"]), default="whole", show_default=True,
               help="Predict the whole graph at once, or overlapping 9-object neighbourhoods merged per pair.")
 @click.option("--pictures", is_flag=True, help="A top view in the observer's frame: DIR/view.png.")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
-@click.option("--threads", default=0, show_default=True, type=COUNT, help="torch threads (0: torch's default).")
+@click.option("--threads", default=0, show_default=True, type=THREADS, help="torch threads (0: torch's default).")
 def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_json, instances, labels, objects,
             threshold, points, seed, context, pictures, device, threads):
     """The scene graph of one scan as an observer at a given pose sees it (every object, every pair)."""
@@ -325,7 +328,7 @@ def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_
 @click.option("--seeds", default=None, help="Comma-separated training seeds (default: the scale's).")
 @click.option("--only", default="", help="Comma-separated row names to run.")
 @click.option("--parallel", default=1, show_default=True, type=POSITIVE, help="Trainings side by side.")
-@click.option("--threads", default=0, show_default=True, type=COUNT,
+@click.option("--threads", default=0, show_default=True, type=THREADS,
               help="torch threads in all (0: the CPUs this process may use).")
 @click.option("--precision", type=click.Choice(list(PRECISIONS)), default="fp32", show_default=True,
               help="Every training's --precision (see oar train); a work folder holds one.")

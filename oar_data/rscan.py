@@ -99,8 +99,12 @@ def read_semseg(path: str | os.PathLike) -> dict[int, SemSegObject]:
     groups = data.get("segGroups") if isinstance(data, dict) else None
     if not isinstance(groups, list):
         raise JSONFormatError(path, "top level", 'an object with a "segGroups" list')
-    out = {}
+    out, first = {}, {}
     for k, g in enumerate(groups):
         obj = _parse_group(path, f"segGroups[{k}]", g)
-        out[obj.id] = obj
+        if obj.id in out:
+            raise JSONFormatError(path, f"segGroups[{k}].objectId = {obj.id}",
+                                  f"each objectId once (it is also segGroups[{first[obj.id]}]): which label is meant "
+                                  "is not known")
+        out[obj.id], first[obj.id] = obj, k
     return out

@@ -39,8 +39,10 @@ def _numbers(text_or_seq, name: str) -> tuple:
         values = [float(p) for p in parts if str(p).strip() != ""]
     except ValueError:
         raise ValueError(f"ExportConfig.{name}: got {text_or_seq!r}, expected degrees such as '0,90,180,270'") from None
-    if not values or len(set(values)) != len(values) or not all(np.isfinite(values)):
-        raise ValueError(f"ExportConfig.{name}: got {text_or_seq!r}, expected distinct finite degrees, at least one")
+    if not values or len(set(values)) != len(values) or not all(np.isfinite(values)) \
+            or max(abs(v) for v in values) > 360:
+        raise ValueError(f"ExportConfig.{name}: got {text_or_seq!r}, expected distinct degrees from -360 to 360, at "
+                         "least one")
     return tuple(int(v) if v.is_integer() else v for v in values)
 
 
@@ -66,8 +68,9 @@ class ExportConfig:
         object.__setattr__(self, "frames", _numbers(self.frames, "frames"))
         fmts = self.formats.split(",") if isinstance(self.formats, str) else list(self.formats)
         fmts = tuple(f.strip() for f in fmts if f.strip())
-        if not set(fmts) <= set(FORMATS) or len(set(fmts)) != len(fmts):
-            raise ValueError(f"ExportConfig.formats: got {self.formats!r}, expected distinct names from {FORMATS}")
+        if not fmts or not set(fmts) <= set(FORMATS) or len(set(fmts)) != len(fmts):
+            raise ValueError(f"ExportConfig.formats: got {self.formats!r}, expected one or more distinct names from "
+                             f"{FORMATS}")
         object.__setattr__(self, "formats", fmts)
         if self.split not in SPLITS:
             raise ValueError(f"ExportConfig.split: got {self.split!r}, expected one of {SPLITS}")

@@ -36,6 +36,7 @@ from oar_data.folders import owned_folder
 from oar_data.frames import rotate_points
 from oar_data.ids import is_scan_id
 from oar_data.layout import ALIGNED, SEMSEG, UNALIGNED
+from oar_data.ssg import INT32_MAX
 from oar_data.vocab import N_PREDICATES
 from pipelines.checkpoint import check_finite_outputs
 from pipelines.observer import Observer, from_heading, from_look_at, from_pose, from_yaw
@@ -268,8 +269,14 @@ def read_instances(path: str | os.PathLike, mesh: Path, n_vertices: int) -> np.n
         except ValueError:
             bad = next(t for t in tokens if not re.fullmatch(rb"[+-]?\d+", t))
             raise InstanceError(path, f"value {bad[:20].decode(errors='replace')!r}", what) from None
+        except OverflowError:
+            bad = next(t for t in tokens if abs(int(t)) > INT32_MAX)
+            raise InstanceError(path, f"value {bad[:20].decode()}... out of range", f"{what}, each at most "
+                                f"{INT32_MAX}") from None
     if ids.ndim != 1 or len(ids) != n_vertices:
         raise InstanceError(path, f"{ids.size} ids of shape {ids.shape}", what)
+    if len(ids) and int(ids.max()) > INT32_MAX:  # object ids are int32 wherever they are stored
+        raise InstanceError(path, f"id {int(ids.max())}", f"{what}, each at most {INT32_MAX}")
     return ids.astype(np.int64)
 
 

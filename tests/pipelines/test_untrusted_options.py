@@ -1,0 +1,66 @@
+"""Issue #21 on options and small inputs: out-of-range numbers named by option or file, an empty --format, a
+semseg.v2.json naming one object twice (cases 15, 16, 18, 20)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from tiny_dataset import OBJECTS, REF, scene_mesh
+
+from cli import main
+from oar_data.errors import JSONFormatError
+from oar_data.rscan import read_semseg
+from pipelines.export_graphs import ExportConfig
+from pipelines.predict_scan import InstanceError, PredictConfig
+from pipelines.predict_scan import run as predict
+
+
+@pytest.mark.parametrize("option", ["--threads", "--seed"])
+def test_huge_threads_or_seed_is_a_usage_error_naming_the_option(tiny_shards, tmp_path, option):
+    out = tmp_path / "run"
+    r = CliRunner().invoke(main, ["train", "--shards", str(tiny_shards), "--out", str(out), "--epochs", "1",
+                                  option, str(2**70)])
+    assert r.exit_code == 2 and f"Invalid value for '{option}'" in r.output, r.output
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("formats", [",", " , "])
+def test_an_empty_format_list_is_refused(formats):
+    with pytest.raises(ValueError, match="expected one or more distinct names"):
+        ExportConfig(checkpoint="c", shards="s", out="o", formats=formats)
+
+
+@pytest.mark.parametrize("frames", ["1e20", "0,361", "-1e300"])
+def test_frames_beyond_a_turn_are_refused(frames):
+    with pytest.raises(ValueError, match="expected distinct degrees from -360 to 360"):
+        ExportConfig(checkpoint="c", shards="s", out="o", frames=frames)
+
+
+@pytest.mark.parametrize("text", ["1" + "0" * 22, str(2**31)])
+def test_instance_ids_out_of_range_are_named(tiny_checkpoint, tmp_path, text):
+    import trimesh
+
+    mesh = scene_mesh(OBJECTS)
+    path = tmp_path / "room.ply"
+    trimesh.Trimesh(mesh["vertices"], mesh["faces"], process=False).export(path)
+    ids = mesh["object_ids"].astype(np.int64).astype(str)
+    ids[0] = text
+    (tmp_path / "ids.txt").write_text(" ".join(ids))
+    with pytest.raises(InstanceError, match=r"ids\.txt: .*at most 2147483647"):
+        predict(PredictConfig(checkpoint=str(tiny_checkpoint), scan=str(path), out=str(tmp_path / "out"),
+                              instances=str(tmp_path / "ids.txt"), progress=False))
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_duplicated_object_id_in_semseg_is_refused(tiny_shards):
+    path = tiny_shards.parent / "3RScan" / REF / "semseg.v2.json"
+    data = json.loads(path.read_text())
+    data["segGroups"].append(dict(data["segGroups"][0], label="sofa"))
+    bad = tiny_shards.parent / "dup.json"
+    bad.write_text(json.dumps(data))
+    k = len(data["segGroups"]) - 1
+    with pytest.raises(JSONFormatError, match=rf"dup\.json: segGroups\[{k}\]\.objectId = \d+: expected each objectId "
+                                              r"once \(it is also segGroups\[0\]\)"):
+        read_semseg(bad)
