@@ -84,13 +84,14 @@ def main() -> None:
 @click.option("--overwrite", is_flag=True, help="Replace an existing sample set in OUT.")
 def make_samples(out, scans, seed, density, axis_aligned, heading, val_fraction, overwrite):
     """Write synthetic scans in the real 3RScan v2 + 3DSSG layout (for demos, tests and benchmarks)."""
+    from oar_data.errors import OARError
     from oar_data.samplegen import SampleConfig
     from pipelines.make_samples import run
 
     try:
         run(SampleConfig(out=out, scans=scans, seed=seed, density=density, axis_aligned=axis_aligned, heading=heading,
                          val_fraction=val_fraction, overwrite=overwrite))
-    except (ValueError, FileExistsError) as e:
+    except (OARError, ValueError, FileExistsError) as e:
         _fail(e)
 
 

@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from oar_data.atomic import names_full_disk, remove
+from oar_data.folders import owned_folder
 from oar_data.samplegen import SampleConfig, Summary, make_samples
 
 
@@ -30,10 +32,24 @@ def render(summary: Summary, seconds: float) -> str:
     return "\n".join(lines)
 
 
+SETS = ("3RScan", "3DSSG_subset")  # what make_samples writes in OUT
+
+
 def run(cfg: SampleConfig) -> Summary:
-    """Generate the sample set with a progress bar of scans and print a summary."""
+    """Generate the sample set with a progress bar of scans and print a summary. OUT is held for the run (one
+    writer, no write through a link); a run that fails (a full disk) removes the sets it had begun, so that a
+    rerun starts clean instead of refusing them."""
     start = time.perf_counter()
-    with tqdm(total=cfg.scans, unit="scan", desc="make-samples", disable=not cfg.progress) as bar:
-        summary = make_samples(cfg, on_scan=lambda _scan_id: bar.update(1))
+    with owned_folder(cfg.out, "oar make-samples") as out:
+        before = {name: (out / name).exists() for name in SETS}
+        try:
+            with names_full_disk(out), tqdm(total=cfg.scans, unit="scan", desc="make-samples",
+                                            disable=not cfg.progress) as bar:
+                summary = make_samples(cfg, on_scan=lambda _scan_id: bar.update(1))
+        except BaseException:
+            for name in SETS:
+                if cfg.overwrite or not before[name]:  # this run's own (an old one it replaced is gone already)
+                    remove(out / name)
+            raise
     print(render(summary, time.perf_counter() - start))
     return summary

@@ -64,3 +64,28 @@ def test_a_duplicated_object_id_in_semseg_is_refused(tiny_shards):
     with pytest.raises(JSONFormatError, match=rf"dup\.json: segGroups\[{k}\]\.objectId = \d+: expected each objectId "
                                               r"once \(it is also segGroups\[0\]\)"):
         read_semseg(bad)
+
+
+def test_make_samples_on_a_full_disk_leaves_nothing_a_rerun_refuses(tmp_path, monkeypatch):
+    import errno
+
+    from oar_data.errors import DiskFullError
+    from oar_data.samplegen import SampleConfig, layout
+    from pipelines.make_samples import run
+
+    real, calls = layout.write_text, []
+
+    def full_on_the_third(path, text):
+        calls.append(path)
+        if len(calls) == 3:
+            raise DiskFullError(path, "writing", "free disk space") from OSError(errno.ENOSPC, "full")
+        real(path, text)
+
+    monkeypatch.setattr(layout, "write_text", full_on_the_third)
+    cfg = SampleConfig(out=str(tmp_path / "s"), scans=2, seed=5, density=0.03, progress=False)
+    with pytest.raises(DiskFullError):
+        run(cfg)
+    assert not (tmp_path / "s").exists()
+    monkeypatch.setattr(layout, "write_text", real)
+    summary = run(cfg)
+    assert sum(summary.scans.values()) == 2
