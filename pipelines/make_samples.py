@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import re
 import time
 from pathlib import Path
 
@@ -9,8 +10,12 @@ import numpy as np
 from tqdm import tqdm
 
 from oar_data.atomic import names_full_disk, remove
+from oar_data.errors import FolderError
 from oar_data.folders import owned_folder
+from oar_data.ids import is_scan_id
+from oar_data.layout import ALIGNED, RSCAN_JSON, SEGS, SEMSEG, UNALIGNED
 from oar_data.samplegen import SampleConfig, Summary, make_samples
+from oar_data.schema import SPLITS
 
 
 def _disk_mb(folder: Path) -> float:
@@ -33,6 +38,45 @@ def render(summary: Summary, seconds: float) -> str:
 
 
 SETS = ("3RScan", "3DSSG_subset")  # what make_samples writes in OUT
+SCAN_FILES = frozenset((ALIGNED, UNALIGNED, SEMSEG, SEGS))
+SSG_FILES = frozenset(("classes.txt", "relationships.txt", *(f"relationships_{s}.json" for s in SPLITS),
+                       *(f"{s}_scans.txt" for s in SPLITS)))
+TEMP = re.compile(r"\.?(.+?)(\.[0-9a-f]{32})?\.tmp")  # oar_data.atomic's temporaries, left by a killed run
+
+
+def _is_one_of(p: Path, names: frozenset) -> bool:
+    m = TEMP.fullmatch(p.name)
+    return p.is_file() and not p.is_symlink() and (p.name in names or m is not None and m.group(1) in names)
+
+
+def foreign_in_set(folder: Path) -> Path | None:
+    """The first entry of a sample set (OUT/3RScan or OUT/3DSSG_subset) that make-samples does not write, or None
+    when all of it is its own: only such a set is replaced (--overwrite) or removed after a failure."""
+    if folder.is_symlink() or not folder.is_dir():
+        return folder
+    for p in sorted(folder.iterdir()):
+        if folder.name == "3DSSG_subset":
+            ok = _is_one_of(p, SSG_FILES)
+        elif p.is_dir() and not p.is_symlink() and is_scan_id(p.name):
+            bad = next((q for q in sorted(p.iterdir()) if not _is_one_of(q, SCAN_FILES)), None)
+            if bad is not None:
+                return bad
+            ok = True
+        else:
+            ok = _is_one_of(p, frozenset((RSCAN_JSON,)))
+        if not ok:
+            return p
+    return None
+
+
+def check_replaceable(out: Path) -> None:
+    """Before --overwrite deletes the sets in OUT: each holds only what make-samples writes; else FolderError
+    naming the first other file (nothing is deleted)."""
+    for name in SETS:
+        bad = foreign_in_set(out / name) if (out / name).exists() else None
+        if bad is not None:
+            raise FolderError(bad, "not written by `oar make-samples`", "only the files of a sample set in a set it "
+                              "replaces (nothing was deleted): move it out of the folder, or choose another OUT")
 
 
 def run(cfg: SampleConfig) -> Summary:
@@ -41,6 +85,8 @@ def run(cfg: SampleConfig) -> Summary:
     rerun starts clean instead of refusing them."""
     start = time.perf_counter()
     with owned_folder(cfg.out, "oar make-samples") as out:
+        if cfg.overwrite:
+            check_replaceable(out)
         before = {name: (out / name).exists() for name in SETS}
         try:
             with names_full_disk(out), tqdm(total=cfg.scans, unit="scan", desc="make-samples",

@@ -26,9 +26,20 @@ from pipelines.experiment.work import (
 
 
 def run(cfg: ExperimentConfig) -> dict:
-    """Prepare the data once, run every unfinished run of the selected rows, then write WORK/report.
+    """Prepare the data once, run every unfinished run of the selected rows, then write WORK/report; WORK is held
+    throughout (one `oar experiment` per work folder, no write through a link in it).
 
     Returns {"runs": [keys], "ran": [keys], "skipped": [keys], "report": report()'s result}."""
+    from oar_data.folders import owned_folder
+
+    if Path(cfg.work).exists() and not Path(cfg.work).is_dir():
+        raise ValueError(f"{cfg.work}: not a folder; expected a work folder for `oar experiment`")
+    with owned_folder(cfg.work, "oar experiment"):
+        return run_held(cfg)
+
+
+def run_held(cfg: ExperimentConfig) -> dict:
+    """``run`` with WORK held."""
     from pipelines.threads import usable_cpus
 
     plan = load_plan(cfg.plan)

@@ -44,8 +44,11 @@ def digest(obj) -> str:
 
 
 def shards_fingerprint(manifest: dict) -> str:
-    """The shards' contents: their config hash and every shard's checksum (the same on any machine)."""
-    return digest({"config_hash": manifest["config_hash"], "shards": [s.get("checksum") for s in manifest["shards"]]})
+    """The shards' contents: their config hash and every shard's checksum (the same on any machine); the data
+    digest `oar inspect` shows and runs record (oar_data.manifest.data_digest)."""
+    from oar_data.manifest import data_digest
+
+    return data_digest(manifest)
 
 
 def manifest_vocabulary(manifest: dict):

@@ -89,3 +89,35 @@ def test_make_samples_on_a_full_disk_leaves_nothing_a_rerun_refuses(tmp_path, mo
     monkeypatch.setattr(layout, "write_text", real)
     summary = run(cfg)
     assert sum(summary.scans.values()) == 2
+
+
+@pytest.mark.parametrize("where", ["3RScan/important.txt", "3DSSG_subset/important.txt", "3RScan/{scan}/notes.md"])
+def test_make_samples_overwrite_refuses_a_set_holding_other_files(tmp_path, where):
+    from oar_data.errors import FolderError
+    from oar_data.samplegen import SampleConfig
+    from pipelines.make_samples import run
+
+    cfg = SampleConfig(out=str(tmp_path / "s"), scans=2, seed=5, density=0.03, progress=False)
+    run(cfg)
+    scan = next(p.name for p in (tmp_path / "s" / "3RScan").iterdir() if p.is_dir())
+    mine = tmp_path / "s" / where.format(scan=scan)
+    mine.write_text("keep me")
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    with pytest.raises(FolderError, match=rf"{mine.name}: not written by `oar make-samples`: expected .*nothing was "
+                                          "deleted"):
+        run(SampleConfig(**{**cfg.__dict__, "overwrite": True}))
+    assert mine.read_text() == "keep me" and sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
+
+
+def test_experiment_keeps_a_file_it_did_not_write_in_its_benchmark(tmp_path):
+    from oar_data.errors import FolderError
+    from pipelines.experiment import ExperimentConfig
+    from pipelines.experiment import run as experiment
+
+    work = tmp_path / "W"
+    for name in ("3RScan", "3DSSG_subset"):
+        (work / "benchmark" / name).mkdir(parents=True)
+        (work / "benchmark" / name / "important.txt").write_text("mine")
+    with pytest.raises(FolderError, match=r"important\.txt: not written by `oar make-samples`"):
+        experiment(ExperimentConfig(work=str(work), scale="tiny", only="oar", seeds="0", progress=False))
+    assert all((work / "benchmark" / n / "important.txt").read_text() == "mine" for n in ("3RScan", "3DSSG_subset"))
