@@ -23,8 +23,9 @@ from pathlib import Path
 from oar_data.errors import DiskFullError, FolderError, NonFiniteError
 
 _FULL = (errno.ENOSPC, errno.EDQUOT)
-# torch.save reports a full disk as a RuntimeError from its zip writer, with no errno.
-_FULL_TEXT = ("No space left on device", "file write failed", "Disk quota exceeded")
+# torch.save reports a full disk as a RuntimeError from its zip writer, with no errno: "file write failed", or,
+# when the disk fills while the archive is closed, "unexpected pos" (the bytes written fell short).
+_FULL_TEXT = ("No space left on device", "file write failed", "Disk quota exceeded", "unexpected pos")
 
 
 def temp_name(path: str | os.PathLike, unique: bool = False) -> Path:

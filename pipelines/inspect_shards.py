@@ -1,10 +1,10 @@
 """`oar inspect SHARDS`: what a shard folder holds, from its manifest (no array reads)."""
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from oar_data.atomic import dumps
 from oar_data.errors import ShardError
 from oar_data.manifest import REDO, check_keys, data_digest, read_manifest
 
@@ -81,6 +81,6 @@ def run(cfg: InspectConfig) -> str:
     check_keys(path, m, "", SHOWN)
     try:
         s = summary(m)
-        return json.dumps(s, indent=1) if cfg.as_json else render(s)
+        return dumps(s, indent=1) if cfg.as_json else render(s)
     except (KeyError, TypeError, AttributeError, ValueError, IndexError) as e:  # deeper in a hand-edited manifest
         raise ShardError(path, f"{type(e).__name__}: {e}", f"the entries `oar preprocess` writes ({REDO})") from None

@@ -1,13 +1,12 @@
 """Write what a user of the real datasets has on disk: 3RScan scan folders and metadata, the 3DSSG_subset files."""
 from __future__ import annotations
 
-import json
 import shutil
 from pathlib import Path
 
 import numpy as np
 
-from oar_data.atomic import write_text
+from oar_data.atomic import dumps, write_text
 from oar_data.layout import ALIGNED, SEGS, SEMSEG, UNALIGNED, encode_transform
 from oar_data.ply import write_ply
 from oar_data.samplegen.meshing import ScanMesh, instance_colors, vertex_labels
@@ -36,8 +35,8 @@ def write_scan(folder: Path, scan_id: str, mesh: ScanMesh, objects: list[Obj], r
         shutil.copyfile(folder / ALIGNED, folder / UNALIGNED)
     else:
         write_ply_file(folder / UNALIGNED, apply(room_to_own, mesh.vertices), mesh)
-    write_text(folder / SEMSEG, json.dumps(semseg(scan_id, mesh, objects, room_to_own)))
-    write_text(folder / SEGS, json.dumps({"segIndices": mesh.segments.tolist()}))
+    write_text(folder / SEMSEG, dumps(semseg(scan_id, mesh, objects, room_to_own)))
+    write_text(folder / SEGS, dumps({"segIndices": mesh.segments.tolist()}))
 
 
 def semseg(scan_id: str, mesh: ScanMesh, objects: list[Obj], room_to_own: np.ndarray) -> dict:
@@ -60,7 +59,7 @@ def _floats(a: np.ndarray) -> list[float]:
 
 def write_rscan_json(path: Path, environments: list[dict]) -> None:
     """3RScan.json: the real file's layout (sorted keys, 2-space indent)."""
-    write_text(path, json.dumps(environments, indent=2, sort_keys=True) + "\n")
+    write_text(path, dumps(environments, path, indent=2, sort_keys=True) + "\n")
 
 
 def environment_entry(reference: str, split: str, rescans: list[dict]) -> dict:
@@ -87,5 +86,5 @@ def write_ssg(folder: Path, entries: dict[str, list[dict]], split_ids: dict[str,
     for name in ("classes.txt", "relationships.txt"):
         shutil.copyfile(BUNDLED / name, folder / name)
     for split in ("train", "validation"):
-        write_text(folder / f"relationships_{split}.json", json.dumps({"scans": entries[split]}))
+        write_text(folder / f"relationships_{split}.json", dumps({"scans": entries[split]}))
         write_text(folder / f"{split}_scans.txt", "".join(f"{s}\n" for s in split_ids[split]))

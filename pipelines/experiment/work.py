@@ -2,13 +2,13 @@
 (experiment.json), the prepared data, the per-run metrics files and run folders, and whether a run is finished."""
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from oar_data.atomic import write_text
+from oar_data.atomic import write_json
 from oar_data.errors import JSONFormatError
+from oar_data.jsonio import load_json
 from pipelines.experiment.estimates import announce
 from pipelines.experiment.plan import Plan, Scale
 from pipelines.experiment.runs import RunSpec
@@ -22,9 +22,9 @@ RUN_PARTIALS = ("best.pt", "log.jsonl", "curves.png")  # what a run killed befor
 
 def _read_json(path: Path, what: str) -> dict:
     try:
-        value = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise JSONFormatError(path, "JSON", f"{what} ({e})") from None
+        value = load_json(path)
+    except JSONFormatError as e:
+        raise JSONFormatError(path, f"JSON {e.item}", f"{what} ({e.expected})") from None
     if not isinstance(value, dict):
         raise JSONFormatError(path, "top level", f"{what} (an object)")
     return value
@@ -94,13 +94,13 @@ def prepare_data(work: Path, plan: Plan, bench: dict, cfg: ExperimentConfig, job
             made.unlink(missing_ok=True)
             make_samples(SampleConfig(out=str(work / "benchmark"), scans=bench["scans"], seed=bench["seed"],
                                       density=bench["density"], overwrite=True, progress=cfg.progress))
-            write_text(made, json.dumps(bench))
+            write_json(made, bench)
     else:
         rscan, ssg = Path(bench["rscan"]), Path(bench["ssg"])
     announce(f"preprocessing into {work / 'shards'} ({plan.points} points per object)")
     preprocess(PreprocessConfig(rscan=str(rscan), ssg=str(ssg), out=str(work / "shards"), points=plan.points,
                                 jobs=jobs, progress=cfg.progress))
-    write_text(stamp, json.dumps({"prepared": want}))
+    write_json(stamp, {"prepared": want})
     return read_manifest(work / "shards")
 
 

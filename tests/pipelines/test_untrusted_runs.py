@@ -256,3 +256,17 @@ def test_resume_keeps_the_shards_folder_free_to_move(tiny_shards, tmp_path):
 
     shutil.copytree(tiny_shards, moved)
     train(replace(train_cfg(moved, run_dir, epochs=1, max_steps_per_epoch=1), resume=True), SMALL)
+
+
+def test_torch_short_write_on_a_full_disk_is_a_disk_full_error(tiny_shards, tmp_path, monkeypatch):
+    from oar_data.errors import DiskFullError
+
+    def short(obj, f, *a, **k):
+        Path(f).write_bytes(b"PK")  # what torch's zip writer leaves when the disk fills as it closes the archive
+        raise RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos 576 vs 534")
+
+    monkeypatch.setattr(torch, "save", short)
+    out = tmp_path / "run"
+    with pytest.raises(DiskFullError, match=r"run/(best|last)\.pt: writing: expected free disk space"):
+        train(train_cfg(tiny_shards, out, max_steps_per_epoch=1), SMALL)
+    assert not list(out.glob("*.pt*"))
