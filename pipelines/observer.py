@@ -82,14 +82,15 @@ def _vector(where: str, value, n: int, what: str) -> np.ndarray:
 
 def _yaw_of(where: str, direction: np.ndarray, what: str) -> float:
     """direction: (2,) or (3,) -> ψ of its floor projection in degrees; PoseError when it has none."""
-    length = float(np.linalg.norm(direction))
-    floor = float(math.hypot(direction[0], direction[1]))
-    if length == 0.0:
+    scale = float(np.abs(direction).max())  # the yaw does not depend on the length: scaled, 1e308 cannot overflow
+    if scale == 0.0:
         raise PoseError(where, f"{what} {tuple(direction.tolist())}", "a direction of non-zero length")
+    unit = direction / scale
+    length, floor = float(np.linalg.norm(unit)), float(math.hypot(unit[0], unit[1]))
     if floor <= VERTICAL_TOL * length:
         raise PoseError(where, f"{what} {tuple(direction.tolist())} is vertical",
                         f"a direction with a floor (x, y) part: longer than {VERTICAL_TOL} of its length")
-    return normalize_yaw(math.degrees(math.atan2(direction[1], direction[0])))
+    return normalize_yaw(math.degrees(math.atan2(unit[1], unit[0])))
 
 
 def _observer(yaw: float, position, source: str, detail: dict | None = None) -> Observer:
@@ -121,7 +122,12 @@ def from_look_at(observer, look_at) -> Observer:
     t = _vector("--look-at", look_at, 3, "point looked at X,Y,Z in metres")
     if np.array_equal(o, t):
         raise PoseError("--look-at", f"{tuple(t.tolist())}", "a point other than the observer's position")
-    return _observer(_yaw_of("--look-at", t - o, "look-at minus observer"), o, "look-at",
+    with np.errstate(over="ignore"):
+        offset = t - o
+    if not np.all(np.isfinite(offset)):
+        raise PoseError("--look-at", f"{tuple(t.tolist())} from {tuple(o.tolist())}",
+                        "points whose difference is finite (positions in metres)")
+    return _observer(_yaw_of("--look-at", offset, "look-at minus observer"), o, "look-at",
                      {"look_at": t.tolist()})
 
 

@@ -121,3 +121,12 @@ def test_experiment_keeps_a_file_it_did_not_write_in_its_benchmark(tmp_path):
     with pytest.raises(FolderError, match=r"important\.txt: not written by `oar make-samples`"):
         experiment(ExperimentConfig(work=str(work), scale="tiny", only="oar", seeds="0", progress=False))
     assert all((work / "benchmark" / n / "important.txt").read_text() == "mine" for n in ("3RScan", "3DSSG_subset"))
+
+
+def test_huge_headings_and_positions_give_no_overflow_warning(recwarn):
+    from pipelines.observer import PoseError, from_heading, from_look_at
+
+    assert from_heading("1e308,1e308").yaw == 45.0  # a direction: its length does not matter
+    with pytest.raises(PoseError, match=r"--look-at: .*expected points whose difference is finite"):
+        from_look_at("1e308,0,0", "-1e308,0,0")
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
