@@ -55,11 +55,8 @@ def run(cfg: DemoConfig) -> dict:
     _step("preprocess", t0)
     run_dir = out / "run"
     # A second demo into the same folder continues (or, when finished, reuses) the first one's training; a run
-    # killed before its first epoch ended left only a log, which the demo wrote itself and starts over.
+    # killed before its first epoch ended left no checkpoint, and train starts such a folder over itself.
     resume = (run_dir / "last.pt").is_file()
-    if not resume:
-        for name in ("log.jsonl", "log.jsonl.tmp", "curves.png"):
-            (run_dir / name).unlink(missing_ok=True)
     train.run(train.TrainConfig(shards=str(shards), out=str(run_dir), epochs=cfg.epochs, seed=cfg.seed, resume=resume,
                                 lr=cfg.lr, warmup_epochs=1, progress=cfg.progress), train.model_config(shards))
     _step("train", t0)
