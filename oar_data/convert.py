@@ -11,6 +11,7 @@ import numpy as np
 from oar_data.descriptors import all_pairs, pair_descriptors
 from oar_data.errors import NonFiniteError
 from oar_data.frames import CARDINAL, rotate_points
+from oar_data.rule_labels import RULE_FILE, RulePairs, edge_rule_labels
 from oar_data.sampling import faces_by_object, object_rng, sample_object
 from oar_data.scan import load_scan
 from oar_data.schema import ARRAYS
@@ -19,11 +20,13 @@ from oar_data.types import SubGraph, Vocabulary
 
 @dataclass(frozen=True)
 class ScanJob:
-    """A scan and its sub-graphs (already filtered to the 160 classes), each tagged with its split (0/1)."""
+    """A scan and its sub-graphs (already filtered to the 160 classes), each tagged with its split (0/1); with
+    ``rule``, the benchmark's rule labels of its pairs at every 15° (oar_data/rule_labels.py)."""
 
     scan_id: str
     subgraphs: tuple[SubGraph, ...]
     splits: tuple[int, ...]
+    rule: RulePairs | None = None
 
 
 @dataclass
@@ -70,21 +73,32 @@ def multi_hot(sg: SubGraph, local: dict[int, int], edges: np.ndarray, n_predicat
     return labels
 
 
-def subgraph_arrays(sg: SubGraph, split: int, pts: dict[int, np.ndarray], vocab: Vocabulary) -> dict:
-    """Arrays of one sub-graph from its objects' sampled points (objects in JSON order)."""
+def subgraph_arrays(sg: SubGraph, split: int, pts: dict[int, np.ndarray], vocab: Vocabulary,
+                    rule: RulePairs | None = None) -> dict:
+    """Arrays of one sub-graph from its objects' sampled points (objects in JSON order); with ``rule`` also its
+    rule labels, whose 0° labels must be the relationships' directional rows (ValueError naming the first pair
+    that differs: the rule file belongs to other relationships)."""
     ids = [i for i in sg.objects if i in pts]
     local = {oid: k for k, oid in enumerate(ids)}
     points0 = np.stack([pts[i] for i in ids])
     edges = all_pairs(len(ids))
     labels = multi_hot(sg, local, edges, vocab.n_predicates)
     per_frame = [pair_descriptors(rotate_points(points0, th), edges) for th in CARDINAL]
+    extra = {}
+    if rule is not None:
+        extra["rule_dir"] = edge_rule_labels(rule, ids, edges)
+        differ = np.flatnonzero((extra["rule_dir"][:, 0] != labels[:, list(vocab.dep_columns)]).any(axis=1))
+        if len(differ):
+            s, o = (ids[k] for k in edges[differ[0]])
+            raise ValueError(f"{RULE_FILE}: scan {sg.scan} pair ({s}, {o}): its 0° rule labels differ from the "
+                             f"directional rows of sub-graph {sg.split} (a rule file of other relationships)")
     return {"sg_split": split, "sg_number": sg.split,
             "obj_class": np.array([vocab.classes.index(sg.objects[i]) for i in ids], np.int16),
             "obj_instance": np.array(ids, np.int32), "obj_points": points0,
             "obj_eta": per_frame[0]["eta"], "edge_pairs": edges.astype(np.int16), "edge_labels": labels,
             "d_ind": per_frame[0]["d_ind"],
             "d_dep": np.stack([f["d_dep"] for f in per_frame], axis=1),
-            "d_uni": np.stack([f["d_uni"] for f in per_frame], axis=1)}
+            "d_uni": np.stack([f["d_uni"] for f in per_frame], axis=1), **extra}
 
 
 # The floating-point arrays of the schema, with the dtype the shard stores them in (a value finite in float64 can
@@ -131,7 +145,7 @@ def convert_scan(rscan_dir: str | os.PathLike, job: ScanJob, vocab: Vocabulary, 
                                    "sub-graph skipped")
                 continue
             with np.errstate(over="ignore", invalid="ignore"):  # check_finite names what overflowed
-                arrays = subgraph_arrays(sg, split, pts, vocab)
+                arrays = subgraph_arrays(sg, split, pts, vocab, job.rule)
             check_finite(arrays, Path(rscan_dir) / job.scan_id, sg)
             res.subgraphs.append(arrays)
         t3 = time.perf_counter()
