@@ -111,6 +111,8 @@ def check_finite(arrays: dict, where: Path, sg: SubGraph) -> None:
     scan, the sub-graph, the field and the first object (or pair of objects) concerned, which fails that scan."""
     ids = arrays["obj_instance"]
     for name, dtype in FLOATS.items():
+        if name not in arrays:  # an optional array this sub-graph does not have
+            continue
         with np.errstate(over="ignore", invalid="ignore"):
             bad = ~np.isfinite(np.asarray(arrays[name]).astype(dtype))
         if bad.any():
