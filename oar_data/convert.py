@@ -133,10 +133,11 @@ def convert_scan(rscan_dir: str | os.PathLike, job: ScanJob, vocab: Vocabulary, 
     res = ScanResult(job.scan_id)
     try:
         t0 = time.perf_counter()
-        scan = load_scan(rscan_dir, job.scan_id, transforms)
-        t1 = time.perf_counter()
-        wanted = sorted({i for sg in job.subgraphs for i in sg.objects})
-        pts = sample_scan_objects(scan, job.scan_id, wanted, points, seed)
+        with np.errstate(over="ignore", invalid="ignore"):  # a far transform overflows here; check_finite names it
+            scan = load_scan(rscan_dir, job.scan_id, transforms)
+            t1 = time.perf_counter()
+            wanted = sorted({i for sg in job.subgraphs for i in sg.objects})
+            pts = sample_scan_objects(scan, job.scan_id, wanted, points, seed)
         t2 = time.perf_counter()
         for sg, split in zip(job.subgraphs, job.splits):
             missing = [i for i in sg.objects if i not in pts]
