@@ -24,7 +24,8 @@ from oar_eval.metrics import SCENE_KEYS
 GEORULE_SUFFIX = " + GeoRule-Hybrid"
 FRAME_AVERAGE_SUFFIX = " + frame average"
 # Train-config fields that do not change what a run learns (or, for seed, are what a group varies over).
-_NOT_IDENTITY = ("seed", "out", "resume", "threads", "device", "progress", "shards")
+# init is a path; the encoder it held is the checkpoint's init sha256, which identity_key adds.
+_NOT_IDENTITY = ("seed", "out", "resume", "threads", "device", "progress", "shards", "init")
 
 
 @dataclass(frozen=True)
@@ -231,9 +232,11 @@ def evaluate_model(model, shardset, cfg: EvaluateConfig, timing: dict, bar=None,
     return out
 
 
-def model_label(model_cfg: dict, train_cfg: dict) -> str:
+def model_label(model_cfg: dict, train_cfg: dict, init: dict | None = None) -> str:
     """"OAR" for the full model; ablations name their switches; "(aug)" for cardinal-augmented training, "(yaw aug)"
-    for --augment yaw; "bf16" when trained with --precision bf16."""
+    for --augment yaw; "bf16" when trained with --precision bf16; "pretrained" when the encoder started from
+    ``init`` (the checkpoint's, see pipelines.encoder_init.init_record); "10% scans" when trained with
+    --train-fraction 0.1."""
     parts = ([] if model_cfg.get("encoder", "fsoe") == "fsoe" else [model_cfg["encoder"]]) \
         + ([] if model_cfg.get("specialize", True) else ["no-spec"]) \
         + ([] if model_cfg.get("oage", True) else ["no-oage"]) \
@@ -241,8 +244,10 @@ def model_label(model_cfg: dict, train_cfg: dict) -> str:
     label = "OAR" if not parts else f"OAR[{', '.join(parts)}]"
     precision = train_cfg.get("precision", "fp32")
     augment = train_cfg.get("augment", "none")
+    fraction = train_cfg.get("train_fraction", 1.0)
     return label + ("" if augment == "none" else " (yaw aug)" if augment == "yaw" else " (aug)") \
-        + ("" if precision == "fp32" else f" {precision}")
+        + ("" if precision == "fp32" else f" {precision}") + (" pretrained" if init else "") \
+        + ("" if fraction == 1 else f" {100 * fraction:g}% scans")
 
 
 def identity_key(ck: dict) -> str:
@@ -251,7 +256,8 @@ def identity_key(ck: dict) -> str:
 
     model = {k: v for k, v in ck["model_cfg"].items() if k != "device"}
     train = {k: v for k, v in without_later_defaults(ck.get("train_cfg", {})).items() if k not in _NOT_IDENTITY}
-    key = {"model": model, "train": train, "shards": ck.get("shards_config_hash")}
+    init = {"init": ck["init"]["sha256"]} if ck.get("init") else {}  # absent for scratch runs: their keys stay
+    key = {"model": model, "train": train, "shards": ck.get("shards_config_hash"), **init}
     if "shards_digest" in ck:  # the data by content; checkpoints of an older oar lack it and keep their key
         key["data"] = ck["shards_digest"]
     return json.dumps(key, sort_keys=True)
@@ -267,7 +273,8 @@ def checkpoint_entries(path: str, ck: dict, res: dict, frame_average: bool = Fal
     # Keys of later options only where they are set: earlier metrics.json files keep their layout.
     model |= ({"dep_head": mc["dep_head"]} if mc.get("dep_head", "plain") != "plain" else {}) \
         | ({"frame_average": True} if frame_average else {})
-    base = {"label": model_label(mc, tc) + suffix, "model": model, "seed": tc.get("seed"), "georule": False}
+    base = {"label": model_label(mc, tc, ck.get("init")) + suffix, "model": model, "seed": tc.get("seed"),
+            "georule": False}
     path += suffix
     out = {path: base | {"frames": res["frames"], "delta": deltas(res["frames"])}}
     if res["dense"] is not None:
