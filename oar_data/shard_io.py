@@ -10,6 +10,7 @@ import numpy as np
 
 from oar_data.atomic import atomic_path
 from oar_data.errors import ShardError
+from oar_data.registry import COMPRESSORS
 from oar_data.schema import SCHEMA_VERSION, check_arrays, present, shape_of
 
 # Chunks along the first axis of about 2 MiB, inside the 1-4 MiB range measured best for reading whole shards:
@@ -18,13 +19,13 @@ CHUNK_BYTES = 2 << 20
 
 
 def compressors(name: str):
-    """Plain lookup of the codecs we measured (bench/bench_shards.py)."""
+    """Plain lookup of the codecs we measured (python bench/data.py shards)."""
     from zarr.codecs import BloscCodec, ZstdCodec
 
     table = {"none": None, "zstd": [ZstdCodec(level=3)],
              "lz4": [BloscCodec(cname="lz4", clevel=5, shuffle="shuffle")]}
-    if name not in table:
-        raise ValueError(f"unknown compressor {name!r}; expected one of {sorted(table)}")
+    if name not in COMPRESSORS:
+        raise ValueError(f"unknown compressor {name!r}; expected one of {list(COMPRESSORS)}")
     return table[name]
 
 

@@ -13,7 +13,19 @@ from oar_data.atomic import names_full_disk, remove
 from oar_data.errors import FolderError
 from oar_data.folders import owned_folder
 from oar_data.ids import is_scan_id
-from oar_data.layout import ALIGNED, RSCAN_JSON, SEGS, SEMSEG, UNALIGNED
+from oar_data.layout import (
+    ALIGNED,
+    CLASSES_TXT,
+    RELATIONSHIPS_TXT,
+    RSCAN_DIR,
+    RSCAN_JSON,
+    SEGS,
+    SEMSEG,
+    SSG_DIR,
+    UNALIGNED,
+    relationships_file,
+    scans_file,
+)
 from oar_data.samplegen import SampleConfig, Summary, make_samples
 from oar_data.schema import SPLITS
 
@@ -37,10 +49,10 @@ def render(summary: Summary, seconds: float) -> str:
     return "\n".join(lines)
 
 
-SETS = ("3RScan", "3DSSG_subset")  # what make_samples writes in OUT
+SETS = (RSCAN_DIR, SSG_DIR)  # what make_samples writes in OUT
 SCAN_FILES = frozenset((ALIGNED, UNALIGNED, SEMSEG, SEGS))
-SSG_FILES = frozenset(("classes.txt", "relationships.txt", *(f"relationships_{s}.json" for s in SPLITS),
-                       *(f"{s}_scans.txt" for s in SPLITS)))
+SSG_FILES = frozenset((CLASSES_TXT, RELATIONSHIPS_TXT, *(relationships_file(s) for s in SPLITS),
+                       *(scans_file(s) for s in SPLITS)))
 TEMP = re.compile(r"\.?(.+?)(\.[0-9a-f]{32})?\.tmp")  # oar_data.atomic's temporaries, left by a killed run
 
 
@@ -55,7 +67,7 @@ def foreign_in_set(folder: Path) -> Path | None:
     if folder.is_symlink() or not folder.is_dir():
         return folder
     for p in sorted(folder.iterdir()):
-        if folder.name == "3DSSG_subset":
+        if folder.name == SSG_DIR:
             ok = _is_one_of(p, SSG_FILES)
         elif p.is_dir() and not p.is_symlink() and is_scan_id(p.name):
             bad = next((q for q in sorted(p.iterdir()) if not _is_one_of(q, SCAN_FILES)), None)

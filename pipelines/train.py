@@ -23,19 +23,22 @@ from oar_data.folders import owned_folder
 from oar_data.registry import AUGMENTS, DEVICES, PRECISIONS
 from pipelines.checkpoint import check_compatible, load, load_weights, lr_factor, plot_curves, save
 
+# What a run folder holds: `oar train` refuses a folder with any of RUN_FILES unless --resume continues it.
 CHECKPOINTS = ("last.pt", "best.pt")
 RUN_FILES = (*CHECKPOINTS, "log.jsonl")
+CURVES = "curves.png"
+# What a run killed before its first last.pt can leave (the log's temporary name included): nothing to resume.
+RUN_PARTIALS = ("best.pt", "log.jsonl", "log.jsonl.tmp", CURVES)
 # Options that do not change what a run computes: a resumed run may set them anew. Every other TrainConfig field
 # (epochs included: the cosine schedule spans all epochs) must be the checkpoint's.
 # init is a path: what a run started from is the file's digest, recorded as the checkpoint's "init" and compared.
 FREE_ON_RESUME = ("shards", "out", "resume", "threads", "device", "progress", "init")
-FRAMES = AUGMENTS  # --augment -> the stream's frame option
 # curves.png is redrawn after an epoch only when this many seconds have passed since it was last drawn, and after
-# the last epoch: one drawing takes 0.3-0.45 s, which short epochs (the demo's: ~1.3 s of steps) felt.
+# the last epoch: a drawing costs a sizeable share of a short epoch (the demo's).
 CURVES_EVERY_S = 10.0
 # TrainConfig fields added after runs already existed, with the value those runs had: a checkpoint without the
 # field had that value, and at that value the field stays out of identities and hashes (theirs do not change).
-LATER_FIELDS = {"precision": "fp32", "init": "", "train_fraction": 1.0}
+ADDED_FIELD_DEFAULTS = {"precision": "fp32", "init": "", "train_fraction": 1.0}
 DIVERGED = "finite values: the run diverged (try a lower --lr); last.pt, if any, holds the last finished epoch"
 
 
@@ -49,7 +52,7 @@ class TrainConfig:
     lr: float = 1e-4
     weight_decay: float = 1e-4
     warmup_epochs: float = 5.0
-    augment: str = "none"          # see FRAMES
+    augment: str = "none"          # a name of AUGMENTS (its value: the stream's frame option)
     val_every: int = 1
     resume: bool = False
     threads: int = 0               # 0: all cores of this process's share
@@ -83,8 +86,8 @@ class TrainConfig:
 
 
 def without_later_defaults(train_cfg: dict) -> dict:
-    """``train_cfg`` without the LATER_FIELDS that hold the value runs had before the field existed."""
-    return {k: v for k, v in train_cfg.items() if not (k in LATER_FIELDS and v == LATER_FIELDS[k])}
+    """``train_cfg`` without the ADDED_FIELD_DEFAULTS that hold the value runs had before the field existed."""
+    return {k: v for k, v in train_cfg.items() if not (k in ADDED_FIELD_DEFAULTS and v == ADDED_FIELD_DEFAULTS[k])}
 
 
 def _dist():
@@ -161,7 +164,7 @@ def check_run_folder(cfg: TrainConfig, model_cfg, manifest: dict, init: dict | N
                               "shows it): the run was trained on shards of other data, made with the same options "
                               "(resume on those, or start anew with another --out)")
     now = asdict(cfg)
-    saved = LATER_FIELDS | ck.get("train_cfg", {})
+    saved = ADDED_FIELD_DEFAULTS | ck.get("train_cfg", {})
     diff = _differences(saved, now, [n for n in now if n not in FREE_ON_RESUME])
     if diff:
         raise CheckpointError(last, "training options differ: " + "; ".join(diff),
@@ -258,7 +261,7 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
     set_threads(cfg.threads, share=world)
     device = resolve_device(cfg.device)
     check_precision(cfg.precision, device)
-    stream = SubgraphStream(StreamConfig(cfg.shards, "train", cfg.batch_size, cfg.seed, True, FRAMES[cfg.augment],
+    stream = SubgraphStream(StreamConfig(cfg.shards, "train", cfg.batch_size, cfg.seed, True, AUGMENTS[cfg.augment],
                                          rank, world))
     if cfg.train_fraction < 1:
         stream.set.keep_scans(scan_subset(stream.set, cfg.train_fraction, cfg.seed))
@@ -282,7 +285,7 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
     if init_state is not None:
         load_weights(model.encoder, init_state, cfg.init)
     steps_per_epoch = len(stream) if not cfg.max_steps_per_epoch else min(len(stream), cfg.max_steps_per_epoch)
-    # fused: one kernel for all parameters (bench_model.py: ~4 ms instead of ~20 ms per step here)
+    # fused: one kernel for all parameters instead of several per tensor (python bench/step.py speed)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: lr_factor(s, steps_per_epoch, cfg.epochs, cfg.warmup_epochs))
@@ -304,13 +307,46 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
     return run
 
 
+def prepare_run_folder(out: Path) -> bool:
+    """Whether the run in ``out`` resumes: True when last.pt is there. Without it the folder holds at most what a
+    run killed during its first epoch leaves (RUN_PARTIALS), which is removed: there is nothing to resume, and
+    train refuses a folder that holds a run. Other files are left alone."""
+    if (out / "last.pt").is_file():
+        return True
+    for name in RUN_PARTIALS:
+        (out / name).unlink(missing_ok=True)
+    return False
+
+
+def train_step(model, batch: dict, model_cfg, opt=None, precision: str = "fp32", device=None) -> tuple[float, dict]:
+    """One training step as `oar train` takes it: the forward under ``precision`` (pipelines.precision), the loss,
+    the backward and, with ``opt``, the optimiser's step. Without ``opt`` only the gradients are computed (fresh
+    each call). Returns the loss and its parts. The bench scripts time this function, so they time training.
+
+    ``model``: the module to call (the DDP wrapper under torchrun); ``device``: where it runs (default: its
+    parameters')."""
+    from oar_model import compute_loss
+    from pipelines.precision import as_float, forward_context
+
+    device = device if device is not None else next(model.parameters()).device
+    with forward_context(precision, device):
+        outputs = model(batch)
+    loss, parts = compute_loss(as_float(outputs), batch, model_cfg)
+    if opt is not None:
+        opt.zero_grad(set_to_none=True)
+    else:
+        model.zero_grad(set_to_none=True)
+    loss.backward()
+    value = float(loss.detach())
+    if opt is not None:
+        opt.step()
+    return value, parts
+
+
 def train_epoch(run: Run, epoch: int) -> dict:
     """One epoch of steps; logs each step (rank 0). Returns the epoch's timing record."""
     import torch
     from tqdm import tqdm
-
-    from oar_model import compute_loss
-    from pipelines.precision import as_float, forward_context
 
     cfg = run.cfg
     device = next(run.model.parameters()).device
@@ -327,17 +363,11 @@ def train_epoch(run: Run, epoch: int) -> dict:
         if b >= run.steps_per_epoch:
             break
         t_data = time.perf_counter()
-        with forward_context(cfg.precision, device):
-            outputs = run.ddp(batch)
-        loss, parts = compute_loss(as_float(outputs), batch, run.model_cfg)
-        run.opt.zero_grad(set_to_none=True)
-        loss.backward()
-        loss_value = float(loss.detach())
-        if not math.isfinite(loss_value):  # before the step: the weights stay those of the last finite step
+        lr_used = run.opt.param_groups[0]["lr"]
+        loss_value, parts = train_step(run.ddp, batch, run.model_cfg, run.opt, cfg.precision, device)
+        if not math.isfinite(loss_value):  # stopped before any checkpoint holds the weights of this step
             raise NonFiniteError(run.log_path, f"loss {loss_value} at step {run.step + 1} (epoch {epoch + 1})",
                                  DIVERGED)
-        lr_used = run.opt.param_groups[0]["lr"]
-        run.opt.step()
         run.sched.step()
         t_done = time.perf_counter()
         wait, compute = wait + (t_data - t_last), compute + (t_done - t_data)

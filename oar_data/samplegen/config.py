@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from oar_data.registry import HEADINGS
+
 # Vertices per square metre of surface at density 1.0: puts a furnished room at the 50k-150k vertices of real scans.
 BASE_VERTICES_PER_M2 = 650.0
 
@@ -13,7 +15,7 @@ class SampleConfig:
     rescans); seed: every random draw derives from it; density: scales vertices per m^2 (1.0 = real size,
     0.05 = light); axis_aligned: walls along x/y instead of an arbitrary yaw per environment;
     heading: where a scan's frame faces in its room (samplegen/heading.py): "entrance" (as the real rescan yaws
-    measure: mostly from the door, looking in) or "uniform" (any heading, as before 2026-12); axis_aligned wins;
+    measure: mostly from the door, looking in) or "uniform" (any heading); axis_aligned wins;
     val_fraction: share of scans in the validation split (whole environments, with their rescans);
     rule_labels: also write the rule's directional labels at every 15° (oar_data/rule_labels.py) beside the 3DSSG
     files; overwrite: replace an existing sample set in out; progress: show a progress bar (pipelines only)."""
@@ -34,8 +36,8 @@ class SampleConfig:
             raise ValueError(f"scans: expected at least 1, got {self.scans}")
         if not 0.0 < self.density <= 4.0:
             raise ValueError(f"density: expected a value in (0, 4], got {self.density}")
-        if self.heading not in ("entrance", "uniform"):
-            raise ValueError(f"heading: expected entrance or uniform, got {self.heading!r}")
+        if self.heading not in HEADINGS:
+            raise ValueError(f"heading: expected {' or '.join(HEADINGS)}, got {self.heading!r}")
         if not 0.0 <= self.val_fraction <= 1.0:
             raise ValueError(f"val_fraction: expected a value in [0, 1], got {self.val_fraction}")
 

@@ -3,14 +3,10 @@ one the plan asks for. The hash digests the shards' contents, every model and tr
 the run computes, and the evaluation options, so the same run hashes the same on any machine."""
 from __future__ import annotations
 
-import hashlib
-import json
 from dataclasses import dataclass
 
-from pipelines.experiment.plan import Plan, Row, Scale
-
-# TrainConfig fields that do not change what a run computes: left out of its config hash.
-TRAIN_NOT_HASHED = ("shards", "out", "resume", "threads", "device", "progress")
+from oar_data.hashing import digest
+from pipelines.experiment.plan import ExperimentPlan, Row, Scale
 
 
 @dataclass(frozen=True)
@@ -32,15 +28,11 @@ class RunSpec:
 
     @property
     def views(self) -> int:
-        """Sub-graph views per item and epoch: 4 for the "(aug)" rows (cardinal4), else 1."""
+        """Sub-graph views per item and epoch, as the training stream counts them (4 for the "(aug)" rows)."""
         from oar_data.registry import AUGMENTS
         from oar_data.stream import StreamConfig, views_per_item
 
         return views_per_item(StreamConfig(root="-", frame=AUGMENTS[self.train.get("augment", "none")]))
-
-
-def digest(obj) -> str:
-    return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def shards_fingerprint(manifest: dict) -> str:
@@ -57,13 +49,14 @@ def manifest_vocabulary(manifest: dict):
     return Vocabulary(classes=tuple(manifest["classes"]), relationships=tuple(manifest["relationships"]))
 
 
-def plan_runs(plan: Plan, scale: Scale, selection: list[tuple[Row, tuple[int, ...]]], vocab, points: int,
+def plan_runs(plan: ExperimentPlan, scale: Scale, selection: list[tuple[Row, tuple[int, ...]]], vocab, points: int,
               data: str, precision: str = "fp32") -> list[RunSpec]:
     """The runs of (row, seeds) pairs, in that order; a derived row adds its source's runs (deduplicated), and a
     frame-average row also its own evaluation-only run of each (after it: ``RunSpec.source``).
 
     vocab: the shards' Vocabulary; points: per object; data: shards_fingerprint (all three go into the hash);
-    precision: the trainings' (in the hash unless fp32, so fp32 hashes are those from before the option).
+    precision: the trainings' (an added field: in the hash only when it is not fp32, train.ADDED_FIELD_DEFAULTS).
+    The TrainConfig fields that do not change what a run computes (train.FREE_ON_RESUME) stay out of the hash.
     With ``scale.equal_steps`` a row that shows each item in 4 frames per epoch trains a quarter of the epochs
     (and of the warm-up): every row makes the same number of optimiser steps."""
     specs: dict[str, RunSpec] = {}
@@ -80,13 +73,14 @@ def plan_runs(plan: Plan, scale: Scale, selection: list[tuple[Row, tuple[int, ..
     return list(specs.values())
 
 
-def _spec(plan: Plan, scale: Scale, row: Row, seed: int, vocab, points: int, data: str, precision: str) -> RunSpec:
+def _spec(plan: ExperimentPlan, scale: Scale, row: Row, seed: int, vocab, points: int, data: str,
+          precision: str) -> RunSpec:
     from dataclasses import asdict
 
     from oar_data.registry import AUGMENTS
     from oar_data.stream import StreamConfig, views_per_item
     from oar_model import ModelConfig
-    from pipelines.train import TrainConfig, without_later_defaults
+    from pipelines.train import FREE_ON_RESUME, TrainConfig, without_later_defaults
 
     model = ModelConfig.from_vocabulary(vocab, n_points=points, **row.model)
     views = views_per_item(StreamConfig(root="-", frame=AUGMENTS[row.train.get("augment", "none")])) \
@@ -96,7 +90,7 @@ def _spec(plan: Plan, scale: Scale, row: Row, seed: int, vocab, points: int, dat
     evaluate = {"split": "validation", "frames": list(plan.frames), "dense": row.dense,
                 "dense_step": scale.dense_step or plan.dense_step, "georule": row.georule}
     model_d = {k: v for k, v in model.to_dict().items() if k != "device"}
-    train_d = {k: v for k, v in without_later_defaults(asdict(train)).items() if k not in TRAIN_NOT_HASHED}
+    train_d = {k: v for k, v in without_later_defaults(asdict(train)).items() if k not in FREE_ON_RESUME}
     config = {"data": data, "model": model_d, "train": train_d, "evaluate": evaluate}
     return RunSpec(row.name, seed, model_d, train_d, evaluate, config, digest(config))
 

@@ -7,6 +7,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+from pictures import drawn_png
 
 import pipelines.experiment as ex
 import pipelines.experiment.schedule as schedule
@@ -16,7 +17,8 @@ from pipelines.experiment.plan import PLANS, PlanError, load_plan, row_seeds
 from pipelines.experiment.publish import portable
 from pipelines.experiment.report import READING
 from pipelines.experiment.runs import plan_runs
-from pipelines.experiment.work import prepare_run_folder, read_record
+from pipelines.experiment.work import read_record
+from pipelines.train import prepare_run_folder
 
 SUMMARY_FRAME_KEYS = {"predcls_R@50", "predcls_R@50_std", "dep_mR@50", "ind_mR@50", "sgcls_mR@50"}
 
@@ -33,6 +35,7 @@ def tiny_work(tmp_path_factory):
 
 
 # ----------------------------------------------------------------------------------------------- end to end
+@pytest.mark.slow  # the tiny_work fixture: a whole experiment folder
 def test_tiny_scale_writes_every_table_the_summary_and_the_metrics_files(tiny_work):
     work, res = tiny_work
     assert res["runs"] == ["oar/seed0", "baseline/seed0"] and res["ran"] == res["runs"] and res["skipped"] == []
@@ -42,8 +45,9 @@ def test_tiny_scale_writes_every_table_the_summary_and_the_metrics_files(tiny_wo
     tables = (out / "results" / "tables.txt").read_text()
     for n in (1, 2, 3, 4):
         assert f"## Table {n}:" in md and f"Table {n}:" in tables
-        assert f"results/table{n}.png" in md and (out / "results" / f"table{n}.png").stat().st_size > 1000
-    assert "Dense sweep" in tables and (out / "results" / "dense.png").stat().st_size > 1000
+        height, width = drawn_png(out / "results" / f"table{n}.png")
+        assert f"results/table{n}.png" in md and height == 440 + 22 * (n != 3) and width >= 880
+    assert "Dense sweep" in tables and drawn_png(out / "results" / "dense.png") == (440, 1320)
     assert "oar experiment --work" in md and "--scale tiny" in md and "the paper (OAR, ICCV 2025)" in md
     assert "↳ the paper (OAR, ICCV 2025): VL-SAT" in md and "FSOE + Spec. + OAGE (Ours)" in md
     summary = json.loads((out / "results" / "summary.json").read_text())
@@ -67,6 +71,7 @@ def test_tiny_scale_writes_every_table_the_summary_and_the_metrics_files(tiny_wo
     assert not list(work.rglob("*.tmp"))
 
 
+@pytest.mark.slow  # the tiny_work fixture: a whole experiment folder
 def test_a_second_invocation_skips_the_finished_runs(tiny_work, monkeypatch, capsys):
     work, _ = tiny_work
     before = {p: p.read_bytes() for p in (work / "metrics").rglob("*.json")}
@@ -81,6 +86,7 @@ def test_a_second_invocation_skips_the_finished_runs(tiny_work, monkeypatch, cap
     assert "2 finished (skipped), 0 to run" in printed and "skipped oar/seed0: finished" in printed
 
 
+@pytest.mark.slow  # the tiny_work fixture: a whole experiment folder
 def test_a_killed_run_resumes_from_last_pt_to_the_uninterrupted_metrics(tiny_work, tmp_path, monkeypatch):
     import pipelines.train as train
 
@@ -120,6 +126,7 @@ def test_a_run_folder_killed_before_its_first_last_pt_is_cleared_and_started_ane
 
 
 # ----------------------------------------------------------------------------------------------- the report
+@pytest.mark.slow  # the tiny_work fixture: a whole experiment folder
 def test_report_from_the_metrics_files_alone_and_a_full_disk(tiny_work, tmp_path, monkeypatch):
     work, _ = tiny_work
     copy = tmp_path / "copied"
@@ -150,6 +157,7 @@ def test_report_from_the_metrics_files_alone_and_a_full_disk(tiny_work, tmp_path
     assert not (tmp_path / "full" / "results" / "summary.json").exists()
 
 
+@pytest.mark.slow  # the tiny_work fixture: a whole experiment folder
 def test_report_leaves_out_runs_of_another_config_and_names_a_bad_metrics_file(tiny_work, tmp_path):
     work, _ = tiny_work
     copy = tmp_path / "w"
@@ -230,6 +238,7 @@ def test_a_bad_plan_is_named_with_its_key(tmp_path, extra, item):
         load_plan(write_plan(tmp_path, extra))
 
 
+@pytest.mark.slow  # the tiny_work fixture: a whole experiment folder
 def test_bad_options_are_refused_before_anything_is_written(tiny_work, tmp_path):
     work, _ = tiny_work
     with pytest.raises(ValueError, match=r"--only 'nope'; expected rows of .*paper\.toml"):
@@ -285,6 +294,7 @@ def test_published_commands_name_no_machine_folder():
         "oar experiment --rscan RSCAN --ssg SSG --work runs/x --plan paper"
 
 
+@pytest.mark.slow  # the tiny_work fixture: a whole experiment folder
 def test_a_published_report_restores_into_a_new_work_folder_that_skips_its_runs(tiny_work, tmp_path, monkeypatch):
     work, _ = tiny_work
     ex.report(str(work), str(tmp_path / "docs"))
@@ -303,6 +313,7 @@ def test_a_published_report_restores_into_a_new_work_folder_that_skips_its_runs(
     assert res["ran"] == [] and sorted(res["skipped"]) == ["baseline/seed0", "oar/seed0"]
 
 
+@pytest.mark.slow  # the tiny_work fixture: a whole experiment folder
 def test_the_command_projects_a_scale_and_restores_a_published_report(tiny_work, tmp_path):
     from click.testing import CliRunner
 
