@@ -70,7 +70,8 @@ def test_make_samples_on_a_full_disk_leaves_nothing_a_rerun_refuses(tmp_path, mo
     import errno
 
     from oar_data.errors import DiskFullError
-    from oar_data.samplegen import SampleConfig, layout
+    from oar_data.samplegen import SampleConfig
+    from oar_data.samplegen import dataset_files as layout
     from pipelines.make_samples import run
 
     real, calls = layout.write_text, []
