@@ -1,14 +1,13 @@
 """manifest.json: what a shard folder holds, written last, read first by every consumer."""
 from __future__ import annotations
 
-import hashlib
-import json
 import os
 import re
 from pathlib import Path
 
 from oar_data.consistency import merge_counts, summarize
 from oar_data.errors import MissingFileError, ShardError
+from oar_data.hashing import digest
 from oar_data.ids import SCAN_ID_FORM, is_scan_id
 from oar_data.jsonio import load_json
 from oar_data.rule_labels import RULE_ANGLES, RULE_FILE
@@ -132,9 +131,7 @@ def data_digest(m: dict) -> str:
     """What a shard folder holds, by content: a digest of its config hash and every shard's checksum, the same on
     any machine and different for shards of other scans made with the same options. Runs, evaluation groups and
     experiment records identify their data by it (`oar inspect` shows it)."""
-    shards = [s.get("checksum") for s in m["shards"]]
-    return hashlib.sha256(json.dumps({"config_hash": m["config_hash"], "shards": shards},
-                                     sort_keys=True).encode()).hexdigest()[:16]
+    return digest({"config_hash": m["config_hash"], "shards": [s.get("checksum") for s in m["shards"]]})
 
 
 def read_manifest(root: str | os.PathLike) -> dict:
