@@ -373,8 +373,8 @@ def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pi
 @click.option("--scan", required=True, type=click.Path(exists=True),
               help="A 3RScan scan folder, or a mesh / point cloud file (PLY, OBJ, GLB, ...) with --instances.")
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="graph.json, graph.h5 (view.png).")
-@click.option("--yaw", default=None, type=FloatRange(-360, 360), help="Observer heading ψ in degrees, "
-              "counter-clockwise from +x (default 90: the reference frame).")
+@click.option("--yaw", default=None, type=AngleList(integers=False), help="Observer heading ψ in degrees, "
+              "counter-clockwise from +x (default 90: the reference frame); several (0,45,90): a graph per yaw.")
 @click.option("--heading", default=None, metavar="X,Y", help="Observer heading as a floor-plane direction.")
 @click.option("--observer", default=None, metavar="X,Y,Z",
               help="Observer position (with --look-at, --yaw or --heading).")
@@ -394,11 +394,13 @@ def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pi
 @click.option("--seed", default=0, show_default=True, type=SEED, help="Sampling seed (as `oar preprocess --seed`).")
 @click.option("--context", type=click.Choice(list(CONTEXTS)), default="whole", show_default=True,
               help="Predict the whole graph at once, or overlapping 9-object neighbourhoods merged per pair.")
-@click.option("--pictures", is_flag=True, help="A top view in the observer's frame: DIR/view.png.")
+@click.option("--pictures", is_flag=True, help="A top view in the observer's frame: DIR/view.png "
+              "(DIR/view_<θ>.png per frame with several yaws).")
+@click.option("--frame-average", is_flag=True, help=FRAME_AVERAGE_HELP)
 @click.option("--device", type=click.Choice(list(DEVICES)), default="auto", show_default=True)
 @click.option("--threads", default=0, show_default=True, type=THREADS, help="torch threads (0: torch's default).")
 def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_json, instances, labels, objects,
-            threshold, points, seed, context, pictures, device, threads):
+            threshold, points, seed, context, pictures, frame_average, device, threads):
     """The scene graph of one scan as an observer at a given pose sees it (every object, every pair).
 
     The pose is one of --yaw, --heading, --observer with --look-at, or --pose; any mesh with --instances. Poses,
@@ -411,14 +413,35 @@ def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_
                                 observer=observer, look_at=look_at, pose=pose, rscan_json=rscan_json,
                                 instances=instances, labels=labels, objects=objects, threshold=threshold,
                                 points=points, seed=seed, context=context, pictures=pictures, device=device,
-                                threads=threads))
+                                threads=threads, frame_average=frame_average))
     except (OARError, ValueError) as e:
         _fail(e)
-    click.echo(f"{res['n_objects']} objects, {res['n_relationships']} relationships above {threshold} seen at yaw "
-               f"{res['yaw']:g}° (frame θ = {res['theta']:g}°), {res['timing']['total']:.2f} s on {res['device']}")
-    for key in ("json", "h5", "picture"):
-        if res[key]:
-            click.echo(f"  {res[key]}")
+    for f in res["frames"]:
+        click.echo(f"{res['n_objects']} objects, {f['n_relationships']} relationships above {threshold} seen at yaw "
+                   f"{f['yaw']:g}° (frame θ = {f['theta']:g}°)")
+    click.echo(f"{res['timing']['total']:.2f} s on {res['device']}")
+    for path in (res["json"], res["h5"], *res["pictures"]):
+        click.echo(f"  {path}")
+
+
+@main.command("view")
+@click.argument("input_dir", metavar="INPUT", type=click.Path(exists=True, file_okay=False))
+@click.option("--out", default="view.html", show_default=True, type=click.Path(dir_okay=False),
+              help="The HTML file to write (opens from disk, no network).")
+@click.option("--scan", default=None, help="With an `oar export-graphs` folder: the scan to show.")
+@click.option("--shards", default=None, type=click.Path(exists=True, file_okay=False),
+              help="With an export: its shards, if they moved (default: the folder graphs.h5 names).")
+def view(input_dir, out, scan, shards):
+    """One scene graph as an offline HTML page: the scan in 3D, the relations, an observer to turn."""
+    from oar_data.errors import OARError
+    from pipelines.view import ViewConfig, run
+
+    try:
+        res = run(ViewConfig(input=input_dir, out=out, scan=scan, shards=shards))
+    except (OARError, ValueError) as e:
+        _fail(e)
+    click.echo(f"{res['scan']}: {res['n_objects']} objects, {res['n_frames']} frame(s), "
+               f"{res['bytes'] / 1e6:.2f} MB: {res['html']}")
 
 
 @main.command("experiment")

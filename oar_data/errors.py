@@ -63,3 +63,15 @@ class DiskFullError(OARDataError, OSError):
 class FolderError(OARDataError):
     """A folder oar writes cannot be used: another oar command holds it, a path in it is a link, or it is not
     writable."""
+
+
+class MeshError(OARDataError):
+    """A mesh or point cloud file that trimesh cannot read, or one without vertices."""
+
+
+class InstanceError(OARDataError):
+    """Per-vertex instance ids missing, unreadable, of the wrong length, or naming no object."""
+
+
+class UnknownClassError(JSONFormatError):
+    """A labels file entry names a class that is not one of the checkpoint's classes."""

@@ -104,7 +104,7 @@ def validate(model, val_set, batch_size: int) -> dict:
     """Reference-frame metrics that select the checkpoint (rotated frames never do)."""
     from oar_eval.metrics import evaluate_all
     from pipelines.checkpoint import check_finite_outputs
-    from pipelines.predict import predict_items
+    from pipelines.predict_shards import predict_items
 
     items = predict_items(model, val_set, 0, batch_size)
     for it in items:

@@ -12,7 +12,14 @@ from tiny_dataset import OBJECTS, REF, RESCAN, RESCAN_T, scene_mesh
 
 from cli import main
 from oar_data.descriptors import all_pairs
-from oar_data.errors import DiskFullError, MissingFileError, UnknownObjectError
+from oar_data.errors import (
+    DiskFullError,
+    InstanceError,
+    MeshError,
+    MissingFileError,
+    UnknownClassError,
+    UnknownObjectError,
+)
 from oar_data.frames import rotation_z
 from oar_data.ply import read_ply
 from oar_data.samplegen.ply_writer import write_ply
@@ -20,14 +27,7 @@ from oar_data.vocab import bundled_vocabulary
 from pipelines.export_graphs import ExportConfig, predicted_rows, read_h5_items
 from pipelines.export_graphs import run as export
 from pipelines.observer import PoseError
-from pipelines.predict_scan import (
-    InstanceError,
-    MeshError,
-    PredictConfig,
-    UnknownClassError,
-    neighbourhoods,
-    run,
-)
+from pipelines.predict_scan import PredictConfig, neighbourhoods, run
 
 SAMPLE = Path(__file__).resolve().parents[2] / "samples" / "3RScan" / "79b5b5a9-08a8-5d60-5bcf-f5f83ed28a09"
 ALIGNED = "labels.instances.align.annotated.v2.ply"
@@ -154,6 +154,28 @@ def test_outputs_json_h5_and_picture(tiny_checkpoint, rscan, tmp_path):
     assert g["relationships"] == predicted_rows(item, vocab.relationships, 0.5)  # the JSON is the h5 thresholded
     assert all(len(r) == 5 and r[4] > 0.5 for r in g["relationships"])
     assert set(res["timing"]) >= {"read", "sample", "predict", "write", "total"}
+
+
+def test_several_yaws_write_one_graph_per_frame_each_as_a_single_yaw_gives_it(tiny_checkpoint, rscan, tmp_path):
+    import h5py
+
+    yaws = (0.0, 45.0, -90.0)
+    res = predict(tiny_checkpoint, rscan / REF, tmp_path / "all", yaw=",".join(map(str, yaws)), pictures=True)
+    entries = json.loads(Path(res["json"]).read_text())["scans"]
+    assert [e["frame"] for e in entries] == [90, 45, 180] and [f["theta"] for f in res["frames"]] == [90, 45, 180]
+    assert sorted(p.name for p in (tmp_path / "all").iterdir()) == [
+        "graph.h5", "graph.json", "view_180.png", "view_45.png", "view_90.png"]
+    for yaw, entry in zip(yaws, entries):
+        one = predict(tiny_checkpoint, rscan / REF, tmp_path / f"one{yaw:g}", yaw=yaw)
+        assert entry == graph(one)  # the same objects, points and probabilities as alone
+        same_probs(read_h5_items(res["h5"], 90 - yaw if yaw != -90 else 180)[0], dense(one), atol=0)
+    with h5py.File(res["h5"], "r") as f:
+        assert list(f.attrs["frames"]) == ["90", "45", "180"]
+        assert [json.loads(f[t].attrs["observer"])["yaw_deg"] for t in ("90", "45", "180")] == list(yaws)
+        assert f["points"].shape == (len(OBJECTS), 128, 3)
+    with pytest.raises(ValueError, match="distinct frames"):
+        predict(tiny_checkpoint, rscan / REF, tmp_path / "same", yaw=(0, 360))
+    assert not (tmp_path / "same").exists()
 
 
 def write_plain_mesh(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:

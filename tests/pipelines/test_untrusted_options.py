@@ -10,10 +10,10 @@ from click.testing import CliRunner
 from tiny_dataset import OBJECTS, REF, scene_mesh
 
 from cli import main
-from oar_data.errors import JSONFormatError
+from oar_data.errors import InstanceError, JSONFormatError
 from oar_data.rscan import read_semseg
 from pipelines.export_graphs import ExportConfig
-from pipelines.predict_scan import InstanceError, PredictConfig
+from pipelines.predict_scan import PredictConfig
 from pipelines.predict_scan import run as predict
 
 

@@ -144,7 +144,7 @@ def test_bad_weights_are_refused_at_load_naming_the_tensor(tiny_checkpoint, tiny
 
 def test_non_finite_outputs_stop_export_naming_checkpoint_and_subgraph(tiny_checkpoint, tiny_shards, tmp_path,
                                                                        monkeypatch):
-    import pipelines.predict as predict
+    import pipelines.predict_shards as predict
 
     real = predict.predict_batches
 
