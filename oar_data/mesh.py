@@ -21,6 +21,7 @@ from oar_data.errors import (
     UnknownClassError,
 )
 from oar_data.ids import is_scan_id
+from oar_data.ssg import INT32_MAX
 
 
 @dataclass(frozen=True)
@@ -92,8 +93,14 @@ def read_instances(path: str | os.PathLike, mesh: Path, n_vertices: int) -> np.n
         except ValueError:
             bad = next(t for t in tokens if not re.fullmatch(rb"[+-]?\d+", t))
             raise InstanceError(path, f"value {bad[:20].decode(errors='replace')!r}", what) from None
+        except OverflowError:
+            bad = next(t for t in tokens if abs(int(t)) > INT32_MAX)
+            raise InstanceError(path, f"value {bad[:20].decode()}... out of range", f"{what}, each at most "
+                                f"{INT32_MAX}") from None
     if ids.ndim != 1 or len(ids) != n_vertices:
         raise InstanceError(path, f"{ids.size} ids of shape {ids.shape}", what)
+    if len(ids) and int(ids.max()) > INT32_MAX:  # object ids are int32 wherever they are stored
+        raise InstanceError(path, f"id {int(ids.max())}", f"{what}, each at most {INT32_MAX}")
     return ids.astype(np.int64)
 
 

@@ -22,13 +22,15 @@ from pathlib import Path
 
 import numpy as np
 
-from oar_data.atomic import atomic_path, make_dirs, names_full_disk, remove_empty
+from oar_data.atomic import atomic_path, dumps, names_full_disk
 from oar_data.descriptors import all_pairs, pair_descriptors
 from oar_data.errors import InstanceError, MissingFileError, UnknownObjectError
+from oar_data.folders import owned_folder
 from oar_data.frames import rotate_points
 from oar_data.layout import ALIGNED, SEMSEG, UNALIGNED
 from oar_data.mesh import MeshScan, has_object_id, mesh_scan_id, read_instances, read_labels, read_mesh
 from oar_data.vocab import N_PREDICATES
+from pipelines.checkpoint import check_finite_outputs
 from pipelines.graph_pictures import draw_view
 from pipelines.observer import Observer, from_heading, from_look_at, from_pose, from_yaw
 
@@ -422,11 +424,11 @@ def write_h5(tmp: Path, frames: list[tuple[Observer, dict]], points0: np.ndarray
                         "relationships": list(ck["relationships"]), "set": "predict",
                         "threshold": float(cfg.threshold), "frames": [frame_tag(o.theta) for o, _ in frames],
                         "checkpoint": str(cfg.checkpoint), "scan": str(src.path),
-                        "model_cfg": json.dumps(ck.get("model_cfg", {})),
-                        "observer": json.dumps(frames[0][0].to_json()), "context": cfg.context})
+                        "model_cfg": dumps(ck.get("model_cfg", {})),
+                        "observer": dumps(frames[0][0].to_json()), "context": cfg.context})
         for observer, item in frames:
             group = f.create_group(frame_tag(observer.theta), track_order=True)
-            group.attrs.update({"theta": float(observer.theta), "observer": json.dumps(observer.to_json())})
+            group.attrs.update({"theta": float(observer.theta), "observer": dumps(observer.to_json())})
             write_h5_item(group, item, 0)
             group[f"{item['scan']}_0"].attrs["gt_rel"] = "none: no ground truth (all zeros)"
         f.create_dataset(POINTS, data=np.asarray(points0, np.float32))
@@ -544,23 +546,19 @@ def run(cfg: PredictConfig) -> dict:
 def write_outputs(cfg: PredictConfig, paths: dict[str, Path], frames: list[tuple[Observer, dict, dict]],
                   points0: np.ndarray, ck: dict, src: ScanSource, pictures: list[str]) -> dict:
     """graph.json, graph.h5 (and the pictures) at their temporary names, renamed together when all are
-    complete."""
-    out_dir = Path(cfg.out)
-    made = make_dirs([*reversed(out_dir.parents), out_dir])
-    try:
-        with ExitStack() as stack:
-            tmp = {n: stack.enter_context(atomic_path(p)) for n, p in paths.items()}
-            with names_full_disk(paths["graph.json"]), open(tmp["graph.json"], "w", encoding="utf-8") as f:
-                json.dump({"scans": [entry for _, _, entry in frames]}, f)
-            with names_full_disk(paths["graph.h5"]):
-                write_h5(tmp["graph.h5"], [(o, item) for o, item, _ in frames], points0, ck, cfg, src)
-            for name, (observer, item, entry) in zip(pictures, frames):
-                with names_full_disk(paths[name]):
-                    draw_view(item, entry, tuple(ck["relationships"])[1:], observer, cfg.threshold, cfg.max_arrows,
-                              tmp[name])
-    except BaseException:
-        remove_empty(made)
-        raise
+    complete, in --out held for the write (oar_data.folders); non-finite outputs stop it first."""
+    for observer, item, _ in frames:
+        check_finite_outputs(item, cfg.checkpoint, f"scan {src.scan_id} at yaw {observer.yaw:g}")
+    with owned_folder(cfg.out, "oar predict"), ExitStack() as stack:
+        tmp = {n: stack.enter_context(atomic_path(p)) for n, p in paths.items()}
+        with names_full_disk(paths["graph.json"]), open(tmp["graph.json"], "w", encoding="utf-8") as f:
+            json.dump({"scans": [entry for _, _, entry in frames]}, f, allow_nan=False)  # strict JSON
+        with names_full_disk(paths["graph.h5"]):
+            write_h5(tmp["graph.h5"], [(o, item) for o, item, _ in frames], points0, ck, cfg, src)
+        for name, (observer, item, entry) in zip(pictures, frames):
+            with names_full_disk(paths[name]):
+                draw_view(item, entry, tuple(ck["relationships"])[1:], observer, cfg.threshold, cfg.max_arrows,
+                          tmp[name])
     shown = [str(paths[n]) for n in pictures]
     return {"json": str(paths["graph.json"]), "h5": str(paths["graph.h5"]), "picture": shown[0] if shown else None,
             "pictures": shown}

@@ -7,30 +7,29 @@ inputs and no failed scan; it redoes the others and removes shards numbered beyo
 
 The output folder is the user's disk: it must be empty or one this module wrote (its config.json stamp); inside
 it only what oar writes is replaced or removed, and anything else under oar's names is refused, not deleted.
-One run at a time holds ``<out>/.lock``.
+One run at a time holds ``<out>/.lock`` (oar_data.folders).
 """
 from __future__ import annotations
 
-import fcntl
 import hashlib
 import json
 import math
 import os
 import re
 import shutil
-import socket
 import time
 from collections import OrderedDict
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from oar_data.atomic import is_disk_full, write_text
+from oar_data.atomic import write_json
 from oar_data.consistency import count_consistency
 from oar_data.convert import ScanJob, convert_scan, process_peak_rss_mb
-from oar_data.errors import DiskFullError, JSONFormatError, MissingFileError, ShardError
+from oar_data.errors import JSONFormatError, MissingFileError, ShardError
+from oar_data.folders import LOCK, is_our_lock, owned_folder
+from oar_data.jsonio import load_json
 from oar_data.rscan import read_3rscan_json, transforms_by_scan
 from oar_data.rule_labels import RULE_FILE, read_rule_file
 from oar_data.schema import ARRAYS, REQUIRED, SPLITS, present
@@ -210,8 +209,8 @@ def shard_stats(arrays: dict, vocab) -> dict:
 
 
 def atomic_write_json(path: Path, obj) -> None:
-    """``obj`` as JSON at ``path``, atomically (a full disk raises DiskFullError naming ``path``)."""
-    write_text(path, json.dumps(obj, indent=1, sort_keys=False))
+    """``obj`` as strict JSON at ``path``, atomically (a full disk raises DiskFullError naming ``path``)."""
+    write_json(path, obj, indent=1)
 
 
 def run_shard(cfg, plan, s, vocab, transforms, parallel, bar) -> dict:
@@ -247,7 +246,7 @@ def finished_record(out: Path, rec_path: Path, inputs: str) -> dict | None:
     retries those, e.g. after a missing scan folder is restored) and names a shard folder that exists."""
     if not rec_path.exists():
         return None
-    rec = json.loads(rec_path.read_text(encoding="utf-8"))
+    rec = load_json(rec_path, ShardError)  # check_ours has found it to be one of ours
     if rec.get("inputs") != inputs or rec["failed"]:
         return None
     return rec if rec.get("name") is not None and (out / rec["name"]).is_dir() else None
@@ -306,10 +305,11 @@ def is_our_record(path: Path) -> bool:
     if path.name.endswith(".tmp"):
         return True
     try:
-        rec = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError):
+        rec = load_json(path, ShardError)
+    except ShardError:
         return False
     return (isinstance(rec, dict) and {"inputs", "name", "scans", "failed"} <= set(rec)
+            and isinstance(rec["scans"], list) and isinstance(rec["failed"], list)
             and (rec["name"] is None or isinstance(rec["name"], str) and SHARD_DIR.fullmatch(rec["name"]) is not None
                  and not rec["name"].endswith(".tmp")))
 
@@ -353,55 +353,6 @@ def remove_stale(out: Path, n_shards: int) -> None:
             remove_ours(path)
 
 
-def _is_our_lock(path: Path) -> bool:
-    if path.is_symlink() or not path.is_file():
-        return False
-    text = path.read_text(encoding="utf-8", errors="replace")
-    try:
-        holder = json.loads(text) if text else {"pid": None}  # empty: a run that has not written its pid yet
-    except json.JSONDecodeError:
-        return False
-    return isinstance(holder, dict) and "pid" in holder
-
-
-def _holder(path: Path) -> str:
-    try:
-        h = json.loads(path.read_text(encoding="utf-8"))
-        return f"pid {h['pid']} on {h['host']}, since {h['since']}"
-    except (OSError, ValueError, KeyError, TypeError):
-        return "another process (it has not written its pid yet)"
-
-
-@contextmanager
-def folder_lock(out: Path):
-    """Hold ``<out>/.lock`` (fcntl.flock, without waiting) for the block, writing pid, host and start time into it.
-    Held by another process: ShardError saying who holds it. The kernel releases the lock when the process ends,
-    kill -9 included; the file stays (removing it would let a third run lock a different file)."""
-    path = out / ".lock"
-    try:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-    except OSError as e:
-        raise ShardError(path, f"cannot be opened ({e.strerror})", "a lock file `oar preprocess` can create") from None
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise ShardError(path, f"held by {_holder(path)}",
-                             "no other `oar preprocess` writing this --out: that run must finish first (or be "
-                             "stopped); then rerun") from None
-        try:
-            os.ftruncate(fd, 0)
-            os.write(fd, json.dumps({"pid": os.getpid(), "host": socket.gethostname(),
-                                     "since": time.strftime("%Y-%m-%d %H:%M:%S %z")}).encode())
-        except OSError as e:
-            if is_disk_full(e):
-                raise DiskFullError(path, "writing", "free disk space (the disk is full)") from e
-            raise
-        yield
-    finally:
-        os.close(fd)  # releases the lock
-
-
 def read_stamp(out: Path) -> dict:
     """config.json as this module writes it: {"fingerprint", "config"}, the fingerprint that of the config. Anything
     else raises ShardError naming it: the folder is not one oar wrote, so nothing in it is touched."""
@@ -416,6 +367,8 @@ def read_stamp(out: Path) -> dict:
         raise ShardError(path, "not UTF-8 text", how) from None
     except json.JSONDecodeError as e:
         raise ShardError(path, f"line {e.lineno} column {e.colno}: {e.msg}", how) from None
+    except (ValueError, RecursionError) as e:  # an integer of > 4300 digits, nesting deeper than Python's stack
+        raise ShardError(path, f"content ({type(e).__name__})", how) from None
     if not (isinstance(stamp, dict) and isinstance(stamp.get("config"), dict)
             and stamp.get("fingerprint") == fingerprint(stamp["config"])):
         raise ShardError(path, "not a stamp of `oar preprocess` (its fingerprint is not that of its config)", how)
@@ -430,7 +383,7 @@ def claim_folder(out: Path) -> None:
     if not out.is_dir():
         raise ShardError(out, "not a folder", "a folder for the shards (choose a new --out)")
     names = sorted(p.name for p in out.iterdir()
-                   if not (p.name == ".lock" and _is_our_lock(p) or p.name == "config.json.tmp" and p.is_file()))
+                   if not (p.name == LOCK and is_our_lock(p) or p.name == "config.json.tmp" and p.is_file()))
     if not names:
         return
     if not (out / "config.json").exists():
@@ -474,8 +427,7 @@ def run(cfg: PreprocessConfig) -> dict:
     plan = make_plan(cfg, vocab)
     out = Path(cfg.out)
     claim_folder(out)  # before anything is written, so a folder that is not ours stays as it was
-    out.mkdir(parents=True, exist_ok=True)
-    with folder_lock(out):
+    with owned_folder(out, "oar preprocess"):
         return write_shards(cfg, plan, vocab, transforms, prepare_out(cfg))
 
 

@@ -12,7 +12,6 @@ what is saved (encoder.pt is always the last epoch's), so labels shape nothing t
 """
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import asdict, dataclass
@@ -20,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from oar_data.atomic import append_line
+from oar_data.atomic import append_line, dumps
 from oar_data.registry import DEVICES, PRECISIONS
 from pipelines.checkpoint import load_weights, lr_factor, plot_curves, save, training_payload
 from pipelines.encoder_init import ENCODER_FILE, encoder_payload
@@ -189,7 +188,7 @@ def _setup(cfg: PretrainConfig, model_cfg):
     keep_log_before(out / "log.jsonl", state["start_epoch"])
     if state["start_epoch"] == 0:  # the probe of the random encoder: what pretraining is measured against
         acc = linear_probe(pre.encoder, probe, cfg.batch_size)
-        append_line(out / "log.jsonl", json.dumps({"kind": "val", "epoch": -1, "probe_acc": acc}))
+        append_line(out / "log.jsonl", dumps({"kind": "val", "epoch": -1, "probe_acc": acc}))
         print(f"linear probe before pretraining: {acc:.1f} % object accuracy on validation", flush=True)
     return pre, opt, sched, points, probe, steps, manifest, state
 
@@ -222,7 +221,7 @@ def _epoch(cfg: PretrainConfig, pre, opt, sched, points: np.ndarray, steps: int,
             momentum = ema_momentum(step, total)
             pre.update_teacher(momentum)
             value = float(loss.detach())
-            append_line(log, json.dumps({"kind": "step", "epoch": epoch, "step": step + 1, "loss": value,
+            append_line(log, dumps({"kind": "step", "epoch": epoch, "step": step + 1, "loss": value,
                                          "lr": lr_used, "momentum": momentum}))
             bar.set_postfix(loss=f"{value:.4f}")
             bar.update(1)
@@ -231,14 +230,22 @@ def _epoch(cfg: PretrainConfig, pre, opt, sched, points: np.ndarray, steps: int,
 
 def run(cfg: PretrainConfig, model_cfg) -> dict:
     """Pretrain ``model_cfg``'s encoder (see ``pipelines.train.model_config``) as ``cfg`` says; returns the run
-    folder, the probe accuracy of each epoch and the history."""
+    folder, the probe accuracy of each epoch and the history. The run folder is held throughout (one writer, no
+    write through a link in it: oar_data.folders)."""
+    from oar_data.folders import owned_folder
+
+    with owned_folder(cfg.out, "oar pretrain"):
+        return _run(cfg, model_cfg)
+
+
+def _run(cfg: PretrainConfig, model_cfg) -> dict:
     pre, opt, sched, points, probe, steps, manifest, state = _setup(cfg, model_cfg)
     out, history = Path(cfg.out), state["history"]
     for epoch in range(state["start_epoch"], cfg.epochs):
         rec = _epoch(cfg, pre, opt, sched, points, steps, epoch, out / "log.jsonl")
         rec["probe_acc"] = linear_probe(pre.encoder, probe, cfg.batch_size)
         history.append(rec)
-        append_line(out / "log.jsonl", json.dumps(rec))
+        append_line(out / "log.jsonl", dumps(rec))
         print(f"epoch {epoch + 1}/{cfg.epochs}: linear probe {rec['probe_acc']:.1f} % object accuracy on validation",
               flush=True)
         state["best"] = max(state["best"], rec["probe_acc"])

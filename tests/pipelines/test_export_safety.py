@@ -93,6 +93,7 @@ def test_a_subgraph_listed_twice_is_refused_before_anything_is_written(tiny_chec
 
 
 def test_a_scan_index_beyond_the_manifests_scan_list_is_refused(tiny_checkpoint, shards_copy, tmp_path):
+    shutil.rmtree(shards_copy / "records")  # with them, the list is checked against its record first
     edit_manifest(shards_copy, lambda m: m["shards"][0]["scans"].__setitem__(slice(None), [m["shards"][0]["scans"][0]]))
     before = listing(tmp_path)
     with pytest.raises(ShardError) as e:
@@ -192,7 +193,8 @@ def test_outputs_appear_only_when_the_whole_export_is_complete(tiny_checkpoint, 
 
     monkeypatch.setattr(ShardSet, "item", watching)
     written = run(export_cfg(tiny_checkpoint, tiny_shards, out, frames="0,90", pictures=True))
-    assert seen and not [n for n in seen[0] if not n.endswith(".tmp") and ".tmp/" not in n and n != "pictures"]
+    assert seen and not [n for n in seen[0]
+                         if not n.endswith(".tmp") and ".tmp/" not in n and n not in ("pictures", ".lock")]
     assert sorted(Path(p).name for p in written["json"].values()) == ["graphs_0.json", "graphs_90.json"]
     assert not [n for n in listing(out) if ".tmp" in n]
 
@@ -204,7 +206,7 @@ def enospc() -> OSError:
 def test_a_full_disk_while_writing_the_json_leaves_nothing(tiny_checkpoint, tiny_shards, tmp_path, monkeypatch):
     import pipelines.export_graphs as export_graphs
 
-    def dump(obj, f):
+    def dump(obj, f, **kwargs):
         f.write('{"scans": [')  # some bytes reach the file, then the disk is full
         raise enospc()
 
@@ -288,4 +290,4 @@ def test_evaluate_report_a_full_disk_on_a_png_names_it_and_leaves_no_temporary(e
     with pytest.raises(DiskFullError) as e:
         write_outputs(evaluation, tmp_path)
     assert str(e.value).startswith(f"{tmp_path / 'overall_r50.png'}: writing: expected free disk space")
-    assert listing(tmp_path) == ["metrics.csv", "metrics.json", "tables.txt"]  # each complete, no .tmp
+    assert listing(tmp_path) == []  # all outputs or none, no .tmp
