@@ -500,8 +500,9 @@ def experiment(work, report_work, out, restore_from, project, rscan, ssg, plan, 
             p = projected(cfg)
             click.echo(f"{scale}: {p['runs']} runs on {p['subgraphs']['train']} train / "
                        f"{p['subgraphs']['validation']} validation sub-graphs: about {fmt_duration(p['seconds'])} "
-                       f"({fmt_duration(p['prepare_s'])} to prepare the data, {fmt_duration(p['runs_s'])} of runs, "
-                       f"{parallel} at a time)")
+                       f"({fmt_duration(p['prepare_s'])} to prepare the data, "
+                       + (f"{fmt_duration(p['pretrain_s'])} of pretraining, " if p["pretrain_s"] else "")
+                       + f"{fmt_duration(p['runs_s'])} of runs, {parallel} at a time)")
             return p
         if not work:
             raise click.UsageError("--work is required (or --report WORK --out DIR, or --project)")

@@ -6,7 +6,7 @@ import math
 from typing import TYPE_CHECKING
 
 from pipelines.experiment.plan import ExperimentPlan, Scale, load_plan, row_seeds, selected_rows
-from pipelines.experiment.runs import RunSpec, plan_runs
+from pipelines.experiment.runs import PretrainSpec, RunSpec, plan_runs
 
 if TYPE_CHECKING:
     from pipelines.experiment.config import ExperimentConfig
@@ -30,7 +30,8 @@ def speed(plan: ExperimentPlan, threads: int) -> float:
 
 def predicted_seconds(plan: ExperimentPlan, spec: RunSpec, n_train: int, n_val: int, threads: int = 2) -> float:
     """A run's seconds from the plan's measured times, alone on the machine with ``threads`` torch threads:
-    per epoch its training steps, one validation pass and timing.epoch_s (checkpoints, curves); then the evaluation
+    per epoch its training steps (on its train_fraction of the sub-graphs) and timing.epoch_s (checkpoints, curves),
+    a validation pass every val_every epochs; then the evaluation
     passes (the frames, and the dense angles of a row with the sweep) and timing.run_s (model, shards, imports);
     an evaluation-only run (``RunSpec.source``) only the latter.
     timing.cpu_step_s[model_kind]: CPU seconds of one training step (batch of 8) with one thread;
@@ -39,12 +40,20 @@ def predicted_seconds(plan: ExperimentPlan, spec: RunSpec, n_train: int, n_val: 
     fast = speed(plan, threads)
     step = t.get("cpu_step_s", {}).get(model_kind(spec.model), 0.25) / fast
     predict = t.get("cpu_predict_s", {}).get(encoder_of(spec.model), 0.015) / fast
+    n_train *= spec.train.get("train_fraction", 1.0)
     batches = math.ceil(n_train * spec.views / spec.train.get("batch_size", 8))
     angles = len(set(spec.evaluate["frames"]) | (set(range(0, 360, spec.evaluate["dense_step"]))
                                                  if spec.evaluate["dense"] else set()))
-    epoch = batches * step + n_val * predict + t.get("epoch_s", 0.0)
-    training = 0 if spec.source else spec.train["epochs"] * epoch  # an evaluation-only run trains nothing
-    return training + angles * n_val * predict + t.get("run_s", 0.0)
+    epochs = spec.train["epochs"]
+    validations = math.ceil(epochs / spec.train.get("val_every", 1))
+    training = epochs * (batches * step + t.get("epoch_s", 0.0)) + validations * n_val * predict
+    return (0 if spec.source else training) + angles * n_val * predict + t.get("run_s", 0.0)
+
+
+def pretrain_seconds(plan: ExperimentPlan, p: PretrainSpec, n_train: int, threads: int = 2) -> float:
+    """A pretraining's seconds: its epochs times timing.cpu_pretrain_s (CPU seconds of one epoch's steps per train
+    sub-graph, the sub-graph's objects included, with one thread); the linear probe of each epoch is not in it."""
+    return p.options["epochs"] * n_train * plan.timing.get("cpu_pretrain_s", 0.03) / speed(plan, threads)
 
 
 def prepare_seconds(plan: ExperimentPlan, scale: Scale) -> float:
@@ -88,7 +97,8 @@ def announce(text: str) -> None:
 def projected(cfg: ExperimentConfig) -> dict:
     """The plan's time for cfg's scale, rows, seeds and --parallel without running anything: from the scale's
     expected sub-graph counts and the plan's measured times (what `--scale full` prints before it starts).
-    {"runs", "subgraphs", "prepare_s", "runs_s": the runs' seconds, "seconds": the total}."""
+    {"runs", "subgraphs", "prepare_s", "pretrain_s": the pretrainings' seconds (one after another, all threads),
+    "runs_s": the runs' seconds, "seconds": the total}."""
     from oar_data.vocab import bundled_vocabulary
     from pipelines.threads import usable_cpus
 
@@ -101,6 +111,8 @@ def projected(cfg: ExperimentConfig) -> dict:
     threads = max(1, (cfg.threads or usable_cpus()) // cfg.parallel)
     runs_s = sum(predicted_seconds(plan, s, counts["train"], counts["validation"], threads) for s in specs)
     prepare = prepare_seconds(plan, scale) if cfg.rscan is None else 0.0
-    return {"runs": len(specs), "subgraphs": counts, "prepare_s": prepare, "runs_s": runs_s,
-            "seconds": prepare + runs_s / cfg.parallel}
+    pretrainings = {s.pretrain.hash: s.pretrain for s in specs if s.pretrain is not None}.values()
+    pretrain_s = sum(pretrain_seconds(plan, p, counts["train"], threads * cfg.parallel) for p in pretrainings)
+    return {"runs": len(specs), "subgraphs": counts, "prepare_s": prepare, "pretrain_s": pretrain_s,
+            "runs_s": runs_s, "seconds": prepare + pretrain_s + runs_s / cfg.parallel}
 

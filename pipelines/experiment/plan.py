@@ -12,12 +12,16 @@ from oar_data.errors import MissingFileError, OARError
 from oar_data.registry import SCALES
 
 PLANS = Path(__file__).resolve().parents[2] / "experiments"
-TABLES = (1, 2, 3, 4)
+# The paper's Tables 1-4, and table 5 (not the paper's): pretraining and label scarcity (report.PRETRAINING_COLUMNS).
+TABLES = (1, 2, 3, 4, 5)
 # ModelConfig fields a plan row may set (the others come from the shards: vocabulary, points; or are not switches).
 MODEL_SWITCHES = ("encoder", "specialize", "oage", "shared_relation_gnn", "lambda_obj", "lambda_rel", "lambda_orth",
                   "lambda_aux", "beta", "bce_reduction", "hidden", "dropout", "dep_head")
-# TrainConfig fields a plan row may set (epochs, lr and warm-up belong to the scale).
-TRAIN_SWITCHES = ("augment", "batch_size", "weight_decay")
+# TrainConfig fields a plan row may set (epochs, lr and warm-up belong to the scale; a row with train_fraction F
+# trains 1/F times them, see runs.plan_runs).
+TRAIN_SWITCHES = ("augment", "batch_size", "weight_decay", "train_fraction")
+# PretrainConfig fields a row's `pretrain` table may set (the epochs belong to the scale: pretrain_epochs).
+PRETRAIN_SWITCHES = ("mask_ratio", "seed", "objective", "batch_size", "lr", "weight_decay", "warmup_epochs")
 
 
 class PlanError(OARError):
@@ -29,7 +33,8 @@ class PlanError(OARError):
 class Row:
     """One table row: ``model`` / ``train`` switches, the tables it feeds, its evaluation options. ``derive``: the
     row whose checkpoints it evaluates instead of training its own: its GeoRule-Hybrid predictions (``georule`` on
-    that row), or, with ``frame_average``, its predictions averaged over the four cardinal turns."""
+    that row), or, with ``frame_average``, its predictions averaged over the four cardinal turns. ``pretrain``: the
+    PretrainConfig switches of the `oar pretrain` its encoder starts from (None: random weights)."""
 
     name: str
     label: str
@@ -41,6 +46,7 @@ class Row:
     georule: bool = False
     derive: str | None = None
     frame_average: bool = False
+    pretrain: dict | None = None
 
 
 @dataclass(frozen=True)
@@ -62,6 +68,7 @@ class Scale:
     equal_steps: bool = False       # the "(aug)" rows (4 views per item) train a quarter of the epochs
     dense_step: int | None = None   # the dense sweep's step at this scale (None: the benchmark's)
     rule_labels: bool = False       # the generated benchmark holds make-samples' directional labels at every 15°
+    pretrain_epochs: int = 10       # epochs of the rows' `oar pretrain` (PretrainConfig's default)
 
 
 @dataclass(frozen=True)
@@ -109,6 +116,7 @@ def _int_list(path: Path, table: dict, key: str, where: str, default=dataclasses
 
 def _parse_row(path: Path, name: str, t: dict) -> Row:
     from oar_model import ModelConfig
+    from pipelines.pretrain import PretrainConfig
     from pipelines.train import TrainConfig
 
     where = f"rows.{name}"
@@ -116,15 +124,22 @@ def _parse_row(path: Path, name: str, t: dict) -> Row:
         raise PlanError(path, where, "a table")
     model = _typed(path, t, "model", dict, where, "a table of ModelConfig switches", {})
     train = _typed(path, t, "train", dict, where, "a table of TrainConfig switches", {})
-    for key, allowed, what in ((model, MODEL_SWITCHES, "model"), (train, TRAIN_SWITCHES, "train")):
+    pretrain = _typed(path, t, "pretrain", dict, where, "a table of PretrainConfig switches", None)
+    for key, allowed, what in ((model, MODEL_SWITCHES, "model"), (train, TRAIN_SWITCHES, "train"),
+                               (pretrain or {}, PRETRAIN_SWITCHES, "pretrain")):
         bad = sorted(set(key) - set(allowed))
         if bad:
             raise PlanError(path, f"{where}.{what}.{bad[0]}", f"one of {list(allowed)}")
     try:
         ModelConfig(**model)
         TrainConfig(shards="-", out="-", **train)
+        if pretrain is not None:
+            PretrainConfig(shards="-", out="-", **pretrain)
     except (TypeError, ValueError) as e:
         raise PlanError(path, where, f"valid switches ({e})") from None
+    if pretrain is not None and (model.get("encoder", "fsoe") != "fsoe" or "derive" in t):
+        raise PlanError(path, f"{where}.pretrain", "a row that trains FSOE (`oar pretrain` pretrains the "
+                        "yaw-invariant encoder only; a derived row takes its source's)")
     tables = _int_list(path, t, "tables", where)
     if not set(tables) <= set(TABLES):
         raise PlanError(path, f"{where}.tables = {list(tables)}", f"tables among {list(TABLES)}")
@@ -135,7 +150,8 @@ def _parse_row(path: Path, name: str, t: dict) -> Row:
                train=train, max_seeds=max_seeds, dense=_typed(path, t, "dense", bool, where, "true or false", False),
                georule=_typed(path, t, "georule", bool, where, "true or false", False),
                derive=_typed(path, t, "derive", str, where, "the name of another row", None),
-               frame_average=_typed(path, t, "frame_average", bool, where, "true or false", False))
+               frame_average=_typed(path, t, "frame_average", bool, where, "true or false", False),
+               pretrain=pretrain)
 
 
 def _parse_scale(path: Path, name: str, t: dict, rows: dict) -> Scale:
@@ -161,6 +177,9 @@ def _parse_scale(path: Path, name: str, t: dict, rows: dict) -> Scale:
     if equal_steps and epochs % 4:
         raise PlanError(path, f"{where}.epochs = {epochs}", "a multiple of 4 with equal_steps (the (aug) rows train "
                         "a quarter of them)")
+    pretrain_epochs = _typed(path, t, "pretrain_epochs", int, where, "an integer >= 1", 10)
+    if pretrain_epochs < 1:
+        raise PlanError(path, f"{where}.pretrain_epochs = {pretrain_epochs}", "an integer >= 1")
     dense_step = _typed(path, t, "dense_step", int, where, "a divisor of 360", None)
     if dense_step is not None and (dense_step < 1 or 360 % dense_step):
         raise PlanError(path, f"{where}.dense_step = {dense_step}", "a divisor of 360")
@@ -168,7 +187,8 @@ def _parse_scale(path: Path, name: str, t: dict, rows: dict) -> Scale:
                  density=float(density), epochs=epochs, warmup_epochs=float(warmup), lr=float(lr), seeds=seeds,
                  rows=names, expect=expect, note=_typed(path, t, "note", str, where, "a string", ""),
                  equal_steps=equal_steps, dense_step=dense_step,
-                 rule_labels=_typed(path, t, "rule_labels", bool, where, "true or false", False))
+                 rule_labels=_typed(path, t, "rule_labels", bool, where, "true or false", False),
+                 pretrain_epochs=pretrain_epochs)
 
 
 def load_plan(plan: str) -> ExperimentPlan:

@@ -15,6 +15,7 @@ from pipelines.experiment.work import metrics_path, read_metrics, read_record
 from pipelines.paper_tables import (
     CARDINAL_FRAMES,
     MARKDOWN,
+    Column,
     TABLE1,
     TABLE2,
     TABLE2_K,
@@ -81,21 +82,33 @@ def result_for(groups: dict, runs: dict, names: list[str]) -> dict:
             "groups": {n: groups[n] for n in names if n in groups}}
 
 
+CARDINAL_KEYS = ("predcls_R@50", "dep_mR@50", "ind_mR@50", "sgcls_mR@50")
+
+
 def summary(scale: str, groups: dict, runs: dict, rec: dict) -> dict:
     """docs/results/summary.json: per row its seeds, epochs and optimiser steps per run and, per frame, PredCls R@50
-    mean and std, Observer-Dependent and -Independent mR@50 and SGCls mR@50 (percent, means over seeds; std null
-    for one seed); "cardinal": the mean and the worst of those over the cardinal frames; "dense" (rows with the
-    sweep): the sweep's values per angle and, per key, the worst angle and its value."""
+    mean and std, Observer-Dependent and -Independent mR@50, SGCls mR@50 and R@50 and object R@1 (percent, means
+    over seeds; std null for one seed); "cardinal": the mean and the worst of the first four over the cardinal
+    frames; "dense" (rows with the sweep): the sweep's values per angle and, per key, the worst angle and its value;
+    "train_fraction" (rows on a share of the train scans) and "pretrain" (rows whose encoder starts from `oar
+    pretrain`: pretraining_of)."""
     out = {}
     for name, g in groups.items():
         frames = {}
         for t, m in g["mean"]["frames"].items():
             s = g["std"]["frames"][t]
             frames[t] = {"predcls_R@50": m["predcls"]["R@50"], "predcls_R@50_std": s["predcls"]["R@50"],
-                         "dep_mR@50": m["dep_mR@50"], "ind_mR@50": m["ind_mR@50"], "sgcls_mR@50": m["sgcls"]["mR@50"]}
+                         "dep_mR@50": m["dep_mR@50"], "ind_mR@50": m["ind_mR@50"], "sgcls_mR@50": m["sgcls"]["mR@50"],
+                         "object_R@1": m["object"]["R@1"], "sgcls_R@50": m["sgcls"]["R@50"]}
         row = {"seeds": g["seeds"], "epochs": _same(r["train"].get("epochs") for r in runs[name] if "train" in r),
                "steps": _same(_steps(r, rec) for r in runs[name]), "frames": frames,
-               "cardinal": _mean_and_worst(frames, ("predcls_R@50", "dep_mR@50", "ind_mR@50", "sgcls_mR@50"))}
+               "cardinal": _mean_and_worst(frames, CARDINAL_KEYS)}
+        fraction = _same(_train_fraction(r) for r in runs[name])
+        if fraction != 1:
+            row["train_fraction"] = fraction
+        pretraining = pretraining_of(runs[name])
+        if pretraining is not None:
+            row["pretrain"] = pretraining
         if "dense" in g["mean"]:
             row["dense"] = {"angles": g["mean"]["dense"],
                             "worst": _mean_and_worst(g["mean"]["dense"], _dense_keys(g["mean"]["dense"]))["worst"]}
@@ -107,6 +120,21 @@ def _same(values):
     """The one value all runs of a row share (None when they differ or none is known)."""
     values = set(v for v in values if v is not None)
     return values.pop() if len(values) == 1 else None
+
+
+def _train_fraction(run: dict) -> float:
+    return run.get("config", {}).get("train", {}).get("train_fraction", 1.0)
+
+
+def pretraining_of(runs: list[dict]) -> dict | None:
+    """The one pretraining a row's runs start from (their metrics' train.pretrain): its key, options, train objects,
+    linear-probe accuracies and seconds (wall_s: the sitting that finished it; epoch_seconds: its steps); None for
+    a row from random weights or one whose runs started from different pretrainings."""
+    records = [r.get("train", {}).get("pretrain") for r in runs]
+    if not records or records[0] is None or any(p is None or p["hash"] != records[0]["hash"] for p in records):
+        return None
+    return {k: records[0][k] for k in ("key", "options", "objects", "probe_acc", "epoch_seconds", "wall_s",
+                                       "resumed", "threads")}
 
 
 def _steps(run: dict, rec: dict) -> int | None:
@@ -150,7 +178,12 @@ def _md(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
 
 
-COLUMNS = {1: TABLE1, 2: TABLE2, 4: TABLE4}  # Table 3 is its keys at every cardinal frame
+# Table 5 (not the paper's): what pretraining the encoder gives, with all and with a share of the train scans.
+PRETRAINING_COLUMNS = (Column("Object R@1", "object", "R@1", 2), Column("SGCls R@50", "sgcls", "R@50"),
+                       Column("SGCls mR@50", "sgcls", "mR@50"), Column("PredCls R@50", "predcls", "R@50"),
+                       Column("90° PredCls R@50", "predcls", "R@50", frame="90"))
+PRETRAINING_LEAD = ["pretrained", "train scans", "steps"]
+COLUMNS = {1: TABLE1, 2: TABLE2, 4: TABLE4, 5: PRETRAINING_COLUMNS}  # Table 3 is its keys at every cardinal frame
 TABLE3_FRAMES = len(CARDINAL_FRAMES)
 
 
@@ -170,8 +203,16 @@ def published_row(plan_data: dict, table: int, row: str) -> dict | None:
     return {"name": entry.get("name", row), "values": _nan_to_none(list(entry.get("values", [])))}
 
 
-def markdown_table(table: int, groups: dict, plan_data: dict) -> str:
-    """Our rows (mean ± std over seeds) with the paper's published numbers for the same rows beneath them."""
+def pretraining_lead(runs: list[dict], rec: dict) -> list[str]:
+    """Table 5's first cells of a row: pretrained or not, its share of the train scans, its fine-tuning steps."""
+    fraction, steps = _same(_train_fraction(r) for r in runs), _same(_steps(r, rec) for r in runs)
+    return ["✓" if pretraining_of(runs) else "", "–" if fraction is None else f"{100 * fraction:g} %",
+            "–" if steps is None else str(steps)]
+
+
+def markdown_table(table: int, groups: dict, plan_data: dict, lead: dict | None = None) -> str:
+    """Our rows (mean ± std over seeds) with the paper's published numbers for the same rows beneath them;
+    ``lead``: Table 5's first cells per row (pretraining_lead)."""
     source = plan_data.get("published", {}).get("source", "the paper")
     per = len(TABLE2_K)
     if table == 2:
@@ -182,7 +223,7 @@ def markdown_table(table: int, groups: dict, plan_data: dict) -> str:
                                                 for t in CARDINAL_FRAMES] + [f"{short[key]} {w}" for w in ("mean",
                                                                                                       "worst")]]
     else:
-        head = (["FSOE", "Spec.", "OAGE"] if table == 4 else []) + [c.name for c in COLUMNS[table]]
+        head = {4: ["FSOE", "Spec.", "OAGE"], 5: PRETRAINING_LEAD}.get(table, []) + [c.name for c in COLUMNS[table]]
 
     def cells(mean: list, std: list | None) -> list[str]:
         std = std or [None] * len(mean)
@@ -204,7 +245,7 @@ def markdown_table(table: int, groups: dict, plan_data: dict) -> str:
 
     rows = []
     for name, g in groups.items():
-        pre = switches(g["model"]) if table == 4 else []
+        pre = switches(g["model"]) if table == 4 else (lead or {}).get(name, ["", "", ""]) if table == 5 else []
         rows.append([f"`{name}` ({g['n']} seed{'s' if g['n'] > 1 else ''})", *pre,
                      *cells(table_values(g, table, "mean"), table_values(g, table, "std") if g["n"] > 1 else None)])
         pub = published_row(plan_data, table, name)
@@ -241,7 +282,41 @@ def plot_for(table: int, groups: dict, plan_data: dict, path: Path) -> None:
 TABLE_TITLES = {1: "Table 1: standard 3DSGG (reference frame)",
                 2: "Table 2: SGCls and PredCls with graph constraint (reference frame)",
                 3: "Table 3: PredCls under cardinal observer-frame reorientation",
-                4: "Table 4: ablation of components"}
+                4: "Table 4: ablation of components",
+                5: "Table 5 (not in the paper): FSOE pretrained without labels, with all and with 10 % of the train "
+                   "scans"}
+
+
+def pretraining_text(result: dict, lead: dict) -> str:
+    """Table 5 as text: the lead cells (pretraining_lead), then PRETRAINING_COLUMNS in the reference frame."""
+    from pipelines.evaluate_report import reference_frame, text_table
+
+    f = reference_frame(result)
+    rows = [[label, *lead[label], *(cell(m, s, c.digits) for m, s, c in
+                                    zip(column_values(g, "mean", PRETRAINING_COLUMNS, f),
+                                        column_values(g, "std", PRETRAINING_COLUMNS, f), PRETRAINING_COLUMNS))]
+            for label, g in result["groups"].items()]
+    return text_table(f"Table 5: pretraining and label scarcity ({f}°; and 90° PredCls), generated data",
+                      [("", 4), ("Object", 1), ("SGCls", 2), ("PredCls", 1), ("90° PredCls", 1)],
+                      ["Model", "pretrained", "scans", "steps", "R@1", "R@50", "mR@50", "R@50", "R@50"], rows)
+
+
+def pretraining_notes(names: list[str], runs: dict) -> list[str]:
+    """One markdown line per pretraining the rows ``names`` start from: its options and what it cost."""
+    seen, lines = {}, []
+    for name in names:
+        p = pretraining_of(runs[name])
+        if p is not None:
+            seen.setdefault(p["key"], (p, []))[1].append(f"`{name}`")
+    for key, (p, rows) in seen.items():
+        o, probe = p["options"], [f"{a:.1f}" for a in p["probe_acc"] if a is not None]
+        lines.append(f"- `{key}` ({', '.join(rows)}): {o['epochs']} epochs of `oar pretrain` (mask ratio "
+                     f"{o['mask_ratio']}, seed {o['seed']}, objective {o['objective']}) on the benchmark's "
+                     f"{p['objects']} train objects, labels unread: {p['wall_s'] / 60:.1f} min of wall time "
+                     f"({p['epoch_seconds'] / 60:.1f} min of steps; {p['threads']} thread(s)"
+                     f"{', resumed' if p['resumed'] else ''}) on the machine that ran it; linear probe on "
+                     f"validation after each epoch: {', '.join(probe) or '–'} %.")
+    return lines
 
 
 def report(work: str, out: str) -> dict:
@@ -279,7 +354,8 @@ def report(work: str, out: str) -> dict:
     if rec.get("precision", "fp32") != "fp32":
         md += [f"Every training ran its forward in {rec['precision']} (`--precision {rec['precision']}`); "
                "evaluation in fp32.", ""]
-    render = {1: table1, 2: table2, 3: table3, 4: table4}
+    lead = {n: pretraining_lead(runs[n], rec) for n in order}
+    render = {1: table1, 2: table2, 3: table3, 4: table4, 5: lambda result: pretraining_text(result, lead)}
     for table in TABLES:
         names = [n for n in order if table in plan_rows[n].get("tables", [])]
         if not names:
@@ -289,7 +365,14 @@ def report(work: str, out: str) -> dict:
         png = res_dir / f"table{table}.png"
         plot_for(table, result["groups"], rec["plan_data"], png)
         files.append(png)
-        md += [f"## {TABLE_TITLES[table]}", "", markdown_table(table, result["groups"], rec["plan_data"]), "",
+        md += [f"## {TABLE_TITLES[table]}", ""]
+        if table == 5:
+            md += ["On the generated benchmark above, not on real 3DSSG: the paper has no such table. FSOE's "
+                   "encoder starts from `oar pretrain` (self-supervised on the benchmark's own train objects) or "
+                   "from random weights; the rows on one share F of the train scans make the same fine-tuning steps "
+                   "(they train 1/F times the epochs), the pretraining's steps not counted.", "",
+                   *pretraining_notes(names, runs), ""]
+        md += [markdown_table(table, result["groups"], rec["plan_data"], lead), "",
                f"![{TABLE_TITLES[table]}](results/{png.name})", ""]
     dense = [n for n in order if plan_rows[n].get("dense") and runs[n][0]["result"].get("dense")]
     if dense:

@@ -11,6 +11,7 @@ from oar_data.atomic import write_text
 from pipelines.experiment.config import ExperimentConfig
 from pipelines.experiment.estimates import Progress, announce, fmt_duration, predicted_seconds
 from pipelines.experiment.plan import ExperimentPlan
+from pipelines.experiment.pretraining import init_for, pretrain_all, pretraining_entry
 from pipelines.experiment.runs import RunSpec
 from pipelines.experiment.work import FORMAT, metrics_path, read_metrics, run_dir
 
@@ -38,14 +39,14 @@ def _training(work: Path, spec: RunSpec, threads: int, progress: bool) -> tuple[
     out = run_dir(work, spec)
     resume = prepare_run_folder(out)
     train_cfg = TrainConfig(shards=str(work / "shards"), out=str(out), resume=resume, threads=threads,
-                            progress=progress, **spec.train)
+                            progress=progress, init=init_for(work, spec), **spec.train)
     trained = train(train_cfg, ModelConfig(**spec.model))
     curve = [r.get("sgcls_mR@50") for r in trained["history"]]
     return out, {"epochs": spec.train["epochs"], "steps": trained["steps"],
                  "best_epoch": load(out / "best.pt").get("best_epoch"), "best_sgcls_mR@50": trained["best_sgcls_mR@50"],
                  "val_sgcls_mR@50": curve, "converged": converged(curve),
                  "epoch_seconds": sum(r.get("seconds", 0.0) for r in trained["history"]),
-                 "resumed": resume, "wall_s": time.perf_counter() - t0}
+                 "resumed": resume, "wall_s": time.perf_counter() - t0, **pretraining_entry(work, spec)}
 
 
 def _trained_source(work: Path, spec: RunSpec, threads: int, progress: bool) -> tuple[Path, dict]:
@@ -57,7 +58,7 @@ def _trained_source(work: Path, spec: RunSpec, threads: int, progress: bool) -> 
     if not path.exists() or read_metrics(path)["config_hash"] != digest_:
         raise ValueError(f"{path}: missing or of another run; {spec.key} evaluates the finished run {row}/seed"
                          f"{spec.seed} (run the experiment with that row)")
-    source = RunSpec(row, spec.seed, spec.model, spec.train, {}, {}, digest_)
+    source = RunSpec(row, spec.seed, spec.model, spec.train, {}, {}, digest_, pretrain=spec.pretrain)
     out = run_dir(work, source)
     recorded = read_metrics(path).get("train", {})
     if not (out / "best.pt").is_file():
@@ -149,6 +150,7 @@ def run_all(work: Path, todo: list[RunSpec], cfg: ExperimentConfig, plan: Experi
         announce(f"finished {spec.key} in {fmt_duration(seconds)} ({progress.done} of {progress.total} done); "
                  f"about {fmt_duration(progress.left(left))} left")
 
+    pretrain_all(work, todo, threads * cfg.parallel, cfg.progress)  # what the trainings start from, first
     # An evaluation-only run reads its source's checkpoint: all trainings first.
     for part in ([s for s in todo if not s.source], [s for s in todo if s.source]):
         _run_part(work, part, cfg, threads, started, ended, progress)

@@ -20,7 +20,8 @@ from pipelines.experiment.runs import plan_runs
 from pipelines.experiment.work import read_record
 from pipelines.train import prepare_run_folder
 
-SUMMARY_FRAME_KEYS = {"predcls_R@50", "predcls_R@50_std", "dep_mR@50", "ind_mR@50", "sgcls_mR@50"}
+SUMMARY_FRAME_KEYS = {"predcls_R@50", "predcls_R@50_std", "dep_mR@50", "ind_mR@50", "sgcls_mR@50", "object_R@1",
+                      "sgcls_R@50"}
 
 
 def tiny(work, **kw) -> ex.ExperimentConfig:
@@ -65,8 +66,10 @@ def test_tiny_scale_writes_every_table_the_summary_and_the_metrics_files(tiny_wo
     assert m["config_hash"] == read_record(work)["runs"]["baseline/seed0"] and m["georule"] is not None
     assert m["model"]["encoder"] == "pointnet" and list(m["result"]["dense"]) == [str(a) for a in range(0, 360, 30)]
     assert summary["rows"]["georule_hybrid"]["frames"]["90"]["dep_mR@50"] == m["georule"]["frames"]["90"]["dep_mR@50"]
-    assert summary["rows"]["oar"]["frames"]["0"]["predcls_R@50"] == \
-        json.loads((work / "metrics" / "oar" / "seed0.json").read_text())["result"]["frames"]["0"]["predcls"]["R@50"]
+    oar_frames = json.loads((work / "metrics" / "oar" / "seed0.json").read_text())["result"]["frames"]
+    assert summary["rows"]["oar"]["frames"]["0"]["predcls_R@50"] == oar_frames["0"]["predcls"]["R@50"]
+    assert summary["rows"]["oar"]["frames"]["90"]["object_R@1"] == oar_frames["90"]["object"]["R@1"]
+    assert summary["rows"]["baseline"]["frames"]["0"]["sgcls_R@50"] == m["result"]["frames"]["0"]["sgcls"]["R@50"]
     assert sorted(p.name for p in (out / "results" / "runs").iterdir()) == ["baseline-seed0.json", "oar-seed0.json"]
     assert not list(work.rglob("*.tmp"))
 
@@ -203,7 +206,8 @@ def test_the_paper_plan_has_every_row_of_the_issue():
     plan = load_plan("paper")
     assert list(plan.rows) == ["oar", "baseline", "baseline_aug", "fsoe_baseline", "fsoe_baseline_aug",
                                "georule_hybrid", "fsoe_spec", "spec_oage", "no_orth", "no_aux", "shared_gnn",
-                               "bce_sum", "oar_fa", "baseline_fa", "oar_lifted", "oar_yaw", "oar_lifted_zind"]
+                               "bce_sum", "oar_fa", "baseline_fa", "oar_lifted", "oar_yaw", "oar_lifted_zind",
+                               "oar_pretrained", "oar_scratch_10", "oar_pretrained_10"]
     r = plan.rows
     assert r["baseline"].model == {"encoder": "pointnet", "specialize": False, "oage": False}
     assert r["baseline_aug"].train == {"augment": "cardinal4"} == r["fsoe_baseline_aug"].train
@@ -215,7 +219,7 @@ def test_the_paper_plan_has_every_row_of_the_issue():
                                                              "bce_sum"}
     assert plan.scales["full"].epochs == 100 and plan.scales["full"].scans == 1335 and plan.scales["full"].lr == 1e-4
     small = ex.projected(ex.ExperimentConfig(work="-", scale="small", threads=2))
-    assert small["runs"] == 31 and small["subgraphs"]["train"] >= 1000 and small["subgraphs"]["validation"] >= 300
+    assert small["runs"] == 40 and small["pretrain_s"] > 0 and small["subgraphs"]["train"] >= 1000 and small["subgraphs"]["validation"] >= 300
     assert small["prepare_s"] > 0
 
 
