@@ -9,6 +9,7 @@ from pathlib import Path
 
 from oar_data.atomic import write_text
 from oar_data.errors import JSONFormatError, MissingFileError
+from pipelines.experiment.estimates import fmt_duration
 from pipelines.experiment.plan import TABLES
 from pipelines.experiment.publish import portable, published_record
 from pipelines.experiment.work import metrics_path, read_metrics, read_record
@@ -312,8 +313,8 @@ def pretraining_notes(names: list[str], runs: dict) -> list[str]:
         o, probe = p["options"], [f"{a:.1f}" for a in p["probe_acc"] if a is not None]
         lines.append(f"- `{key}` ({', '.join(rows)}): {o['epochs']} epochs of `oar pretrain` (mask ratio "
                      f"{o['mask_ratio']}, seed {o['seed']}, objective {o['objective']}) on the benchmark's "
-                     f"{p['objects']} train objects, labels unread: {p['wall_s'] / 60:.1f} min of wall time "
-                     f"({p['epoch_seconds'] / 60:.1f} min of steps; {p['threads']} thread(s)"
+                     f"{p['objects']} train objects, labels unread: {fmt_duration(p['wall_s'])} of wall time "
+                     f"({fmt_duration(p['epoch_seconds'])} of steps; {p['threads']} thread(s)"
                      f"{', resumed' if p['resumed'] else ''}) on the machine that ran it; linear probe on "
                      f"validation after each epoch: {', '.join(probe) or '–'} %.")
     return lines

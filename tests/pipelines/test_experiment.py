@@ -232,7 +232,7 @@ def write_plan(tmp_path, text: str) -> str:
 
 @pytest.mark.parametrize("extra, item", [
     ('[rows.x]\ntables = [4]\nmodel = { bogus = 1 }\n', "rows.x.model.bogus: expected one of"),
-    ('[rows.x]\ntables = [5]\n', r"rows.x.tables = \[5\]: expected tables among"),
+    ('[rows.x]\ntables = [6]\n', r"rows.x.tables = \[6\]: expected tables among"),
     ('[rows.x]\ntables = [3]\nderive = "oar"\n', "rows.x.derive = 'oar': expected a row that trains"),
     ('[rows.x]\ntables = [3]\nmodel = { encoder = "resnet" }\n', "rows.x: expected valid switches"),
     ('[rows.x]\ntables = [3]\nmax_seeds = true\n', "rows.x.max_seeds = True: expected an integer"),
