@@ -16,12 +16,12 @@ from pipelines.experiment.work import metrics_path, read_metrics, read_record
 from pipelines.paper_tables import (
     CARDINAL_FRAMES,
     MARKDOWN,
-    Column,
     TABLE1,
     TABLE2,
     TABLE2_K,
     TABLE3,
     TABLE4,
+    Column,
     cell,
     column_values,
     frames_mean_and_worst,

@@ -219,7 +219,8 @@ def test_the_paper_plan_has_every_row_of_the_issue():
                                                              "bce_sum"}
     assert plan.scales["full"].epochs == 100 and plan.scales["full"].scans == 1335 and plan.scales["full"].lr == 1e-4
     small = ex.projected(ex.ExperimentConfig(work="-", scale="small", threads=2))
-    assert small["runs"] == 40 and small["pretrain_s"] > 0 and small["subgraphs"]["train"] >= 1000 and small["subgraphs"]["validation"] >= 300
+    assert small["runs"] == 40 and small["pretrain_s"] > 0
+    assert small["subgraphs"]["train"] >= 1000 and small["subgraphs"]["validation"] >= 300
     assert small["prepare_s"] > 0
 
 
