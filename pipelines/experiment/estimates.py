@@ -30,10 +30,10 @@ def speed(plan: ExperimentPlan, threads: int) -> float:
 
 def predicted_seconds(plan: ExperimentPlan, spec: RunSpec, n_train: int, n_val: int, threads: int = 2) -> float:
     """A run's seconds from the plan's measured times, alone on the machine with ``threads`` torch threads:
-    per epoch its training steps (on its train_fraction of the sub-graphs) and timing.epoch_s (checkpoints, curves),
-    a validation pass every val_every epochs; then the evaluation
-    passes (the frames, and the dense angles of a row with the sweep) and timing.run_s (model, shards, imports);
-    an evaluation-only run (``RunSpec.source``) only the latter.
+    per epoch its training steps (on its train_fraction of the sub-graphs) and timing.epoch_s (checkpoints,
+    curves), a validation pass every val_every epochs; then the evaluation passes (the frames, and the dense angles
+    of a row with the sweep) and timing.run_s (model, shards, imports); an evaluation-only run (``RunSpec.source``)
+    only the latter.
     timing.cpu_step_s[model_kind]: CPU seconds of one training step (batch of 8) with one thread;
     timing.cpu_predict_s[encoder]: CPU seconds to predict and score one sub-graph in one frame."""
     t = plan.timing
