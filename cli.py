@@ -10,6 +10,7 @@ import click
 
 from oar_data.registry import (
     AUGMENTS,
+    BACKENDS,
     BCE_REDUCTIONS,
     COMPRESSORS,
     CONTEXTS,
@@ -469,8 +470,13 @@ def view(input_dir, out, scan, shards):
               help="torch threads in all (0: the CPUs this process may use).")
 @click.option("--precision", type=click.Choice(list(PRECISIONS)), default="fp32", show_default=True,
               help="Every training's --precision (see oar train); a work folder holds one.")
+@click.option("--backend", type=click.Choice(list(BACKENDS)), default="local", show_default=True,
+              help="Where --parallel runs execute: worker processes here, or the workers of a Dask cluster (with "
+                   "--scheduler; pip install 'oar[cluster]'; every worker must see --work at the same path).")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="With --backend dask: the `dask scheduler` address, e.g. tcp://HOST:8786 (docs/experiments.md).")
 def experiment(work, report_work, out, restore_from, project, rscan, ssg, plan, scale, benchmark_seed, seeds, only,
-               parallel, threads, precision):
+               parallel, threads, precision, backend, scheduler):
     """The paper's protocol (Tables 1-4, several seeds) as one resumable command; --report publishes the tables.
 
     The plan (experiments/paper.toml) holds the rows, their switches and seeds, and the scales. A second
@@ -495,7 +501,8 @@ def experiment(work, report_work, out, restore_from, project, rscan, ssg, plan, 
             click.echo(f"restored {len(keys)} finished runs into {work}; continue with: oar experiment --work {work}")
             return keys
         cfg = ExperimentConfig(work=work or "-", rscan=rscan, ssg=ssg, plan=plan, scale=scale, seeds=seeds, only=only,
-                               parallel=parallel, threads=threads, precision=precision, benchmark_seed=benchmark_seed)
+                               parallel=parallel, threads=threads, precision=precision, benchmark_seed=benchmark_seed,
+                               backend=backend, scheduler=scheduler)
         if project:
             p = projected(cfg)
             click.echo(f"{scale}: {p['runs']} runs on {p['subgraphs']['train']} train / "

@@ -7,6 +7,7 @@ them as choices without loading torch. Each name is implemented where its layer 
 - PRECISIONS: how `oar train` runs the model's forward (``pipelines.precision``);
 - DEP_HEADS: the observer-dependent pathway of ``oar_model.oar.OARModel`` (``ModelConfig.dep_head``);
 - SCALES: the benchmark sizes of an `oar experiment` plan (``pipelines.experiment.plan``);
+- BACKENDS: where `oar experiment` runs its runs side by side (``pipelines.experiment.backend``);
 - SPLITS: the dataset splits, in the shards' ``sg_split`` code order (``oar_data.schema``);
 - HEADINGS: where a generated scan's frame faces (``oar_data.samplegen.heading``);
 - COMPRESSORS: the shard codecs (``oar_data.shard_io.compressors``);
@@ -24,6 +25,7 @@ DEVICES = ("auto", "cpu", "cuda")
 PRECISIONS = ("fp32", "bf16")
 DEP_HEADS = ("plain", "lifted", "lifted-zind")
 SCALES = ("tiny", "small", "medium", "full")
+BACKENDS = ("local", "dask")
 SPLITS = ("train", "validation")
 HEADINGS = ("entrance", "uniform")
 COMPRESSORS = ("zstd", "lz4", "none")

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from oar_data.registry import PRECISIONS, SCALES
+from oar_data.registry import BACKENDS, PRECISIONS, SCALES
 
 
 def _parse_int_list(text: str, what: str) -> tuple[int, ...]:
@@ -19,7 +19,10 @@ class ExperimentConfig:
     neither); plan: a name in experiments/ or a .toml path; scale: tiny | small | full; seeds: replaces the scale's
     seed list (a row with max_seeds takes the first ones); only: row names to run instead of the scale's rows;
     parallel: trainings run side by side, each with threads // parallel torch threads (threads 0: the usable
-    CPUs); progress: show the train / evaluate progress bars (the run k of n lines are always printed)."""
+    CPUs); progress: show the train / evaluate progress bars (the run k of n lines are always printed);
+    backend: where runs side by side execute (pipelines.experiment.backend): "local" worker processes, or "dask"
+    with scheduler, the address of a Dask scheduler, whose workers see WORK at the same path; with dask, threads
+    is each run's (0: its worker's CPUs, shared among the worker's task slots)."""
 
     work: str
     rscan: str | None = None
@@ -33,6 +36,8 @@ class ExperimentConfig:
     progress: bool = True
     precision: str = "fp32"  # every training's --precision (a work folder holds one)
     benchmark_seed: int | None = None  # make-samples seed of the generated benchmark instead of the scale's
+    backend: str = "local"
+    scheduler: str | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.seeds, str):
@@ -58,6 +63,16 @@ class ExperimentConfig:
             raise ValueError(f"experiment: only = {list(self.only)}; expected distinct row names")
         if self.precision not in PRECISIONS:
             raise ValueError(f"experiment: precision = {self.precision!r}; expected one of {PRECISIONS}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"experiment: backend = {self.backend!r}; expected one of {BACKENDS}")
+        if (self.scheduler is not None) != (self.backend == "dask"):
+            raise ValueError(f"experiment: scheduler = {self.scheduler!r} with backend {self.backend!r}; expected "
+                             "--scheduler ADDRESS exactly with --backend dask")
+        if self.backend == "dask":
+            from pipelines.experiment.backend import dask_missing
+
+            if dask_missing():
+                raise ValueError(f"experiment: {dask_missing()}")
         for name, low in (("parallel", 1), ("threads", 0)):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < low:

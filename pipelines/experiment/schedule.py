@@ -1,9 +1,8 @@
 """Running the runs: one run trained (resumed from its last.pt when there is one) and evaluated into its metrics
-file, and the runs of a plan one after another or side by side in worker processes."""
+file, and the runs of a plan one after another or side by side on the workers of a backend (backend.py)."""
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 
@@ -71,8 +70,8 @@ def _trained_source(work: Path, spec: RunSpec, threads: int, progress: bool) -> 
 
 def execute(work: str, spec: RunSpec, threads: int, progress: bool) -> dict:
     """Train (resuming from last.pt when there is one; an evaluation-only run takes its source's checkpoint) and
-    evaluate one run, then write its metrics file. Returns {"key", "seconds"}. Runs in this process, or in a
-    worker process with --parallel."""
+    evaluate one run, then write its metrics file. Returns {"key", "seconds"}. Runs in this process, or on a
+    backend's worker (backend.py)."""
     from pipelines.evaluate import FRAME_AVERAGE_SUFFIX, GEORULE_SUFFIX, EvaluateConfig
     from pipelines.evaluate import run as evaluate
 
@@ -108,32 +107,11 @@ def execute(work: str, spec: RunSpec, threads: int, progress: bool) -> dict:
     return {"key": spec.key, "seconds": time.perf_counter() - t0}
 
 
-def _end_with(parent: int) -> None:
-    """A worker ends when the `oar experiment` that started it is gone (killed, or its terminal closed): it would
-    otherwise go on training into a work folder that a rerun then finds half written by another process."""
-    import threading
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(1.0)
-        os._exit(1)
-
-    threading.Thread(target=watch, daemon=True).start()
-
-
-def _execute_in_worker(work: str, spec: RunSpec, threads: int) -> dict:
-    from pipelines.memory import keep_freed_memory
-    from pipelines.threads import passive_wait_env
-
-    passive_wait_env()
-    keep_freed_memory()
-    return execute(work, spec, threads, False)
-
-
 def run_all(work: Path, todo: list[RunSpec], cfg: ExperimentConfig, plan: ExperimentPlan, counts: dict,
             progress: Progress, threads: int) -> None:
-    """The runs of ``todo``: one after another in this process, or ``cfg.parallel`` at once in worker processes
-    (longest first). A failing run stops the experiment after the runs already started have ended."""
+    """The runs of ``todo``: one after another in this process, or ``cfg.parallel`` at once on the workers of
+    ``cfg.backend`` (longest first). A failing run stops the experiment after the runs already started have
+    ended."""
     predicted = {s.key: predicted_seconds(plan, s, counts["train"], counts["validation"], threads) for s in todo}
     left = sum(predicted.values())
     todo = sorted(todo, key=lambda s: -predicted[s.key]) if cfg.parallel > 1 else todo
@@ -150,44 +128,46 @@ def run_all(work: Path, todo: list[RunSpec], cfg: ExperimentConfig, plan: Experi
                  f"about {fmt_duration(progress.left(left))} left")
 
     # An evaluation-only run reads its source's checkpoint: all trainings first.
-    for part in ([s for s in todo if not s.source], [s for s in todo if s.source]):
-        _run_part(work, part, cfg, threads, started, ended, progress)
-
-
-def _run_part(work: Path, todo: list[RunSpec], cfg: ExperimentConfig, threads: int, started, ended,
-              progress: Progress) -> None:
-    if cfg.parallel == 1:
-        for spec in todo:
+    parts = [[s for s in todo if not s.source], [s for s in todo if s.source]]
+    if cfg.parallel == 1 and cfg.backend == "local":
+        for spec in parts[0] + parts[1]:
             started(progress.done + 1, spec)
             ended(spec, execute(str(work), spec, threads, cfg.progress)["seconds"])
         return
-    import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from pipelines.experiment.backend import workers
 
-    queue = list(todo)  # run_all's order: longest first
+    with workers(cfg.backend, cfg.scheduler, cfg.parallel, work, threads if cfg.backend == "local" else cfg.threads) \
+            as submit:
+        for part in parts:
+            _run_part(part, cfg.parallel, submit, started, ended, progress)
+
+
+def _run_part(todo: list[RunSpec], parallel: int, submit, started, ended, progress: Progress) -> None:
+    """The runs of ``todo`` in order, at most ``parallel`` at once (``submit``: backend.workers'); after a failure
+    no run starts, and the error is raised once the started runs have ended."""
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    queue = list(todo)
     failure = None
-    with ProcessPoolExecutor(max_workers=cfg.parallel, mp_context=multiprocessing.get_context("spawn"),
-                             initializer=_end_with, initargs=(os.getpid(),)) as pool:
-        running = {}
-        k = progress.done
-        while queue or running:
-            while queue and len(running) < cfg.parallel and failure is None:
-                spec = queue.pop(0)
-                k += 1
-                started(k, spec)
-                running[pool.submit(_execute_in_worker, str(work), spec, threads)] = spec
-            if not running:
-                break
-            done, _ = wait(running, return_when=FIRST_COMPLETED)
-            for fut in done:
-                spec = running.pop(fut)
-                try:
-                    ended(spec, fut.result()["seconds"])
-                except Exception as e:  # noqa: BLE001  reported once the started runs have ended
-                    announce(f"{spec.key} failed: {e}")
-                    failure = failure or e
-            if failure is not None:
-                queue.clear()
+    running = {}
+    k = progress.done
+    while queue or running:
+        while queue and len(running) < parallel and failure is None:
+            spec = queue.pop(0)
+            k += 1
+            started(k, spec)
+            running[submit(spec)] = spec
+        if not running:
+            break
+        done, _ = wait(running, return_when=FIRST_COMPLETED)
+        for fut in done:
+            spec = running.pop(fut)
+            try:
+                ended(spec, fut.result()["seconds"])
+            except Exception as e:  # noqa: BLE001  reported once the started runs have ended
+                announce(f"{spec.key} failed: {e}")
+                failure = failure or e
+        if failure is not None:
+            queue.clear()
     if failure is not None:
         raise failure
-

@@ -138,37 +138,3 @@ def test_a_frame_average_row_trains_its_source_again_when_the_checkpoint_is_gone
     res = ex.run(ex.ExperimentConfig(**cfg, only=("baseline_fa",)))
     assert res["ran"] == ["baseline_fa/seed0"] and (work / "metrics" / "baseline_fa" / "seed0.json").is_file()
     assert list((work / "runs" / "baseline").glob("seed0-*/best.pt"))
-
-
-def test_a_worker_ends_when_its_experiment_is_killed(tmp_path):
-    """A worker process of `--parallel` does not outlive the command that started it."""
-    import os
-    import signal
-    import subprocess
-    import sys
-    import time
-
-    script = tmp_path / "parent.py"
-    script.write_text(
-        "import multiprocessing, os, sys, time\n"
-        "from concurrent.futures import ProcessPoolExecutor\n"
-        "from pipelines.experiment.schedule import _end_with\n"
-        "if __name__ == '__main__':\n"
-        "    pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context('spawn'), initializer=_end_with,\n"
-        "                               initargs=(os.getpid(),))\n"
-        "    print(pool.submit(os.getpid).result(), flush=True)\n"
-        "    time.sleep(60)\n")
-    root = Path(__file__).resolve().parents[2]
-    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True, cwd=root,
-                            env={**os.environ, "PYTHONPATH": str(root)})
-    worker = int(proc.stdout.readline())
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    for _ in range(100):
-        try:
-            os.kill(worker, 0)
-        except ProcessLookupError:
-            return
-        time.sleep(0.1)
-    os.kill(worker, signal.SIGKILL)
-    raise AssertionError(f"worker {worker} outlived its killed parent")
