@@ -23,8 +23,9 @@ started anew. The metrics files are small and self-contained, so the work may sp
 
 The modules, each one idea: ``plan`` (the TOML plan), ``config`` (one invocation's options), ``runs`` (a run and
 its config hash), ``estimates`` (time, before and while running), ``work`` (the work folder), ``schedule``
-(training and evaluating the runs), ``report`` (the tables), ``publish`` (a report without machine paths, and
-restoring one), ``command`` (``run``: all of it in order).
+(training and evaluating the runs), ``backend`` (where runs side by side execute: here, or on a Dask cluster,
+docs/experiments.md), ``report`` (the tables), ``publish`` (a report without machine paths, and restoring one),
+``command`` (``run``: all of it in order).
 """
 from pipelines.experiment.command import run
 from pipelines.experiment.config import ExperimentConfig

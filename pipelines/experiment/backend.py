@@ -16,45 +16,37 @@ import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import Future
 from contextlib import contextmanager
-from importlib.util import find_spec
 from pathlib import Path
 
 from oar_data.errors import FolderError
 from oar_data.hashing import digest
 from pipelines.experiment.estimates import announce
 from pipelines.experiment.runs import RunSpec
-from pipelines.experiment.schedule import execute
 
-INSTALL = "pip install 'oar[cluster]' (or pip install 'dask[distributed]')"
 CONNECT_S = 30.0  # how long to wait for the scheduler, and then for a first worker
 DOCS = "docs/experiments.md, Running on a cluster"
 
 
-def dask_missing() -> str | None:
-    """Why ``--backend dask`` cannot run here (dask.distributed is not installed), or None."""
-    return None if find_spec("distributed") else f"--backend dask needs dask.distributed: {INSTALL}"
-
-
 @contextmanager
-def workers(backend: str, scheduler: str | None, parallel: int, work: Path,
-            threads: int) -> Iterator[Callable[[RunSpec], Future]]:
-    """For the block: ``submit(spec)``, which starts one run on a worker (``threads`` torch threads; 0 with Dask:
-    its worker's CPUs, shared among the worker's task slots) and returns the Future of ``execute``'s
-    {"key", "seconds"}. An OARError raised in a run is the Future's exception, as itself. The block ends after the
-    runs it submitted have ended."""
+def workers(backend: str, scheduler: str | None, parallel: int, work: Path, threads: int,
+            execute: Callable[[str, RunSpec, int, bool], dict]) -> Iterator[Callable[[RunSpec], Future]]:
+    """For the block: ``submit(spec)``, which starts ``execute(work, spec, threads, False)`` (``schedule.execute``:
+    one run) on a worker (``threads`` torch threads; 0 with Dask: its machine's CPUs, shared among the task slots
+    of the workers there) and returns the Future of its result. An OARError raised in a run is the Future's
+    exception, as itself. The block ends after the runs it submitted have ended."""
     if backend == "local":
         from joblib.externals.loky import ProcessPoolExecutor
 
         with ProcessPoolExecutor(max_workers=parallel, initializer=_start_local_worker,
                                  initargs=(os.getpid(),)) as pool:
-            yield lambda spec: pool.submit(_execute_local, str(work), spec, threads)
+            yield lambda spec: pool.submit(execute, str(work), spec, threads, False)
         return
     with _dask_client(scheduler) as client:
         work = work.resolve()  # the path every worker opens
         seen = _record_digest(work)
-        _check_workers(client, scheduler, work, seen, parallel)
+        shares = _check_workers(client, scheduler, work, seen, parallel)
         pool = client.get_executor(pure=False)  # every run is its own task, even when submitted twice
-        yield lambda spec: pool.submit(_execute_on_dask, str(work), spec, threads, seen)
+        yield lambda spec: pool.submit(_execute_on_dask, execute, str(work), spec, threads, seen, shares)
 
 
 # ----------------------------------------------------------------------------------------------------- local
@@ -81,20 +73,10 @@ def end_with(parent: int) -> None:
     threading.Thread(target=watch, daemon=True).start()
 
 
-def _execute_local(work: str, spec: RunSpec, threads: int) -> dict:
-    return execute(work, spec, threads, False)
-
-
 # ------------------------------------------------------------------------------------------------------ dask
 @contextmanager
-def _dask_client(scheduler: str | None):
-    missing = dask_missing()
-    if missing:
-        raise ValueError(f"experiment: {missing}")
-    if not scheduler:
-        raise ValueError("experiment: --backend dask needs --scheduler ADDRESS (the `dask scheduler` to use, "
-                         f"e.g. tcp://HOST:8786; see {DOCS})")
-    from distributed import Client
+def _dask_client(scheduler: str):
+    from distributed import Client  # installed: ExperimentConfig refuses --backend dask without it
 
     try:
         client = Client(scheduler, timeout=CONNECT_S, set_as_default=False)
@@ -109,8 +91,9 @@ def _record_digest(work: Path) -> str:
     return digest((work / "experiment.json").read_text(encoding="utf-8"))
 
 
-def _check_workers(client, scheduler: str, work: Path, seen: str, parallel: int) -> None:
-    """Refuse (FolderError naming the worker) unless every connected worker sees this work folder."""
+def _check_workers(client, scheduler: str, work: Path, seen: str, parallel: int) -> dict[str, int]:
+    """Refuse (FolderError naming the worker) unless every connected worker sees this work folder. Returns each
+    worker's share of its machine: the task slots of all the workers on its host (runs side by side there)."""
     try:
         client.wait_for_workers(1, timeout=CONNECT_S)
     except TimeoutError:
@@ -120,9 +103,13 @@ def _check_workers(client, scheduler: str, work: Path, seen: str, parallel: int)
     for address, problem in sorted(answers.items()):
         if problem:
             raise FolderError(work, f"{problem} on Dask worker {address}", _SHARED)
-    slots = sum(client.nthreads().values())
-    announce(f"Dask scheduler {scheduler}: {len(answers)} worker(s) with {slots} task slot(s) see {work}; "
-             f"{parallel} run(s) at a time (--parallel)")
+    info = client.scheduler_info()["workers"]
+    on_host = {}
+    for w in info.values():
+        on_host[w["host"]] = on_host.get(w["host"], 0) + w["nthreads"]
+    announce(f"Dask scheduler {scheduler}: {len(answers)} worker(s) with {sum(on_host.values())} task slot(s) see "
+             f"{work}; {parallel} run(s) at a time (--parallel)")
+    return {address: on_host[w["host"]] for address, w in info.items()}
 
 
 _SHARED = f"the same work folder at the same path on every worker (a shared filesystem; see {DOCS})"
@@ -141,8 +128,9 @@ def sees_work(work: str, seen: str) -> str | None:
         return f"not readable on host {host} ({e.strerror or e})"
 
 
-def _execute_on_dask(work: str, spec: RunSpec, threads: int, seen: str) -> dict:
-    """One run on a Dask worker (in the worker's process: a nanny's worker may not start processes of its own)."""
+def _execute_on_dask(execute, work: str, spec: RunSpec, threads: int, seen: str, shares: dict[str, int]) -> dict:
+    """One run on a Dask worker (in the worker's process: a nanny's worker may not start processes of its own),
+    with ``threads`` torch threads (0: its machine's CPUs shared among the task slots there, ``shares``)."""
     from distributed import get_worker
 
     from pipelines.memory import keep_freed_memory
@@ -156,7 +144,8 @@ def _execute_on_dask(work: str, spec: RunSpec, threads: int, seen: str) -> dict:
     keep_freed_memory()
     ended = _end_with_task(worker, worker.get_current_task())
     try:
-        return execute(work, spec, threads or choose_threads(0, share=worker.state.nthreads), False)
+        share = shares.get(worker.address, worker.state.nthreads)  # a worker that joined later: its own slots
+        return execute(work, spec, threads or choose_threads(0, share=share), False)
     finally:
         ended.set()
 

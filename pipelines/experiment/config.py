@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from importlib.util import find_spec
 
 from oar_data.registry import BACKENDS, PRECISIONS, SCALES
 
@@ -22,7 +23,7 @@ class ExperimentConfig:
     CPUs); progress: show the train / evaluate progress bars (the run k of n lines are always printed);
     backend: where runs side by side execute (pipelines.experiment.backend): "local" worker processes, or "dask"
     with scheduler, the address of a Dask scheduler, whose workers see WORK at the same path; with dask, threads
-    is each run's (0: its worker's CPUs, shared among the worker's task slots)."""
+    is each run's (0: its machine's CPUs, shared among the task slots of the Dask workers there)."""
 
     work: str
     rscan: str | None = None
@@ -68,11 +69,9 @@ class ExperimentConfig:
         if (self.scheduler is not None) != (self.backend == "dask"):
             raise ValueError(f"experiment: scheduler = {self.scheduler!r} with backend {self.backend!r}; expected "
                              "--scheduler ADDRESS exactly with --backend dask")
-        if self.backend == "dask":
-            from pipelines.experiment.backend import dask_missing
-
-            if dask_missing():
-                raise ValueError(f"experiment: {dask_missing()}")
+        if self.backend == "dask" and find_spec("distributed") is None:
+            raise ValueError("experiment: --backend dask needs dask.distributed: pip install 'oar[cluster]' (or pip "
+                             "install 'dask[distributed]')")
         for name, low in (("parallel", 1), ("threads", 0)):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < low:

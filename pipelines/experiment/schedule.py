@@ -136,8 +136,8 @@ def run_all(work: Path, todo: list[RunSpec], cfg: ExperimentConfig, plan: Experi
         return
     from pipelines.experiment.backend import workers
 
-    with workers(cfg.backend, cfg.scheduler, cfg.parallel, work, threads if cfg.backend == "local" else cfg.threads) \
-            as submit:
+    with workers(cfg.backend, cfg.scheduler, cfg.parallel, work, threads if cfg.backend == "local" else cfg.threads,
+                 execute) as submit:
         for part in parts:
             _run_part(part, cfg.parallel, submit, started, ended, progress)
 

@@ -13,13 +13,17 @@ import time
 from pathlib import Path
 
 import pytest
+from click.testing import CliRunner
 
 import pipelines.experiment as ex
 import pipelines.experiment.backend as backend
+import pipelines.experiment.config as config
+from cli import main
 from oar_data.errors import FolderError, OARError
 from oar_data.vocab import bundled_vocabulary
 from pipelines.experiment.plan import load_plan
 from pipelines.experiment.runs import plan_runs
+from pipelines.experiment.schedule import execute
 
 ROOT = Path(__file__).resolve().parents[2]
 TIMES = ("wall_s", "epoch_seconds")  # how long, not what: the only entries that differ between two machines
@@ -99,17 +103,20 @@ def test_the_dask_backend_needs_dask_and_a_scheduler(tmp_path, monkeypatch):
         ex.ExperimentConfig(work=str(tmp_path), backend="dask")
     with pytest.raises(ValueError, match=r"backend = 'ray'; expected one of \('local', 'dask'\)"):
         ex.ExperimentConfig(work=str(tmp_path), backend="ray")
-    monkeypatch.setattr(backend, "find_spec", lambda name: None)  # as where the extra is not installed
+    monkeypatch.setattr(config, "find_spec", lambda name: None)  # as where the extra is not installed
     with pytest.raises(ValueError, match=r"--backend dask needs dask.distributed: pip install 'oar\[cluster\]'"):
         ex.ExperimentConfig(work=str(tmp_path), backend="dask", scheduler="tcp://127.0.0.1:8786")
-    assert not (tmp_path / "experiment.json").exists()
+    res = CliRunner().invoke(main, ["experiment", "--work", str(tmp_path / "w"), "--backend", "dask",
+                                    "--scheduler", "tcp://127.0.0.1:8786"])
+    assert res.exit_code != 0 and "pip install 'oar[cluster]'" in res.output, res.output
+    assert not (tmp_path / "w").exists()
 
 
 def test_a_scheduler_that_does_not_answer_is_named(tmp_path, monkeypatch):
     pytest.importorskip("distributed", reason="dask.distributed is not installed: the Dask backend is not tested")
     monkeypatch.setattr(backend, "CONNECT_S", 1.0)
     with pytest.raises(ValueError, match=r"--scheduler tcp://127\.0\.0\.1:9: no Dask scheduler answered in 1 s"):
-        with backend.workers("dask", "tcp://127.0.0.1:9", 1, tmp_path, 1):
+        with backend.workers("dask", "tcp://127.0.0.1:9", 1, tmp_path, 1, execute):
             pass
 
 
@@ -119,10 +126,10 @@ def test_an_error_in_a_run_reaches_the_experiment_as_itself(tmp_path, kind):
     """A run in a work folder without shards fails in its worker with the OARError naming the shards."""
     (tmp_path / "experiment.json").write_text("{}")
     if kind == "local":
-        with backend.workers("local", None, 1, tmp_path, 1) as submit:
+        with backend.workers("local", None, 1, tmp_path, 1, execute) as submit:
             error = submit(a_spec()).exception()
     else:
-        with cluster() as c, backend.workers("dask", c.scheduler_address, 1, tmp_path, 1) as submit:
+        with cluster() as c, backend.workers("dask", c.scheduler_address, 1, tmp_path, 1, execute) as submit:
             error = submit(a_spec()).exception()
     assert isinstance(error, OARError) and str(tmp_path / "shards") in error.path, repr(error)
 
