@@ -2,8 +2,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from importlib.util import find_spec
 
-from oar_data.registry import PRECISIONS, SCALES
+from oar_data.registry import BACKENDS, PRECISIONS, SCALES
 
 
 def _parse_int_list(text: str, what: str) -> tuple[int, ...]:
@@ -19,7 +20,10 @@ class ExperimentConfig:
     neither); plan: a name in experiments/ or a .toml path; scale: tiny | small | full; seeds: replaces the scale's
     seed list (a row with max_seeds takes the first ones); only: row names to run instead of the scale's rows;
     parallel: trainings run side by side, each with threads // parallel torch threads (threads 0: the usable
-    CPUs); progress: show the train / evaluate progress bars (the run k of n lines are always printed)."""
+    CPUs); progress: show the train / evaluate progress bars (the run k of n lines are always printed);
+    backend: where runs side by side execute (pipelines.experiment.backend): "local" worker processes, or "dask"
+    with scheduler, the address of a Dask scheduler, whose workers see WORK at the same path; with dask, threads
+    is each run's (0: its machine's CPUs, shared among the task slots of the Dask workers there)."""
 
     work: str
     rscan: str | None = None
@@ -33,6 +37,8 @@ class ExperimentConfig:
     progress: bool = True
     precision: str = "fp32"  # every training's --precision (a work folder holds one)
     benchmark_seed: int | None = None  # make-samples seed of the generated benchmark instead of the scale's
+    backend: str = "local"
+    scheduler: str | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.seeds, str):
@@ -58,6 +64,14 @@ class ExperimentConfig:
             raise ValueError(f"experiment: only = {list(self.only)}; expected distinct row names")
         if self.precision not in PRECISIONS:
             raise ValueError(f"experiment: precision = {self.precision!r}; expected one of {PRECISIONS}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"experiment: backend = {self.backend!r}; expected one of {BACKENDS}")
+        if (self.scheduler is not None) != (self.backend == "dask"):
+            raise ValueError(f"experiment: scheduler = {self.scheduler!r} with backend {self.backend!r}; expected "
+                             "--scheduler ADDRESS exactly with --backend dask")
+        if self.backend == "dask" and find_spec("distributed") is None:
+            raise ValueError("experiment: --backend dask needs dask.distributed: pip install 'oar[cluster]' (or pip "
+                             "install 'dask[distributed]')")
         for name, low in (("parallel", 1), ("threads", 0)):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
