@@ -17,6 +17,7 @@ from oar_data.registry import (
     DEVICES,
     ENCODERS,
     HEADINGS,
+    LR_SCALINGS,
     PRECISIONS,
     SCALES,
     SPLITS,
@@ -186,8 +187,16 @@ def inspect_cmd(shards, as_json):
 @click.option("--epochs", default=100, show_default=True, type=POSITIVE)
 @click.option("--seed", default=0, show_default=True, type=SEED)
 @click.option("--batch-size", default=8, show_default=True, type=POSITIVE, help="Sub-graphs per batch (per rank).")
-@click.option("--lr", default=1e-4, show_default=True, type=FloatRange(min=0, min_open=True))
-@click.option("--warmup-epochs", default=5.0, show_default=True, type=FloatRange(min=0))
+@click.option("--lr", default=1e-4, show_default=True, type=FloatRange(min=0, min_open=True),
+              help="Peak learning rate at the paper's batch of 8 (see --lr-scaling).")
+@click.option("--lr-scaling", type=click.Choice(list(LR_SCALINGS)), default="none", show_default=True,
+              help="none: --lr as given; linear / sqrt: --lr times (global batch / 8), or its square root, where "
+                   "the global batch is --batch-size times the torchrun processes.")
+@click.option("--warmup-epochs", default=5.0, show_default=True, type=FloatRange(min=0),
+              help="Linear warm-up over this many epochs (rounded to whole steps).")
+@click.option("--warmup-steps", default=0, show_default=True, type=COUNT,
+              help="Linear warm-up over this many optimiser steps instead (0: --warmup-epochs; given alone, it "
+                   "sets --warmup-epochs to 0).")
 @click.option("--augment", type=click.Choice(list(AUGMENTS)), default="none", show_default=True,
               help="cardinal: one random cardinal frame per item and epoch; cardinal4: every item in all four "
                    "cardinal frames per epoch (4x the steps, the paper's '(aug)' baselines); yaw: one random multiple "
@@ -224,9 +233,9 @@ def inspect_cmd(shards, as_json):
               help="Start the encoder from P/encoder.pt of `oar pretrain` (same encoder sizes and points).")
 @click.option("--train-fraction", default=1.0, show_default=True, type=FloatRange(0, 1, min_open=True),
               help="Train on this seeded share of the train scans (label scarcity; docs/model.md).")
-def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, encoder, specialize, oage, lambda_orth,
-          lambda_aux, bce_reduction, shared_relation_gnn, dep_head, val_every, resume, threads, device,
-          max_steps_per_epoch, precision, init, train_fraction):
+def train(shards, out, epochs, seed, batch_size, lr, lr_scaling, warmup_epochs, warmup_steps, augment, encoder,
+          specialize, oage, lambda_orth, lambda_aux, bce_reduction, shared_relation_gnn, dep_head, val_every, resume,
+          threads, device, max_steps_per_epoch, precision, init, train_fraction):
     """Train OAR (or an ablation / baseline via the switches) on the CPU, streaming the shards.
 
     AdamW, a linear warm-up then cosine decay; the model config comes from the shards' vocabulary. RUN/best.pt is
@@ -239,14 +248,17 @@ def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, enc
     from oar_data.errors import OARError
     from pipelines.train import TrainConfig, model_config, run
 
+    if warmup_steps and click.get_current_context().get_parameter_source("warmup_epochs").name == "DEFAULT":
+        warmup_epochs = 0.0  # the warm-up was given in steps; both given (> 0) is refused by TrainConfig
     try:
         model_cfg = model_config(shards, encoder=encoder, specialize=specialize, oage=oage, lambda_orth=lambda_orth,
                                  lambda_aux=lambda_aux, shared_relation_gnn=shared_relation_gnn,
                                  bce_reduction=bce_reduction, dep_head=dep_head)
         cfg = TrainConfig(shards=shards, out=out, epochs=epochs, seed=seed, batch_size=batch_size, lr=lr,
-                          warmup_epochs=warmup_epochs, augment=augment, val_every=val_every, resume=resume,
-                          threads=threads, device=device, max_steps_per_epoch=max_steps_per_epoch,
-                          precision=precision, init=init, train_fraction=train_fraction)
+                          lr_scaling=lr_scaling, warmup_epochs=warmup_epochs, warmup_steps=warmup_steps,
+                          augment=augment, val_every=val_every, resume=resume, threads=threads, device=device,
+                          max_steps_per_epoch=max_steps_per_epoch, precision=precision, init=init,
+                          train_fraction=train_fraction)
         res = run(cfg, model_cfg)
     except (OARError, ValueError) as e:
         _fail(e)

@@ -5,6 +5,7 @@ them as choices without loading torch. Each name is implemented where its layer 
 - AUGMENTS: training augmentations, as the shard stream's frame option (``oar_data.stream.StreamConfig.frame``);
 - DEVICES: where a command runs the model (``pipelines.device.resolve_device``);
 - PRECISIONS: how `oar train` runs the model's forward (``pipelines.precision``);
+- LR_SCALINGS: how `oar train` scales its learning rate with the batch (``pipelines.train.scaled_lr``);
 - DEP_HEADS: the observer-dependent pathway of ``oar_model.oar.OARModel`` (``ModelConfig.dep_head``);
 - SCALES: the benchmark sizes of an `oar experiment` plan (``pipelines.experiment.plan``);
 - SPLITS: the dataset splits, in the shards' ``sg_split`` code order (``oar_data.schema``);
@@ -22,6 +23,7 @@ ENCODERS = ("fsoe", "pointnet")
 AUGMENTS = {"none": 0, "cardinal": "random", "cardinal4": "all", "yaw": "yaw"}
 DEVICES = ("auto", "cpu", "cuda")
 PRECISIONS = ("fp32", "bf16")
+LR_SCALINGS = ("none", "linear", "sqrt")
 DEP_HEADS = ("plain", "lifted", "lifted-zind")
 SCALES = ("tiny", "small", "medium", "full")
 SPLITS = ("train", "validation")

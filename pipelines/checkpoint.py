@@ -28,9 +28,10 @@ SHAPES = (("model", dict, "a state dict"), ("model_cfg", dict, "a mapping of Mod
 _NUMPY = re.compile(r"numpy\.(_?core\.multiarray\.(_reconstruct|scalar)|ndarray|dtype|dtypes\.\w+)")
 
 
-def lr_factor(step: int, steps_per_epoch: int, epochs: int, warmup_epochs: float) -> float:
-    """Linear warm-up over ``warmup_epochs``, then cosine decay to 0 at the last step."""
-    warm = max(1, round(warmup_epochs * steps_per_epoch)) if warmup_epochs > 0 else 0
+def lr_factor(step: int, steps_per_epoch: int, epochs: int, warmup_epochs: float, warmup_steps: int = 0) -> float:
+    """Linear warm-up over ``warmup_steps`` optimiser steps when > 0, else over ``warmup_epochs`` (rounded to whole
+    steps), then cosine decay to 0 at the last step."""
+    warm = warmup_steps or (max(1, round(warmup_epochs * steps_per_epoch)) if warmup_epochs > 0 else 0)
     total = max(1, epochs * steps_per_epoch)
     if step < warm:
         return (step + 1) / warm

@@ -20,7 +20,7 @@ from pathlib import Path
 from oar_data.atomic import append_line, dumps, write_text
 from oar_data.errors import NonFiniteError
 from oar_data.folders import owned_folder
-from oar_data.registry import AUGMENTS, DEVICES, PRECISIONS
+from oar_data.registry import AUGMENTS, DEVICES, LR_SCALINGS, PRECISIONS
 from pipelines.checkpoint import check_compatible, load, load_weights, lr_factor, plot_curves, save
 
 # What a run folder holds: `oar train` refuses a folder with any of RUN_FILES unless --resume continues it.
@@ -38,7 +38,10 @@ FREE_ON_RESUME = ("shards", "out", "resume", "threads", "device", "progress", "i
 CURVES_EVERY_S = 10.0
 # TrainConfig fields added after runs already existed, with the value those runs had: a checkpoint without the
 # field had that value, and at that value the field stays out of identities and hashes (theirs do not change).
-ADDED_FIELD_DEFAULTS = {"precision": "fp32", "init": "", "train_fraction": 1.0}
+ADDED_FIELD_DEFAULTS = {"precision": "fp32", "init": "", "train_fraction": 1.0, "lr_scaling": "none",
+                        "warmup_steps": 0}
+# The batch the paper trains with: --lr-scaling scales --lr by the global batch relative to this one.
+REFERENCE_BATCH = 8
 DIVERGED = "finite values: the run diverged (try a lower --lr); last.pt, if any, holds the last finished epoch"
 
 
@@ -62,10 +65,12 @@ class TrainConfig:
     precision: str = "fp32"        # bf16: the training forward under bfloat16 autocast (pipelines.precision)
     init: str = ""                 # encoder.pt of `oar pretrain` to start the encoder from ("": random weights)
     train_fraction: float = 1.0    # train on this share of the train scans (oar_data.stream.scan_subset)
+    lr_scaling: str = "none"       # a name of LR_SCALINGS: lr as given, or scaled by the batch (scaled_lr)
+    warmup_steps: int = 0          # > 0: the warm-up in optimiser steps, instead of warmup_epochs (then 0)
 
     def __post_init__(self) -> None:
         for name, low in (("epochs", 1), ("batch_size", 1), ("val_every", 1), ("seed", 0), ("threads", 0),
-                          ("max_steps_per_epoch", 0)):
+                          ("max_steps_per_epoch", 0), ("warmup_steps", 0)):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
                 raise ValueError(f"train: {name} = {value!r}; expected an integer >= {low}")
@@ -80,6 +85,11 @@ class TrainConfig:
             raise ValueError(f"train: device = {self.device!r}; expected one of {DEVICES}")
         if self.precision not in PRECISIONS:
             raise ValueError(f"train: precision = {self.precision!r}; expected one of {PRECISIONS}")
+        if self.lr_scaling not in LR_SCALINGS:
+            raise ValueError(f"train: lr_scaling = {self.lr_scaling!r}; expected one of {LR_SCALINGS}")
+        if self.warmup_steps and self.warmup_epochs:
+            raise ValueError(f"train: warmup_steps = {self.warmup_steps} and warmup_epochs = {self.warmup_epochs!r}; "
+                             "expected one of them 0 (the warm-up is given in steps or in epochs)")
         f = self.train_fraction
         if isinstance(f, bool) or not isinstance(f, (int, float)) or not 0 < f <= 1:
             raise ValueError(f"train: train_fraction = {f!r}; expected a number in (0, 1]")
@@ -88,6 +98,13 @@ class TrainConfig:
 def without_later_defaults(train_cfg: dict) -> dict:
     """``train_cfg`` without the ADDED_FIELD_DEFAULTS that hold the value runs had before the field existed."""
     return {k: v for k, v in train_cfg.items() if not (k in ADDED_FIELD_DEFAULTS and v == ADDED_FIELD_DEFAULTS[k])}
+
+
+def scaled_lr(cfg: TrainConfig, world: int = 1) -> float:
+    """The peak learning rate: ``cfg.lr`` times (global batch / REFERENCE_BATCH) for "linear", its square root for
+    "sqrt", 1 for "none"; the global batch is ``batch_size`` x ``world`` ranks (DDP averages their gradients)."""
+    ratio = cfg.batch_size * world / REFERENCE_BATCH
+    return cfg.lr * {"none": 1.0, "linear": ratio, "sqrt": math.sqrt(ratio)}[cfg.lr_scaling]
 
 
 def _dist():
@@ -286,9 +303,10 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
         load_weights(model.encoder, init_state, cfg.init)
     steps_per_epoch = len(stream) if not cfg.max_steps_per_epoch else min(len(stream), cfg.max_steps_per_epoch)
     # fused: one kernel for all parameters instead of several per tensor (python bench/step.py speed)
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
+    lr = scaled_lr(cfg, world)
+    opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=cfg.weight_decay, fused=True)
     sched = torch.optim.lr_scheduler.LambdaLR(
-        opt, lambda s: lr_factor(s, steps_per_epoch, cfg.epochs, cfg.warmup_epochs))
+        opt, lambda s: lr_factor(s, steps_per_epoch, cfg.epochs, cfg.warmup_epochs, cfg.warmup_steps))
     run = Run(cfg, model_cfg, dist, rank, stream, manifest, model,
               torch.nn.parallel.DistributedDataParallel(model) if dist else model, opt, sched,
               ShardSet(cfg.shards, "validation") if rank == 0 else None, steps_per_epoch, out, init=init)
@@ -300,10 +318,12 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
     run.step = run.start_epoch * steps_per_epoch
     if rank == 0:
         keep_log_before(run.log_path, run.start_epoch)  # a resumed run redoes start_epoch: its old lines go
-        if run.start_epoch == 0 and cfg.warmup_epochs > cfg.epochs:
-            peak = cfg.lr * lr_factor(steps_per_epoch * cfg.epochs - 1, steps_per_epoch, cfg.epochs, cfg.warmup_epochs)
-            print(f"note: warm-up ({cfg.warmup_epochs:g} epochs) is longer than the run ({cfg.epochs} epochs): the "
-                  f"learning rate peaks at {peak:.3g} instead of {cfg.lr:g} (set --warmup-epochs)", flush=True)
+        total = steps_per_epoch * cfg.epochs
+        if run.start_epoch == 0 and (cfg.warmup_epochs > cfg.epochs or cfg.warmup_steps > total):
+            peak = lr * lr_factor(total - 1, steps_per_epoch, cfg.epochs, cfg.warmup_epochs, cfg.warmup_steps)
+            warm = f"{cfg.warmup_steps} steps" if cfg.warmup_steps else f"{cfg.warmup_epochs:g} epochs"
+            print(f"note: warm-up ({warm}) is longer than the run ({cfg.epochs} epochs, {total} steps): the learning "
+                  f"rate peaks at {peak:.3g} instead of {lr:g} (set --warmup-epochs or --warmup-steps)", flush=True)
     return run
 
 
