@@ -1,0 +1,333 @@
+"""Time to accuracy: how soon each `oar train` setting reaches the reference setting's final validation quality.
+
+    python bench/time_to_accuracy.py --work WORK [--shards SHARDS] [--settings ref,bf16,...] [--seeds 0,1,2]
+    python bench/time_to_accuracy.py --work WORK --quick --shards TINY     (a check of the script, not a figure)
+
+Without --shards it makes the small benchmark in WORK/benchmark and WORK/shards with the commands the experiment
+plan's small scale uses (`oar make-samples ... --no-rule-labels`, then `oar preprocess`). Every (setting, seed) is
+one `oar train` command in a fresh process (`torchrun --nproc_per_node 2` for the two-process setting), with the
+common options of COMMON and then the setting's own (a later option wins). Each finished run leaves
+WORK/runs/SETTING/seedK/result.json (its validation curve) and is skipped by a rerun; an interrupted one resumes
+with `oar train --resume`.
+
+Per validation epoch a result holds the optimiser steps and the training time so far: the sum of log.jsonl's epoch
+"seconds" (the training loop of rank 0; validation and checkpoints are the same work for every setting and are not
+counted, so a figure is the time training takes). The targets are the reference setting's final SGCls mR@50 and
+PredCls R@50, mean over its seeds; a setting's time to a target is when a seed's curve first reaches it (at an
+epoch's end: the resolution is one epoch). WORK/report.json, WORK/report.md (the table printed at the end) and
+WORK/quality_vs_time.png (mean curve per setting) are rewritten from the results on every call.
+On generated data; the figures say nothing of the real dataset's accuracy.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from _common import EPOCH_SUBGRAPHS
+
+ROOT = Path(__file__).resolve().parents[1]
+METRICS = ("sgcls_mR@50", "predcls_R@50")
+# The small scale of experiments/paper.toml (4 epochs, lr 1e-3, a 0.5-epoch warm-up), one torch thread (what `oar
+# train` picks on a 2-core machine); every setting starts from these.
+COMMON = ("--epochs", "4", "--lr", "1e-3", "--warmup-epochs", "0.5", "--threads", "1")
+QUICK_COMMON = ("--epochs", "2", "--lr", "1e-3", "--warmup-epochs", "0.5", "--threads", "1")
+BENCHMARK = ("--scans", "320", "--seed", "2", "--density", "0.05", "--no-rule-labels")
+RESULT = "result.json"
+
+
+@dataclass(frozen=True)
+class Setting:
+    args: tuple[str, ...] = ()
+    procs: int = 1  # > 1: torchrun --standalone --nproc_per_node PROCS (gloo), each process with --threads 1
+    note: str = ""
+
+
+def _batch(n: int, rule: str, *more: str) -> Setting:
+    return Setting(("--batch-size", str(n), "--lr-scaling", rule, *more), note=f"batch {n}, lr scaled {rule}")
+
+
+SETTINGS = {
+    "ref": Setting(note="fp32, batch 8, 1 thread: the reference"),
+    "bf16": Setting(("--precision", "bf16"), note="bf16 autocast forward"),
+    "threads2": Setting(("--threads", "2"), note="one process, 2 threads"),
+    "ddp2": Setting(("--batch-size", "4"), procs=2, note="two 1-thread processes, 4 sub-graphs each (global 8)"),
+    **{f"b{n}-{rule}": _batch(n, rule) for n in (16, 32, 64) for rule in ("linear", "sqrt")},
+    # the reference's warm-up in steps (0.5 epoch of ~127 batches of 8) kept at batch 32, instead of 0.5 epoch
+    "b32-linear-warm63": _batch(32, "linear", "--warmup-epochs", "0", "--warmup-steps", "63"),
+    "b32-sqrt-bf16": _batch(32, "sqrt", "--precision", "bf16"),
+}
+DEFAULT = ("ref", "bf16", "threads2", "ddp2", "b16-linear", "b16-sqrt", "b32-linear", "b32-sqrt", "b64-linear",
+           "b64-sqrt", "b32-linear-warm63")
+QUICK = ("ref", "b16-linear")
+
+
+def say(text: str) -> None:
+    print(text, flush=True)
+
+
+# ------------------------------------------------------------------------------------------------ the data
+def make_benchmark(work: Path) -> Path:
+    """WORK/shards of the small benchmark, made once (WORK/benchmark/made.json marks a finished generation)."""
+    bench, shards, made = work / "benchmark", work / "shards", work / "benchmark" / "made.json"
+    oar = [sys.executable, str(ROOT / "cli.py")]
+    if not made.is_file() or json.loads(made.read_text()) != list(BENCHMARK):
+        say(f"generating the benchmark: oar make-samples {bench} {' '.join(BENCHMARK)}")
+        _check_call([*oar, "make-samples", str(bench), *BENCHMARK, "--overwrite"])
+        from oar_data.atomic import write_text
+
+        write_text(made, json.dumps(list(BENCHMARK)))
+    if not (shards / "manifest.json").is_file() or not (work / "shards.done").is_file():
+        say(f"preprocessing into {shards}")
+        _check_call([*oar, "preprocess", "--rscan", str(bench / "3RScan"), "--ssg", str(bench / "3DSSG_subset"),
+                     "--out", str(shards)])
+        (work / "shards.done").write_text("")
+    return shards
+
+
+def _check_call(cmd: list[str]) -> None:
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=_env())
+    if res.returncode != 0:
+        sys.exit(f"{' '.join(cmd[:4])} ...: exit {res.returncode}\n{res.stderr[-3000:]}")
+
+
+def _env() -> dict:
+    # TQDM_DISABLE: no progress bars in the captured output; PYTHONPATH: torchrun runs cli.py as a script
+    return dict(os.environ, TQDM_DISABLE="1", PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT),
+                                                                                       os.environ.get("PYTHONPATH")])))
+
+
+def shards_identity(shards: Path) -> dict:
+    """The shards' config hash and content digest (a kept result must be of the same data), and their train size."""
+    from oar_data.manifest import data_digest, read_manifest
+    from oar_data.stream import ShardSet
+
+    m = read_manifest(shards)
+    return {"config_hash": m["config_hash"], "digest": data_digest(m), "train": len(ShardSet(shards, "train"))}
+
+
+# ------------------------------------------------------------------------------------------------ one run
+def train_options(setting: Setting, common: tuple[str, ...], seed: int) -> list[str]:
+    """The `oar train` options of one (setting, seed) but --shards and --out."""
+    return ["--seed", str(seed), *common, *setting.args]
+
+
+def train_command(setting: Setting, common: tuple[str, ...], shards: Path, out: Path, seed: int) -> list[str]:
+    """The `oar train` command line of one (setting, seed)."""
+    args = ["train", "--shards", str(shards), "--out", str(out), *train_options(setting, common, seed)]
+    if setting.procs == 1:
+        return [sys.executable, str(ROOT / "cli.py"), *args]
+    return [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc_per_node={setting.procs}",
+            str(ROOT / "cli.py"), *args]
+
+
+def curve(log_path: Path) -> list[dict]:
+    """Per validation epoch of log.jsonl: epoch (1-based), optimiser steps and training seconds so far, METRICS."""
+    steps, seconds, out = 0, 0.0, []
+    for line in log_path.read_text().splitlines():
+        rec = json.loads(line)
+        if rec["kind"] == "step":
+            steps = rec["step"]
+        elif rec["kind"] in ("epoch", "val"):
+            seconds += rec["seconds"]
+            if rec["kind"] == "val":
+                out.append({"epoch": rec["epoch"] + 1, "steps": steps, "train_s": seconds,
+                            **{m: rec[m] for m in METRICS}})
+    return out
+
+
+def run_one(name: str, setting: Setting, common: tuple[str, ...], shards: Path, ident: dict, folder: Path,
+            seed: int) -> dict:
+    """The result of one (setting, seed): kept from folder/result.json when it is this run's, else trained."""
+    from oar_data.atomic import dumps, write_text
+    from pipelines.train import prepare_run_folder
+
+    want = {"setting": name, "procs": setting.procs, "options": train_options(setting, common, seed), "seed": seed,
+            "shards": ident}
+    result_path, out = folder / RESULT, folder / "run"
+    if result_path.is_file():
+        kept = json.loads(result_path.read_text())
+        if {k: kept.get(k) for k in want} != want:
+            sys.exit(f"{result_path}: a result of another command or other shards; expected {want} (move the "
+                     "folder away, or use another --work)")
+        return kept
+    out.mkdir(parents=True, exist_ok=True)
+    resume = prepare_run_folder(out)
+    cmd = train_command(setting, common, shards, out, seed) + (["--resume"] if resume else [])
+    say(f"  {name} seed {seed}: {'resuming' if resume else 'training'}")
+    t0 = time.perf_counter()
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=_env())
+    process_s = time.perf_counter() - t0
+    if res.returncode != 0 and "the run diverged" not in res.stderr:
+        sys.exit(f"{name} seed {seed}: `oar train` exit {res.returncode}\n{res.stderr[-3000:]}")
+    result = want | {"status": "done" if res.returncode == 0 else "diverged", "process_s": process_s,
+                     "resumed": resume, "curve": curve(out / "log.jsonl") if (out / "log.jsonl").is_file() else []}
+    write_text(result_path, dumps(result, result_path, indent=1) + "\n")
+    return result
+
+
+# ------------------------------------------------------------------------------------------------ the report
+def _mean_std(values: list[float]) -> dict | None:
+    if not values:
+        return None
+    return {"mean": statistics.mean(values), "std": statistics.stdev(values) if len(values) > 1 else None,
+            "n": len(values)}
+
+
+def first_reaching(points: list[dict], metric: str, target: float) -> dict | None:
+    """The first point of a curve whose ``metric`` is >= ``target``, as {epoch, steps, train_s}, or None."""
+    for p in points:
+        if p[metric] >= target:
+            return {"epoch": p["epoch"], "steps": p["steps"], "train_s": p["train_s"]}
+    return None
+
+
+def report(results: dict[str, list[dict]], reference: str, n_train: int) -> dict:
+    """Targets from ``reference``'s finished seeds; per setting the final values, the time to each target, the
+    process time of a run (fresh runs: start-up, validation and checkpoints included) and the projected minutes of
+    a 100-epoch run of EPOCH_SUBGRAPHS train sub-graphs (``n_train``: the shards')."""
+    finals = {name: [r["curve"][-1] for r in runs if r["status"] == "done" and r["curve"]]
+              for name, runs in results.items()}
+    if not finals.get(reference):
+        sys.exit(f"reference setting {reference!r}: no finished run to take the targets from")
+    targets = {m: statistics.mean(f[m] for f in finals[reference]) for m in METRICS}
+    out = {"reference": reference, "targets": targets, "settings": {}}
+    for name, runs in results.items():
+        row = {"seeds": [r["seed"] for r in runs], "diverged": [r["seed"] for r in runs if r["status"] != "done"],
+               "final": {m: _mean_std([f[m] for f in finals[name]]) for m in METRICS},
+               "epoch_train_s": _mean_std([r["curve"][-1]["train_s"] / r["curve"][-1]["epoch"]
+                                           for r in runs if r["curve"]]),
+               "process_s": _mean_std([r["process_s"] for r in runs if r["status"] == "done" and not r["resumed"]]),
+               "to_target": {}}
+        epoch = row["epoch_train_s"]
+        row["full_scale_min"] = epoch["mean"] * EPOCH_SUBGRAPHS / n_train * 100 / 60 if epoch else None
+        for m in METRICS:
+            per_seed = [{"seed": r["seed"], **(first_reaching(r["curve"], m, targets[m]) or {})} for r in runs]
+            reached = [p for p in per_seed if "steps" in p]
+            row["to_target"][m] = {"reached": len(reached), "of": len(runs), "per_seed": per_seed,
+                                   "train_s": _mean_std([p["train_s"] for p in reached]),
+                                   "steps": _mean_std([p["steps"] for p in reached])}
+        out["settings"][name] = row
+    ref_time = {m: (out["settings"][reference]["to_target"][m]["train_s"] or {}).get("mean") for m in METRICS}
+    for row in out["settings"].values():
+        for m in METRICS:
+            t = row["to_target"][m]["train_s"]
+            # against the reference's own time to its final mean: the issue's "<= 50 %" goal
+            row["to_target"][m]["share_of_reference"] = t["mean"] / ref_time[m] if t and ref_time[m] else None
+    return out
+
+
+def _fmt(s: dict | None, digits: int = 1) -> str:
+    if s is None:
+        return "–"
+    return f"{s['mean']:.{digits}f}" + (f" ± {s['std']:.{digits}f}" if s["std"] is not None else "")
+
+
+def markdown(rep: dict) -> str:
+    t = rep["targets"]
+    lines = [f"targets (final mean of {rep['reference']}): SGCls mR@50 {t['sgcls_mR@50']:.2f}, "
+             f"PredCls R@50 {t['predcls_R@50']:.2f}; time = training seconds (validation excluded); run s: a "
+             f"whole `oar train` process; 100 ep min: 100 epochs of {EPOCH_SUBGRAPHS} sub-graphs projected", "",
+             "| setting | epoch s | run s | 100 ep min | final SGCls mR@50 | final PredCls R@50 "
+             "| to SGCls target: s / steps (reached) | to PredCls target: s / steps (reached) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for name, row in rep["settings"].items():
+        full = f"{row['full_scale_min']:.0f}" if row["full_scale_min"] is not None else "–"
+        cells = [name, _fmt(row["epoch_train_s"]), _fmt(row["process_s"], 0), full,
+                 _fmt(row["final"]["sgcls_mR@50"], 2),
+                 _fmt(row["final"]["predcls_R@50"], 2)]
+        for m in METRICS:
+            g = row["to_target"][m]
+            share = f", {g['share_of_reference']:.0%}" if g["share_of_reference"] is not None else ""
+            cells.append(f"{_fmt(g['train_s'])} / {_fmt(g['steps'], 0)} ({g['reached']}/{g['of']}{share})")
+        lines.append("| " + " | ".join(cells) + " |")
+        if row["diverged"]:
+            lines.append(f"|   diverged: seeds {row['diverged']} | | | | | | | |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(results: dict[str, list[dict]], rep: dict, png: Path) -> None:
+    """Validation quality against training seconds: per setting the mean over its seeds at each epoch."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from oar_data.atomic import atomic_path
+
+    fig, axes = plt.subplots(1, len(METRICS), figsize=(12, 4.5))
+    for ax, m in zip(axes, METRICS):
+        for name, runs in results.items():
+            curves = [r["curve"] for r in runs if r["status"] == "done" and r["curve"]]
+            if not curves:
+                continue
+            n = min(len(c) for c in curves)
+            x = [statistics.mean(c[i]["train_s"] for c in curves) for i in range(n)]
+            ax.plot(x, [statistics.mean(c[i][m] for c in curves) for i in range(n)], marker="o", label=name)
+        ax.axhline(rep["targets"][m], color="grey", ls="--", lw=0.8, label=f"target ({rep['reference']})")
+        ax.set_xlabel("training seconds")
+        ax.set_ylabel(f"validation {m} (%)")
+    axes[0].legend(fontsize=7)
+    fig.suptitle("time to accuracy (generated data)")
+    fig.tight_layout()
+    try:
+        with atomic_path(png) as tmp:
+            fig.savefig(tmp, dpi=100, format="png")
+    finally:
+        plt.close(fig)
+
+
+# ------------------------------------------------------------------------------------------------ main
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--work", required=True, type=Path, help="Work folder: runs, results, report (resumable).")
+    ap.add_argument("--shards", type=Path, help="Shard folder (default: the small benchmark, made in WORK).")
+    ap.add_argument("--settings", help=f"Comma-separated names of {sorted(SETTINGS)} (default: {','.join(DEFAULT)}).")
+    ap.add_argument("--seeds", default=None, help="Comma-separated seeds (default 0,1,2; --quick: 0).")
+    ap.add_argument("--reference", default="ref", help="The setting whose final mean values are the targets.")
+    ap.add_argument("--quick", action="store_true",
+                    help=f"Settings {','.join(QUICK)}, seed 0, {' '.join(QUICK_COMMON)}: checks the script.")
+    args = ap.parse_args(argv)
+    names = args.settings.split(",") if args.settings else list(QUICK if args.quick else DEFAULT)
+    unknown = [n for n in names if n not in SETTINGS]
+    if unknown or args.reference not in names:
+        sys.exit(f"--settings {','.join(names)}: unknown {unknown}; expected names of {sorted(SETTINGS)} that "
+                 f"include the reference {args.reference!r}")
+    seeds = [int(s) for s in (args.seeds or ("0" if args.quick else "0,1,2")).split(",")]
+    common = QUICK_COMMON if args.quick else COMMON
+    from oar_data.folders import owned_folder
+
+    with owned_folder(args.work, "bench/time_to_accuracy.py"):
+        shards = args.shards or make_benchmark(args.work)
+        ident = shards_identity(shards)
+        results: dict[str, list[dict]] = {}
+        total, done = len(names) * len(seeds), 0
+        for name in names:
+            for seed in seeds:
+                r = run_one(name, SETTINGS[name], common, shards, ident, args.work / "runs" / name / f"seed{seed}",
+                            seed)
+                results.setdefault(name, []).append(r)
+                done += 1
+                last = r["curve"][-1] if r["curve"] else {}
+                say(f"[{done}/{total}] {name} seed {seed}: {r['status']}, "
+                    + (f"{last['steps']} steps, {last['train_s']:.1f} s training, SGCls mR@50 "
+                       f"{last['sgcls_mR@50']:.2f}, PredCls R@50 {last['predcls_R@50']:.2f}" if last else "no epoch"))
+        rep = report(results, args.reference, ident["train"])
+        from oar_data.atomic import dumps, write_text
+
+        write_text(args.work / "report.json", dumps(rep, args.work / "report.json", indent=1) + "\n")
+        text = markdown(rep)
+        write_text(args.work / "report.md", text)
+        plot(results, rep, args.work / "quality_vs_time.png")
+    say(text + f"report.json, report.md and quality_vs_time.png in {args.work}")
+    return rep
+
+
+if __name__ == "__main__":
+    main()
