@@ -74,20 +74,24 @@ def say(text: str) -> None:
 
 # ------------------------------------------------------------------------------------------------ the data
 def make_benchmark(work: Path) -> Path:
-    """WORK/shards of the small benchmark, made once (WORK/benchmark/made.json marks a finished generation)."""
-    bench, shards, made = work / "benchmark", work / "shards", work / "benchmark" / "made.json"
-    oar = [sys.executable, str(ROOT / "cli.py")]
-    if not made.is_file() or json.loads(made.read_text()) != list(BENCHMARK):
-        say(f"generating the benchmark: oar make-samples {bench} {' '.join(BENCHMARK)}")
-        _check_call([*oar, "make-samples", str(bench), *BENCHMARK, "--overwrite"])
-        from oar_data.atomic import write_text
+    """WORK/shards of the small benchmark, made once: WORK/benchmark.json marks both steps done. Without it both
+    are made anew (an interrupted preprocessing may hold another benchmark's shards)."""
+    import shutil
 
-        write_text(made, json.dumps(list(BENCHMARK)))
-    if not (shards / "manifest.json").is_file() or not (work / "shards.done").is_file():
-        say(f"preprocessing into {shards}")
-        _check_call([*oar, "preprocess", "--rscan", str(bench / "3RScan"), "--ssg", str(bench / "3DSSG_subset"),
-                     "--out", str(shards)])
-        (work / "shards.done").write_text("")
+    from oar_data.atomic import write_text
+
+    bench, shards, stamp = work / "benchmark", work / "shards", work / "benchmark.json"
+    if stamp.is_file() and json.loads(stamp.read_text()) == list(BENCHMARK) and (shards / "manifest.json").is_file():
+        return shards
+    oar = [sys.executable, str(ROOT / "cli.py")]
+    say(f"generating the benchmark: oar make-samples {bench} {' '.join(BENCHMARK)}")
+    _check_call([*oar, "make-samples", str(bench), *BENCHMARK, "--overwrite"])
+    if shards.exists():
+        shutil.rmtree(shards)
+    say(f"preprocessing into {shards}")
+    _check_call([*oar, "preprocess", "--rscan", str(bench / "3RScan"), "--ssg", str(bench / "3DSSG_subset"),
+                 "--out", str(shards)])
+    write_text(stamp, json.dumps(list(BENCHMARK)))
     return shards
 
 
@@ -153,9 +157,10 @@ def run_one(name: str, setting: Setting, common: tuple[str, ...], shards: Path, 
     result_path, out = folder / RESULT, folder / "run"
     if result_path.is_file():
         kept = json.loads(result_path.read_text())
-        if {k: kept.get(k) for k in want} != want:
-            sys.exit(f"{result_path}: a result of another command or other shards; expected {want} (move the "
-                     "folder away, or use another --work)")
+        differ = [f"{k} {kept.get(k)!r} (now {v!r})" for k, v in want.items() if kept.get(k) != v]
+        if differ:
+            sys.exit(f"{result_path}: a result of another command or other shards: {'; '.join(differ)}; expected "
+                     "this call's (move the folder away, or use another --work)")
         return kept
     out.mkdir(parents=True, exist_ok=True)
     resume = prepare_run_folder(out)
