@@ -11,6 +11,8 @@
     python bench/step.py gnns [--threads 1] [--rounds 3]
         an upper bound of batching the two relation GNNs: both as the model runs them against one over both
         edge sets (the same edge FLOPs in half the kernels)
+    python bench/step.py dropout [--threads 1] [--rounds 3]
+        an upper bound of any cheaper dropout: the step with the model's dropout (0.4) against none
     python bench/step.py attention [--rounds 7] [--reps 100]
         FSOE's patch attention: scaled_dot_product_attention with a bias against the hand-written softmax
 
@@ -27,13 +29,13 @@ import time
 from _common import EPOCH_SUBGRAPHS, PAPER_BATCH, fresh_process, matmul_flops_per_s, paper_batch, seconds, times
 
 
-def _model(encoder: str = "fsoe", train: bool = True):
+def _model(encoder: str = "fsoe", train: bool = True, **fields):
     import torch
 
     from oar_model import ModelConfig, build_model
 
     torch.manual_seed(0)
-    cfg = ModelConfig(encoder=encoder)
+    cfg = ModelConfig(encoder=encoder, **fields)
     model = build_model(cfg)
     return cfg, model.train(train)
 
@@ -209,6 +211,29 @@ def gnns(args) -> None:
               f"(forward + backward, {args.threads} thread(s)): batching saves at most {(a - b) * 1e3:.1f} ms")
 
 
+# ----------------------------------------------------------------------------------------------- dropout
+def dropout(args) -> None:
+    import torch
+
+    from oar_model import ModelConfig
+    from pipelines.train import train_step
+
+    torch.set_num_threads(args.threads)
+    batch, paper = paper_batch(), ModelConfig().dropout
+    runs = {}
+    for p in (paper, 0.0):  # 0: mlp() builds no dropout layers at all
+        cfg, model = _model(dropout=p)
+        runs[p] = (cfg, model, _adamw(model))
+    ms = {p: [] for p in runs}
+    for _ in range(args.rounds):  # alternating, so both see the same machine load
+        for p, (cfg, model, opt) in runs.items():
+            ms[p].append(seconds(lambda c=cfg, m=model, o=opt: train_step(m, batch, c, o), args.steps) * 1e3)
+    with_p, without = (statistics.median(ms[p]) for p in runs)
+    print(f"{args.threads} thread(s), {args.rounds} alternating rounds of {args.steps} steps: dropout "
+          f"{paper} {with_p:.1f} ms, none {without:.1f} ms per step: a dropout without its mask "
+          f"work saves at most {with_p - without:.1f} ms ({(with_p - without) / with_p:.1%})")
+
+
 # ----------------------------------------------------------------------------------------------- attention
 def attention(args) -> None:
     import torch
@@ -258,13 +283,17 @@ def main() -> None:
     p = sub.add_parser("gnns")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--rounds", type=int, default=3)
+    p = sub.add_parser("dropout")
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--steps", type=int, default=10)
     p = sub.add_parser("attention")
     p.add_argument("--rounds", type=int, default=7)
     p.add_argument("--reps", type=int, default=100)
     p.add_argument("--threads", type=int, default=0)
     args = ap.parse_args()
     {"speed": speed, "precision": precision, "busy": busy, "busy-child": busy_child, "gnns": gnns,
-     "attention": attention}[args.what](args)
+     "dropout": dropout, "attention": attention}[args.what](args)
 
 
 if __name__ == "__main__":
