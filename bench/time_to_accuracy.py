@@ -147,8 +147,9 @@ def curve(log_path: Path) -> list[dict]:
 
 
 def run_one(name: str, setting: Setting, common: tuple[str, ...], shards: Path, ident: dict, folder: Path,
-            seed: int) -> dict:
-    """The result of one (setting, seed): kept from folder/result.json when it is this run's, else trained."""
+            seed: int) -> tuple[dict, bool]:
+    """The result of one (setting, seed), and whether it was trained now: kept from folder/result.json when that is
+    this run's, else trained (resumed where an earlier call left a checkpoint)."""
     from oar_data.atomic import dumps, write_text
     from pipelines.train import prepare_run_folder
 
@@ -161,7 +162,7 @@ def run_one(name: str, setting: Setting, common: tuple[str, ...], shards: Path, 
         if differ:
             sys.exit(f"{result_path}: a result of another command or other shards: {'; '.join(differ)}; expected "
                      "this call's (move the folder away, or use another --work)")
-        return kept
+        return kept, False
     out.mkdir(parents=True, exist_ok=True)
     resume = prepare_run_folder(out)
     cmd = train_command(setting, common, shards, out, seed) + (["--resume"] if resume else [])
@@ -174,7 +175,7 @@ def run_one(name: str, setting: Setting, common: tuple[str, ...], shards: Path, 
     result = want | {"status": "done" if res.returncode == 0 else "diverged", "process_s": process_s,
                      "resumed": resume, "curve": curve(out / "log.jsonl") if (out / "log.jsonl").is_file() else []}
     write_text(result_path, dumps(result, result_path, indent=1) + "\n")
-    return result
+    return result, True
 
 
 # ------------------------------------------------------------------------------------------------ the report
@@ -288,6 +289,18 @@ def plot(results: dict[str, list[dict]], rep: dict, png: Path) -> None:
         plt.close(fig)
 
 
+def progress_line(done: int, total: int, name: str, r: dict, spent: list[float]) -> str:
+    """One finished (setting, seed): its last validation, and the time left at the mean of the runs of this call."""
+    last = r["curve"][-1] if r["curve"] else None
+    text = f"[{done}/{total}] {name} seed {r['seed']}: {r['status']}"
+    if last:
+        text += (f", {last['steps']} steps, {last['train_s']:.1f} s training, SGCls mR@50 {last['sgcls_mR@50']:.2f}, "
+                 f"PredCls R@50 {last['predcls_R@50']:.2f}")
+    if spent and done < total:
+        text += f"; about {statistics.mean(spent) * (total - done) / 60:.0f} min left"
+    return text
+
+
 # ------------------------------------------------------------------------------------------------ main
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], formatter_class=argparse.RawTextHelpFormatter)
@@ -312,17 +325,16 @@ def main(argv: list[str] | None = None) -> dict:
         shards = args.shards or make_benchmark(args.work)
         ident = shards_identity(shards)
         results: dict[str, list[dict]] = {}
-        total, done = len(names) * len(seeds), 0
+        total, done, spent = len(names) * len(seeds), 0, []
         for name in names:
             for seed in seeds:
-                r = run_one(name, SETTINGS[name], common, shards, ident, args.work / "runs" / name / f"seed{seed}",
-                            seed)
+                folder = args.work / "runs" / name / f"seed{seed}"
+                r, trained = run_one(name, SETTINGS[name], common, shards, ident, folder, seed)
                 results.setdefault(name, []).append(r)
                 done += 1
-                last = r["curve"][-1] if r["curve"] else {}
-                say(f"[{done}/{total}] {name} seed {seed}: {r['status']}, "
-                    + (f"{last['steps']} steps, {last['train_s']:.1f} s training, SGCls mR@50 "
-                       f"{last['sgcls_mR@50']:.2f}, PredCls R@50 {last['predcls_R@50']:.2f}" if last else "no epoch"))
+                if trained:
+                    spent.append(r["process_s"])
+                say(progress_line(done, total, name, r, spent))
         rep = report(results, args.reference, ident["train"])
         from oar_data.atomic import dumps, write_text
 
