@@ -13,9 +13,10 @@ with `oar train --resume`.
 Per validation epoch a result holds the optimiser steps and the training time so far: the sum of log.jsonl's epoch
 "seconds" (the training loop of rank 0; validation and checkpoints are the same work for every setting and are not
 counted, so a figure is the time training takes). The targets are the reference setting's final SGCls mR@50 and
-PredCls R@50, mean over its seeds; a setting's time to a target is when a seed's curve first reaches it (at an
-epoch's end: the resolution is one epoch). WORK/report.json, WORK/report.md (the table printed at the end) and
-WORK/quality_vs_time.png (mean curve per setting) are rewritten from the results on every call.
+PredCls R@50, mean over its seeds; a setting's time to a target is when the mean of its seeds' curves first
+reaches it, and how many seeds reach it on their own (at an epoch's end: the resolution is one epoch).
+WORK/report.json, WORK/report.md (the table printed at the end) and WORK/quality_vs_time.png (the mean curve per
+setting) are rewritten from the results on every call.
 On generated data; the figures say nothing of the real dataset's accuracy.
 """
 from __future__ import annotations
@@ -194,10 +195,23 @@ def first_reaching(points: list[dict], metric: str, target: float) -> dict | Non
     return None
 
 
+def mean_curve(runs: list[dict]) -> list[dict]:
+    """The finished runs' curves averaged epoch by epoch (steps, training seconds, METRICS), as long as the
+    shortest; [] without a finished run."""
+    curves = [r["curve"] for r in runs if r["status"] == "done" and r["curve"]]
+    n = min((len(c) for c in curves), default=0)
+    return [{"epoch": curves[0][i]["epoch"], **{k: statistics.mean(c[i][k] for c in curves)
+                                                for k in ("steps", "train_s", *METRICS)}} for i in range(n)]
+
+
 def report(results: dict[str, list[dict]], reference: str, n_train: int) -> dict:
     """Targets from ``reference``'s finished seeds; per setting the final values, the time to each target, the
     process time of a run (fresh runs: start-up, validation and checkpoints included) and the projected minutes of
-    a 100-epoch run of EPOCH_SUBGRAPHS train sub-graphs (``n_train``: the shards')."""
+    a 100-epoch run of EPOCH_SUBGRAPHS train sub-graphs (``n_train``: the shards').
+
+    The time to a target is given twice: where the mean curve over the seeds first reaches it (defined for the
+    reference: its mean reaches its own final mean at the latest at its end; ``share_of_reference`` compares
+    these), and per seed (a seed of the reference below the mean may never reach it)."""
     finals = {name: [r["curve"][-1] for r in runs if r["status"] == "done" and r["curve"]]
               for name, runs in results.items()}
     if not finals.get(reference):
@@ -216,16 +230,18 @@ def report(results: dict[str, list[dict]], reference: str, n_train: int) -> dict
         for m in METRICS:
             per_seed = [{"seed": r["seed"], **(first_reaching(r["curve"], m, targets[m]) or {})} for r in runs]
             reached = [p for p in per_seed if "steps" in p]
-            row["to_target"][m] = {"reached": len(reached), "of": len(runs), "per_seed": per_seed,
+            row["to_target"][m] = {"mean_curve": first_reaching(mean_curve(runs), m, targets[m]),
+                                   "reached": len(reached), "of": len(runs), "per_seed": per_seed,
                                    "train_s": _mean_std([p["train_s"] for p in reached]),
                                    "steps": _mean_std([p["steps"] for p in reached])}
         out["settings"][name] = row
-    ref_time = {m: (out["settings"][reference]["to_target"][m]["train_s"] or {}).get("mean") for m in METRICS}
+    ref = out["settings"][reference]["to_target"]
     for row in out["settings"].values():
         for m in METRICS:
-            t = row["to_target"][m]["train_s"]
-            # against the reference's own time to its final mean: the issue's "<= 50 %" goal
-            row["to_target"][m]["share_of_reference"] = t["mean"] / ref_time[m] if t and ref_time[m] else None
+            got = row["to_target"][m]
+            # against the reference's time to its own final mean: the issue's "<= 50 %" goal
+            got["share_of_reference"] = got["mean_curve"]["train_s"] / ref[m]["mean_curve"]["train_s"] \
+                if got["mean_curve"] and ref[m]["mean_curve"] else None
     return out
 
 
@@ -238,10 +254,11 @@ def _fmt(s: dict | None, digits: int = 1) -> str:
 def markdown(rep: dict) -> str:
     t = rep["targets"]
     lines = [f"targets (final mean of {rep['reference']}): SGCls mR@50 {t['sgcls_mR@50']:.2f}, "
-             f"PredCls R@50 {t['predcls_R@50']:.2f}; time = training seconds (validation excluded); run s: a "
+             f"PredCls R@50 {t['predcls_R@50']:.2f}; time = training seconds (validation excluded), where the mean "
+             "curve of the seeds first reaches a target, and how many seeds reach it; run s: a "
              f"whole `oar train` process; 100 ep min: 100 epochs of {EPOCH_SUBGRAPHS} sub-graphs projected", "",
              "| setting | epoch s | run s | 100 ep min | final SGCls mR@50 | final PredCls R@50 "
-             "| to SGCls target: s / steps (reached) | to PredCls target: s / steps (reached) |",
+             "| to SGCls target: s / steps (share; seeds) | to PredCls target: s / steps (share; seeds) |",
              "|---|---|---|---|---|---|---|---|"]
     for name, row in rep["settings"].items():
         full = f"{row['full_scale_min']:.0f}" if row["full_scale_min"] is not None else "–"
@@ -250,8 +267,9 @@ def markdown(rep: dict) -> str:
                  _fmt(row["final"]["predcls_R@50"], 2)]
         for m in METRICS:
             g = row["to_target"][m]
-            share = f", {g['share_of_reference']:.0%}" if g["share_of_reference"] is not None else ""
-            cells.append(f"{_fmt(g['train_s'])} / {_fmt(g['steps'], 0)} ({g['reached']}/{g['of']}{share})")
+            at = g["mean_curve"]
+            when = f"{at['train_s']:.1f} / {at['steps']:.0f} ({g['share_of_reference']:.0%}; " if at else "– ("
+            cells.append(f"{when}{g['reached']}/{g['of']})")
         lines.append("| " + " | ".join(cells) + " |")
         if row["diverged"]:
             lines.append(f"|   diverged: seeds {row['diverged']} | | | | | | | |")
@@ -270,12 +288,9 @@ def plot(results: dict[str, list[dict]], rep: dict, png: Path) -> None:
     fig, axes = plt.subplots(1, len(METRICS), figsize=(12, 4.5))
     for ax, m in zip(axes, METRICS):
         for name, runs in results.items():
-            curves = [r["curve"] for r in runs if r["status"] == "done" and r["curve"]]
-            if not curves:
-                continue
-            n = min(len(c) for c in curves)
-            x = [statistics.mean(c[i]["train_s"] for c in curves) for i in range(n)]
-            ax.plot(x, [statistics.mean(c[i][m] for c in curves) for i in range(n)], marker="o", label=name)
+            points = mean_curve(runs)
+            if points:
+                ax.plot([p["train_s"] for p in points], [p[m] for p in points], marker="o", label=name)
         ax.axhline(rep["targets"][m], color="grey", ls="--", lw=0.8, label=f"target ({rep['reference']})")
         ax.set_xlabel("training seconds")
         ax.set_ylabel(f"validation {m} (%)")

@@ -32,8 +32,11 @@ def test_the_report_times_the_first_epoch_that_reaches_the_reference_mean():
     got = ref["to_target"]["sgcls_mR@50"]
     assert (got["reached"], got["of"], [p.get("steps") for p in got["per_seed"]]) == (1, 2, [None, 30])
     assert got["train_s"]["mean"] == 6.0 and got["share_of_reference"] == 1.0
+    assert got["mean_curve"] == {"epoch": 3, "steps": 30, "train_s": 6.0}  # the mean curve 11, 21, 32
     got = fast["to_target"]["predcls_R@50"]
-    assert (got["reached"], got["steps"]["mean"], got["train_s"]["mean"], got["share_of_reference"]) == (1, 8, 2, 2 / 6)
+    assert (got["reached"], got["steps"]["mean"], got["train_s"]["mean"]) == (1, 8, 2)  # seed 0 at epoch 2
+    # the mean curve 22.5, 31.5, 33 reaches 32 at epoch 3: seed 0 at 3 s and 12 steps, seed 1 at 6 s and 30 steps
+    assert got["mean_curve"] == {"epoch": 3, "steps": 21, "train_s": 4.5} and got["share_of_reference"] == 0.75
     assert ref["final"]["sgcls_mR@50"] == {"mean": 32, "std": pytest.approx(8 ** 0.5), "n": 2}
     assert bad["diverged"] == [0] and bad["final"]["sgcls_mR@50"] is None
     assert bad["to_target"]["sgcls_mR@50"]["train_s"] is None and bad["to_target"]["sgcls_mR@50"]["reached"] == 0
@@ -61,6 +64,7 @@ def test_quick_runs_end_to_end_and_a_rerun_keeps_the_results(rule_benchmark, tmp
         first = next(p for p in curve if p[m] >= curve[-1][m])
         got = rep["settings"]["ref"]["to_target"][m]
         assert got["reached"] == 1 and got["steps"]["mean"] == first["steps"] > 0
+        assert got["mean_curve"]["steps"] == first["steps"] and got["share_of_reference"] == 1.0
     log = [json.loads(x) for x in (work / "runs" / "ref" / "seed0" / "run" / "log.jsonl").read_text().splitlines()]
     assert curve[-1]["steps"] == max(r["step"] for r in log if r["kind"] == "step")
     b16 = json.loads((work / "runs" / "b16-linear" / "seed0" / "result.json").read_text())
