@@ -188,7 +188,7 @@ def inspect_cmd(shards, as_json):
 @click.option("--seed", default=0, show_default=True, type=SEED)
 @click.option("--batch-size", default=8, show_default=True, type=POSITIVE, help="Sub-graphs per batch (per rank).")
 @click.option("--lr", default=1e-4, show_default=True, type=FloatRange(min=0, min_open=True),
-              help="Peak learning rate at the paper's batch of 8 (see --lr-scaling).")
+              help="Peak learning rate (with --lr-scaling linear or sqrt: the one at the paper's batch of 8).")
 @click.option("--lr-scaling", type=click.Choice(list(LR_SCALINGS)), default="none", show_default=True,
               help="none: --lr as given; linear / sqrt: --lr times (global batch / 8), or its square root, where "
                    "the global batch is --batch-size times the torchrun processes.")
