@@ -23,9 +23,6 @@ from oar_eval.metrics import SCENE_KEYS
 
 GEORULE_SUFFIX = " + GeoRule-Hybrid"
 FRAME_AVERAGE_SUFFIX = " + frame average"
-# Train-config fields that do not change what a run learns (or, for seed, are what a group varies over).
-# init is a path; the encoder it held is the checkpoint's init sha256, which identity_key adds.
-_NOT_IDENTITY = ("seed", "out", "resume", "threads", "device", "progress", "shards", "init")
 
 
 @dataclass(frozen=True)
@@ -251,11 +248,14 @@ def model_label(model_cfg: dict, train_cfg: dict, init: dict | None = None) -> s
 
 
 def identity_key(ck: dict) -> str:
-    """What must be equal for two checkpoints to be seeds of one configuration."""
-    from pipelines.train import without_later_defaults
+    """What must be equal for two checkpoints to be seeds of one configuration: every train-config field but
+    those that do not change what a run computes (train.FREE_ON_RESUME) and the seed (what the seeds vary over).
+    init is among the former as a path; the encoder it held is the checkpoint's init sha256, added here."""
+    from pipelines.train import FREE_ON_RESUME, without_later_defaults
 
+    not_identity = (*FREE_ON_RESUME, "seed")
     model = {k: v for k, v in ck["model_cfg"].items() if k != "device"}
-    train = {k: v for k, v in without_later_defaults(ck.get("train_cfg", {})).items() if k not in _NOT_IDENTITY}
+    train = {k: v for k, v in without_later_defaults(ck.get("train_cfg", {})).items() if k not in not_identity}
     init = {"init": ck["init"]["sha256"]} if ck.get("init") else {}  # absent for scratch runs: their keys stay
     key = {"model": model, "train": train, "shards": ck.get("shards_config_hash"), **init}
     if "shards_digest" in ck:  # the data by content; checkpoints of an older oar lack it and keep their key
