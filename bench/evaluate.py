@@ -42,6 +42,7 @@ import numpy as np
 from _common import seconds
 
 from oar_data.convert import ScanResult, subgraph_arrays
+from oar_data.registry import CONTEXTS, ENCODERS
 from oar_data.types import SubGraph
 from oar_data.vocab import N_CLASSES, N_PREDICATES, bundled_vocabulary
 from oar_eval import metrics
@@ -405,7 +406,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], formatter_class=argparse.RawTextHelpFormatter)
     sub = ap.add_subparsers(dest="what", required=True)
     p = sub.add_parser("run")
-    p.add_argument("--encoder", default="fsoe", choices=["fsoe", "pointnet"])
+    p.add_argument("--encoder", default="fsoe", choices=ENCODERS)
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--items", type=int, default=548)
     p.add_argument("--threads", type=int, default=0)
@@ -424,7 +425,7 @@ def main() -> None:
     p.add_argument("--scan", default=None)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--threads", type=int, default=0)
-    p.add_argument("--context", default="whole", choices=("whole", "subgraphs"))
+    p.add_argument("--context", default="whole", choices=CONTEXTS)
     p = sub.add_parser("turns")
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--items", type=int, default=548)

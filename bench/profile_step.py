@@ -24,6 +24,7 @@ from torch.autograd.profiler import record_function
 from torch.profiler import ProfilerActivity, profile
 
 import oar_model.fsoe as fsoe
+from oar_data.registry import ENCODERS
 from oar_model import ModelConfig, build_model, compute_loss
 from pipelines.train import train_step
 
@@ -140,7 +141,7 @@ def attribute(events, labels: list[str]) -> tuple[dict, dict]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--encoder", default="fsoe", choices=["fsoe", "pointnet"])
+    parser.add_argument("--encoder", default="fsoe", choices=ENCODERS)
     parser.add_argument("--steps", type=int, default=10)
     parser.add_argument("--warmup", type=int, default=3)
     parser.add_argument("--threads", type=int, default=2)

@@ -26,6 +26,8 @@ import time
 
 from _common import EPOCH_SUBGRAPHS, PAPER_BATCH, fresh_process, matmul_flops_per_s, paper_batch, seconds, times
 
+from oar_data.registry import ENCODERS
+
 
 def _model(encoder: str = "fsoe", train: bool = True):
     import torch
@@ -241,7 +243,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], formatter_class=argparse.RawTextHelpFormatter)
     sub = ap.add_subparsers(dest="what", required=True)
     p = sub.add_parser("speed")
-    p.add_argument("--encoder", default="fsoe", choices=["fsoe", "pointnet"])
+    p.add_argument("--encoder", default="fsoe", choices=ENCODERS)
     p.add_argument("--steps", type=int, default=20)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--compile", action="store_true")

@@ -27,5 +27,7 @@ SCALES = ("tiny", "small", "medium", "full")
 SPLITS = ("train", "validation")
 HEADINGS = ("entrance", "uniform")
 COMPRESSORS = ("zstd", "lz4", "none")
+# How the relation BCE terms (L_bce and both L_aux terms) reduce one edge's predicates: "mean" over them (the
+# VL-SAT convention, the default) or "sum" (the paper's 1/|E| sum_ij BCE(s_ij, y_ij) read with a summed BCE).
 BCE_REDUCTIONS = ("mean", "sum")
 CONTEXTS = ("whole", "subgraphs")

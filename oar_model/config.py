@@ -8,13 +8,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from oar_data.descriptors import D_DEP, D_IND, D_UNI
-from oar_data.registry import DEP_HEADS, ENCODERS
+from oar_data.registry import BCE_REDUCTIONS, DEP_HEADS, ENCODERS
 from oar_data.types import Vocabulary
 from oar_data.vocab import N_CLASSES, N_PREDICATES, bundled_vocabulary
 
-# How the relation BCE terms (L_bce and both L_aux terms) reduce one edge's predicates: "mean" over them (the
-# VL-SAT convention, the default) or "sum" (the paper's 1/|E| sum_ij BCE(s_ij, y_ij) read with a summed BCE).
-BCE_REDUCTIONS = ("mean", "sum")
 # Fields added after checkpoints and published runs existed, with the value those had: at that value a field is
 # left out of ``to_dict`` (so of checkpoints, run identities and experiment hashes), and ``from_dict`` restores it.
 UNRECORDED_DEFAULTS = {"dep_head": "plain"}

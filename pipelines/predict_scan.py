@@ -27,16 +27,14 @@ from oar_data.descriptors import all_pairs, pair_descriptors
 from oar_data.errors import InstanceError, MissingFileError, UnknownObjectError
 from oar_data.folders import owned_folder
 from oar_data.frames import rotate_points
-from oar_data.layout import ALIGNED, SEMSEG, UNALIGNED
+from oar_data.layout import ALIGNED, RSCAN_JSON, SEMSEG, UNALIGNED
 from oar_data.mesh import MeshScan, has_object_id, mesh_scan_id, read_instances, read_labels, read_mesh
+from oar_data.registry import CONTEXTS, DEVICES
 from oar_data.vocab import N_PREDICATES
 from pipelines.checkpoint import check_finite_outputs
 from pipelines.graph_pictures import draw_view
 from pipelines.observer import Observer, from_heading, from_look_at, from_pose, from_yaw
 
-CONTEXTS = ("whole", "subgraphs")
-DEVICES = ("auto", "cpu", "cuda")
-RSCAN_JSON = "3RScan.json"
 DEFAULT_YAW = 90.0  # no pose given: the reference frame's implied observer (θ = 0)
 SUBGRAPH_SIZE = 9   # objects per neighbourhood with context "subgraphs": the 3DSSG sub-graphs' maximum
 SUBGRAPH_BATCH = 64

@@ -49,6 +49,7 @@ import numpy as np
 
 from oar_data.ids import check_scan_id
 from oar_data.layout import SEMSEG
+from oar_data.registry import HEADINGS
 from oar_data.rscan import read_3rscan_json, read_semseg, transforms_by_scan
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -350,7 +351,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--density", type=float, default=0.05)
     ap.add_argument("--axis-aligned", action="store_true", help="generate with walls along x / y")
-    ap.add_argument("--heading", default="entrance", choices=("entrance", "uniform"),
+    ap.add_argument("--heading", default="entrance", choices=HEADINGS,
                     help="generate with this scan heading (oar make-samples --heading)")
     ap.add_argument("--symmetric-rule", type=float, default=None, metavar="R",
                     help="generate with one dominance ratio R for both axes (the generator's labelling rule uses "
