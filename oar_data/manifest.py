@@ -56,7 +56,7 @@ def build_manifest(cfg, vocab, plan, records: list[dict], out: Path) -> dict:
 
 SHARD_NAME = re.compile(r"shard-[0-9]{5,}\.zarr")  # a single path component: manifest names reach paths
 SHA256 = re.compile(r"[0-9a-f]{64}")
-REDO = "rerun `oar preprocess` with the same --out to rewrite manifest.json"
+REWRITE_MANIFEST = "rerun `oar preprocess` with the same --out to rewrite manifest.json"
 
 
 def _count(v) -> bool:
@@ -96,16 +96,17 @@ def check_keys(path: Path, obj: dict, where: str, table: dict) -> None:
     for key, (ok, what) in table.items():
         item = f"{where}{key}"
         if key not in obj:
-            raise ShardError(path, f"{item} missing", f"{what} ({REDO})")
+            raise ShardError(path, f"{item} missing", f"{what} ({REWRITE_MANIFEST})")
         if not ok(obj[key]):
             shown = repr(obj[key])
-            raise ShardError(path, f"{item} = {shown if len(shown) <= 80 else shown[:77] + '...'}", f"{what} ({REDO})")
+            raise ShardError(path, f"{item} = {shown if len(shown) <= 80 else shown[:77] + '...'}",
+                             f"{what} ({REWRITE_MANIFEST})")
 
 
 def check_manifest(path: Path, m) -> None:
     """The keys and types the readers use (see TOP and SHARD), and per shard split counts that add up to S."""
     if not isinstance(m, dict):
-        raise ShardError(path, "top level", f"a JSON object ({REDO})")
+        raise ShardError(path, "top level", f"a JSON object ({REWRITE_MANIFEST})")
     if m.get("schema_version") != SCHEMA_VERSION:
         raise ShardError(path, f"schema version {m.get('schema_version')}",
                          f"schema version {SCHEMA_VERSION} (this oar)")
@@ -113,17 +114,18 @@ def check_manifest(path: Path, m) -> None:
     if "rule_labels" in m and m["rule_labels"] != RULE_ENTRY:
         shown = repr(m["rule_labels"])
         raise ShardError(path, f"rule_labels = {shown if len(shown) <= 80 else shown[:77] + '...'}",
-                         f"{RULE_ENTRY} (this oar's layout of the rule labels) ({REDO})")
+                         f"{RULE_ENTRY} (this oar's layout of the rule labels) ({REWRITE_MANIFEST})")
     names = set()
     for i, sh in enumerate(m["shards"]):
         if not isinstance(sh, dict):
-            raise ShardError(path, f"shards[{i}]", f"a shard record (an object) ({REDO})")
+            raise ShardError(path, f"shards[{i}]", f"a shard record (an object) ({REWRITE_MANIFEST})")
         check_keys(path, sh, f"shards[{i}].", SHARD)
         if sum(sh["split_counts"].values()) != sh["S"]:
             raise ShardError(path, f"shards[{i}].split_counts = {sh['split_counts']}",
-                             f"counts adding up to S = {sh['S']} ({REDO})")
+                             f"counts adding up to S = {sh['S']} ({REWRITE_MANIFEST})")
         if sh["name"] in names:
-            raise ShardError(path, f"shards[{i}].name = {sh['name']!r}", f"a name no other shard record has ({REDO})")
+            raise ShardError(path, f"shards[{i}].name = {sh['name']!r}",
+                             f"a name no other shard record has ({REWRITE_MANIFEST})")
         names.add(sh["name"])
 
 
@@ -159,4 +161,4 @@ def check_against_records(root: Path, m: dict) -> None:
         if isinstance(rec, dict) and rec.get("scans") != sh["scans"]:
             raise ShardError(root / "manifest.json", f"shards[{i}].scans",
                              f"the scan list of {record}, written with the shard (sub-graphs index it: another order "
-                             f"would give them other scans' ids) ({REDO})")
+                             f"would give them other scans' ids) ({REWRITE_MANIFEST})")

@@ -211,7 +211,7 @@ class OARModel(nn.Module):
         if self.dep_head != "plain":
             return self._lifted_frames(nodes, batches, thetas)
         if "z_ind" in shared and self.specialized:
-            return self._dep_frames(nodes, batches)
+            return self._frames_sharing_z_ind(nodes, batches)
         outs, z_ind = [], None
         for b in batches:
             outs.append(self.relations(nodes, b, z_ind))
@@ -219,7 +219,7 @@ class OARModel(nn.Module):
                 z_ind = outs[-1].get("z_ind")
         return outs
 
-    def _dep_frames(self, nodes: Mapping[str, torch.Tensor],
+    def _frames_sharing_z_ind(self, nodes: Mapping[str, torch.Tensor],
                     batches: list[Mapping[str, torch.Tensor]]) -> list[dict[str, torch.Tensor]]:
         """``forward_frames`` when z_ind is frame-invariant: per frame only the observer-dependent pathway, half of
         the merge's first Linear and what follows. That Linear on [z_ind, z_dep] is W_ind z_ind + W_dep z_dep + b,

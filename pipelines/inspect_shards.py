@@ -6,7 +6,7 @@ from pathlib import Path
 
 from oar_data.atomic import dumps
 from oar_data.errors import ShardError
-from oar_data.manifest import REDO, check_keys, data_digest, read_manifest
+from oar_data.manifest import REWRITE_MANIFEST, check_keys, data_digest, read_manifest
 
 
 def _is(*types):
@@ -88,4 +88,5 @@ def run(cfg: InspectConfig) -> str:
         s = summary(m)
         return dumps(s, indent=1) if cfg.as_json else render(s)
     except (KeyError, TypeError, AttributeError, ValueError, IndexError) as e:  # deeper in a hand-edited manifest
-        raise ShardError(path, f"{type(e).__name__}: {e}", f"the entries `oar preprocess` writes ({REDO})") from None
+        raise ShardError(path, f"{type(e).__name__}: {e}",
+                         f"the entries `oar preprocess` writes ({REWRITE_MANIFEST})") from None

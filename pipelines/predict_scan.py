@@ -41,7 +41,7 @@ SUBGRAPH_BATCH = 64
 POINTS = "points"   # graph.h5's dataset of the sampled points
 
 
-def _ids(value) -> tuple[int, ...] | None:
+def _object_ids(value) -> tuple[int, ...] | None:
     """--objects "all" -> None; "3,1,2" or (3, 1, 2) -> (3, 1, 2): distinct integers >= 1, in the order given."""
     if value is None or (isinstance(value, str) and value.strip() == "all"):
         return None
@@ -102,7 +102,7 @@ class PredictConfig:
     frame_average: bool = False
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "objects", _ids(self.objects))
+        object.__setattr__(self, "objects", _object_ids(self.objects))
         object.__setattr__(self, "yaw", _yaws(self.yaw))
         given = [n for n in ("yaw", "heading", "look_at", "pose") if getattr(self, n) is not None]
         if len(given) > 1:
