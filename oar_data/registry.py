@@ -2,7 +2,7 @@
 them as choices without loading torch. Each name is implemented where its layer is (see docs/architecture.md):
 
 - ENCODERS: object encoders, built by ``oar_model.oar.ENCODER_BUILDERS`` (one entry each);
-- AUGMENTS: training augmentations, as the shard stream's frame option (``oar_data.stream.StreamConfig.frame``);
+- AUGMENTS: training augmentations (``oar_data.stream.augment_frame``: the shard stream's frame option of each);
 - DEVICES: where a command runs the model (``pipelines.device.resolve_device``);
 - PRECISIONS: how `oar train` runs the model's forward (``pipelines.precision``);
 - DEP_HEADS: the observer-dependent pathway of ``oar_model.oar.OARModel`` (``ModelConfig.dep_head``);
@@ -19,7 +19,7 @@ ENCODERS = ("fsoe", "pointnet")
 # none: the reference frame; cardinal: one random cardinal frame per item and epoch; cardinal4: every item in all
 # four cardinal frames per epoch (4x the steps: the paper's "(aug)" sample count); yaw: one random angle of the
 # 24 of a generated benchmark's rule labels (every 15°) per item and epoch, with those labels.
-AUGMENTS = {"none": 0, "cardinal": "random", "cardinal4": "all", "yaw": "yaw"}
+AUGMENTS = ("none", "cardinal", "cardinal4", "yaw")
 DEVICES = ("auto", "cpu", "cuda")
 PRECISIONS = ("fp32", "bf16")
 DEP_HEADS = ("plain", "lifted", "lifted-zind")

@@ -13,6 +13,7 @@ from oar_data.descriptors import pair_descriptors
 from oar_data.errors import ShardError
 from oar_data.frames import CARDINAL, column_permutation, is_cardinal, rotate_points
 from oar_data.manifest import optional_arrays, read_manifest
+from oar_data.registry import AUGMENTS
 from oar_data.rule_labels import RULE_ANGLES, RULE_FILE, rule_index
 from oar_data.schema import RULE_ARRAY, SPLITS
 from oar_data.types import DIRECTIONAL
@@ -211,6 +212,22 @@ class StreamConfig:
 def views_per_item(cfg: StreamConfig) -> int:
     """How often an epoch shows each item: 4 with ``frame="all"`` (once per cardinal frame), else 1."""
     return len(CARDINAL) if cfg.frame == "all" else 1
+
+
+# StreamConfig.frame of each training augmentation (the names of oar_data.registry.AUGMENTS, in its order).
+AUGMENT_FRAMES = dict(zip(AUGMENTS, (0, "random", "all", "yaw")))
+
+
+def augment_frame(augment: str) -> int | str:
+    """The stream's frame option that a name of AUGMENTS trains on."""
+    if augment not in AUGMENT_FRAMES:
+        raise ValueError(f"augment = {augment!r}; expected one of {AUGMENTS}")
+    return AUGMENT_FRAMES[augment]
+
+
+def augment_views(augment: str) -> int:
+    """``views_per_item`` of the stream that augmentation ``augment`` trains on (4 for "cardinal4", else 1)."""
+    return views_per_item(StreamConfig(root="-", frame=augment_frame(augment)))
 
 
 def epoch_order(set_: ShardSet, cfg: StreamConfig, epoch: int) -> list[int]:

@@ -52,7 +52,7 @@ class TrainConfig:
     lr: float = 1e-4
     weight_decay: float = 1e-4
     warmup_epochs: float = 5.0
-    augment: str = "none"          # a name of AUGMENTS (its value: the stream's frame option)
+    augment: str = "none"          # a name of AUGMENTS (its stream frame option: stream.augment_frame)
     val_every: int = 1
     resume: bool = False
     threads: int = 0               # 0: all cores of this process's share
@@ -75,7 +75,7 @@ class TrainConfig:
                     or value < 0 or (positive and value == 0):
                 raise ValueError(f"train: {name} = {value!r}; expected a finite number {'>' if positive else '>='} 0")
         if self.augment not in AUGMENTS:
-            raise ValueError(f"train: augment = {self.augment!r}; expected one of {tuple(AUGMENTS)}")
+            raise ValueError(f"train: augment = {self.augment!r}; expected one of {AUGMENTS}")
         if self.device not in DEVICES:
             raise ValueError(f"train: device = {self.device!r}; expected one of {DEVICES}")
         if self.precision not in PRECISIONS:
@@ -249,7 +249,7 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
     restoring them from last.pt when resuming. Nothing is written before the checks pass."""
     import torch
 
-    from oar_data.stream import ShardSet, StreamConfig, SubgraphStream, scan_subset
+    from oar_data.stream import ShardSet, StreamConfig, SubgraphStream, augment_frame, scan_subset
     from oar_data.types import Vocabulary
     from oar_model import build_model
     from pipelines.device import resolve_device
@@ -261,8 +261,8 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
     set_threads(cfg.threads, share=world)
     device = resolve_device(cfg.device)
     check_precision(cfg.precision, device)
-    stream = SubgraphStream(StreamConfig(cfg.shards, "train", cfg.batch_size, cfg.seed, True, AUGMENTS[cfg.augment],
-                                         rank, world))
+    stream = SubgraphStream(StreamConfig(cfg.shards, "train", cfg.batch_size, cfg.seed, True,
+                                         augment_frame(cfg.augment), rank, world))
     if cfg.train_fraction < 1:
         stream.set.keep_scans(scan_subset(stream.set, cfg.train_fraction, cfg.seed))
     if len(stream.set) == 0:

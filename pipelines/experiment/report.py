@@ -115,10 +115,9 @@ def _steps(run: dict, rec: dict) -> int | None:
     train = run.get("train", {})
     if "steps" in train:
         return train["steps"]
-    from oar_data.registry import AUGMENTS
-    from oar_data.stream import StreamConfig, views_per_item
+    from oar_data.stream import augment_views
 
-    views = views_per_item(StreamConfig(root="-", frame=AUGMENTS[run.get("model", {}).get("augment", "none")]))
+    views = augment_views(run.get("model", {}).get("augment", "none"))
     batch = run.get("config", {}).get("train", {}).get("batch_size", 8)
     n = rec.get("shards", {}).get("subgraphs", {}).get("train")
     return None if n is None or "epochs" not in train else train["epochs"] * math.ceil(n * views / batch)

@@ -29,10 +29,9 @@ class RunSpec:
     @property
     def views(self) -> int:
         """Sub-graph views per item and epoch, as the training stream counts them (4 for the "(aug)" rows)."""
-        from oar_data.registry import AUGMENTS
-        from oar_data.stream import StreamConfig, views_per_item
+        from oar_data.stream import augment_views
 
-        return views_per_item(StreamConfig(root="-", frame=AUGMENTS[self.train.get("augment", "none")]))
+        return augment_views(self.train.get("augment", "none"))
 
 
 def shards_fingerprint(manifest: dict) -> str:
@@ -77,14 +76,12 @@ def _spec(plan: ExperimentPlan, scale: Scale, row: Row, seed: int, vocab, points
           precision: str) -> RunSpec:
     from dataclasses import asdict
 
-    from oar_data.registry import AUGMENTS
-    from oar_data.stream import StreamConfig, views_per_item
+    from oar_data.stream import augment_views
     from oar_model import ModelConfig
     from pipelines.train import FREE_ON_RESUME, TrainConfig, without_later_defaults
 
     model = ModelConfig.from_vocabulary(vocab, n_points=points, **row.model)
-    views = views_per_item(StreamConfig(root="-", frame=AUGMENTS[row.train.get("augment", "none")])) \
-        if scale.equal_steps else 1
+    views = augment_views(row.train.get("augment", "none")) if scale.equal_steps else 1
     train = TrainConfig(shards="-", out="-", epochs=scale.epochs // views, seed=seed, lr=scale.lr,
                         warmup_epochs=scale.warmup_epochs / views, precision=precision, **row.train)
     evaluate = {"split": "validation", "frames": list(plan.frames), "dense": row.dense,

@@ -6,7 +6,18 @@ import pytest
 import pipelines.preprocess as pp
 from oar_data.descriptors import pair_descriptors
 from oar_data.frames import CARDINAL, DIRECTIONS, sign_agrees
-from oar_data.stream import ShardSet, StreamConfig, SubgraphStream, collate, epoch_order, frame_for
+from oar_data.registry import AUGMENTS
+from oar_data.stream import (
+    AUGMENT_FRAMES,
+    ShardSet,
+    StreamConfig,
+    SubgraphStream,
+    augment_frame,
+    augment_views,
+    collate,
+    epoch_order,
+    frame_for,
+)
 
 
 @pytest.fixture
@@ -92,6 +103,14 @@ def test_stream_batches_and_all_frames_augmentation(shards):
     assert all(np.array_equal(batches[0][k].numpy(), expected[k].numpy()) for k in expected)
     with pytest.raises(ValueError, match="frame"):
         SubgraphStream(StreamConfig(root=str(shards), frame="every"))
+
+
+def test_every_augment_names_a_stream_frame_option():
+    assert tuple(AUGMENT_FRAMES) == AUGMENTS  # a name added to the registry needs its frame option here
+    assert [augment_frame(a) for a in AUGMENTS] == [0, "random", "all", "yaw"]
+    assert [augment_views(a) for a in AUGMENTS] == [1, 1, 4, 1]
+    with pytest.raises(ValueError, match="augment = 'spin'; expected one of"):
+        augment_frame("spin")
 
 
 def test_collate_makes_global_edges(shards):
