@@ -3,7 +3,7 @@
 
     python bench/step.py speed [--encoder fsoe|pointnet] [--threads 1] [--steps 20] [--compile] [--profile]
         step time without / with AdamW / with fused AdamW, FLOPs per step against the machine's matmul FLOP/s,
-        and the projected epoch; --compile: opt-in torch.compile (oar_model.layers.compile_model)
+        and the projected epoch; --compile: opt-in torch.compile (compile_model below)
     python bench/step.py precision [--threads 1] [--rounds 3]
         fp32, bf16 matmuls and bf16 autocast in alternating rounds: step, inference forward, matmul FLOP/s
     python bench/step.py busy [--policies default,PASSIVE] [--threads 0]
@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import statistics
 import sys
 import time
@@ -38,6 +39,40 @@ def _model(encoder: str = "fsoe", train: bool = True):
     cfg = ModelConfig(encoder=encoder)
     model = build_model(cfg)
     return cfg, model.train(train)
+
+
+def compile_available() -> str | None:
+    """None when ``torch.compile`` can run here on the CPU, else why not (no torch.compile, no C++ compiler)."""
+    import torch
+    from torch import nn
+
+    if not hasattr(torch, "compile") or not hasattr(nn.Module, "compile"):
+        return f"torch {torch.__version__} has no torch.compile / nn.Module.compile"
+    try:
+        from torch._inductor import config as inductor_config
+        cxx = inductor_config.cpp.cxx
+    except Exception as exc:  # noqa: BLE001 -- any import failure means "not here"
+        return f"torch._inductor unavailable ({exc})"
+    names = [c for c in (cxx if isinstance(cxx, tuple) else (cxx,)) if c]
+    if not any(shutil.which(c) for c in names):
+        return f"no C++ compiler found (looked for {', '.join(names)})"
+    return None
+
+
+def compile_model(model, parts: tuple[str, ...] = ("",), **options) -> bool:
+    """Opt-in ``torch.compile`` of ``model`` in place (``nn.Module.compile``: the module object, its
+    state_dict keys and its other methods stay as they are); ``parts`` names submodules ("" is the whole
+    model's forward). Returns False, with a warning and the model untouched, where compiling is unavailable.
+    ``options`` go to torch.compile (e.g. ``dynamic=True``: batches change their object and edge counts).
+    """
+    reason = compile_available()
+    if reason is not None:
+        import warnings
+        warnings.warn(f"compile_model: not compiling: {reason}", RuntimeWarning, stacklevel=2)
+        return False
+    for name in parts:
+        model.get_submodule(name).compile(**options)
+    return True
 
 
 def _adamw(model, fused: bool = True):
@@ -63,8 +98,6 @@ def speed(args) -> None:
     with FlopCounterMode(display=False) as counter:  # before compiling: the counter sees the eager ops
         train_step(model, batch, cfg)
     flops = counter.get_total_flops()
-    from oar_model.layers import compile_model
-
     if args.compile and compile_model(model):
         t0 = time.perf_counter()
         train_step(model, batch, cfg)

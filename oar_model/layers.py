@@ -83,35 +83,3 @@ def normalise_objects(points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]
     centred = points - points.mean(dim=1, keepdim=True)
     scale = centred.norm(dim=-1).amax(dim=1).clamp_min(1e-6)
     return centred / scale[:, None, None], scale.log()[:, None]
-
-
-def compile_available() -> str | None:
-    """None when ``torch.compile`` can run here on the CPU, else why not (no torch.compile, no C++ compiler)."""
-    if not hasattr(torch, "compile") or not hasattr(nn.Module, "compile"):
-        return f"torch {torch.__version__} has no torch.compile / nn.Module.compile"
-    import shutil
-    try:
-        from torch._inductor import config as inductor_config
-        cxx = inductor_config.cpp.cxx
-    except Exception as exc:  # noqa: BLE001 -- any import failure means "not here"
-        return f"torch._inductor unavailable ({exc})"
-    names = [c for c in (cxx if isinstance(cxx, tuple) else (cxx,)) if c]
-    if not any(shutil.which(c) for c in names):
-        return f"no C++ compiler found (looked for {', '.join(names)})"
-    return None
-
-
-def compile_model(model: nn.Module, parts: tuple[str, ...] = ("",), **options) -> bool:
-    """Opt-in ``torch.compile`` of ``model`` in place (``nn.Module.compile``: the module object, its
-    state_dict keys and its other methods stay as they are); ``parts`` names submodules ("" is the whole
-    model's forward). Returns False, with a warning and the model untouched, where compiling is unavailable.
-    ``options`` go to torch.compile (e.g. ``dynamic=True``: batches change their object and edge counts).
-    """
-    reason = compile_available()
-    if reason is not None:
-        import warnings
-        warnings.warn(f"compile_model: not compiling: {reason}", RuntimeWarning, stacklevel=2)
-        return False
-    for name in parts:
-        model.get_submodule(name).compile(**options)
-    return True

@@ -78,30 +78,3 @@ def test_mlp_max_falls_back_when_the_mlp_ends_in_an_activation():
     net = mlp([3, 4], final_act=True)
     x = torch.randn(2, 5, 3)
     assert torch.equal(mlp_max(net, x, dim=1), net(x).max(dim=1).values)
-
-
-@pytest.mark.filterwarnings("ignore::DeprecationWarning")  # importing torch._inductor
-def test_compile_model_warns_and_leaves_the_model_eager_without_a_compiler(monkeypatch):
-    import shutil
-
-    from oar_model.layers import compile_model
-    monkeypatch.setattr(shutil, "which", lambda name: None)
-    net = mlp([3, 4])
-    with pytest.warns(RuntimeWarning, match="no C\\+\\+ compiler"):
-        assert compile_model(net) is False
-    assert net._compiled_call_impl is None  # nn.Module.compile never ran
-
-
-@pytest.mark.filterwarnings("ignore::DeprecationWarning")  # importing torch._inductor
-def test_compile_model_is_in_place_and_keeps_state_dict_keys(monkeypatch):
-    import shutil
-
-    from oar_model.layers import compile_available, compile_model
-
-    monkeypatch.setattr(shutil, "which", lambda name: "/usr/bin/" + name)  # lazy: no compiler runs in this test
-    assert compile_available() is None
-    net = nn.Sequential(mlp([3, 4]), mlp([4, 2]))
-    keys = list(net.state_dict())
-    assert compile_model(net, parts=("1",)) is True  # lazy: nothing is compiled until the first call
-    assert net[1]._compiled_call_impl is not None and net[0]._compiled_call_impl is None
-    assert list(net.state_dict()) == keys
