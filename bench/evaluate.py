@@ -94,7 +94,8 @@ def synthetic_shards(root: Path, n_items: int, points: int = 128, seed: int = 0,
     """A shard folder with ``n_items`` validation sub-graphs (about 3.5 per scan), written like preprocess."""
     from oar_data.manifest import build_manifest
     from oar_data.shard_io import write_shard
-    from pipelines.preprocess import Plan, PreprocessConfig, atomic_write_json, concat, shard_stats
+    from pipelines.preprocess import PreprocessConfig, atomic_write_json, concat, shard_stats
+    from pipelines.preprocess_plan import ShardPlan
 
     vocab, rng = bundled_vocabulary(), np.random.default_rng(seed)
     results, made = [], 0
@@ -118,7 +119,7 @@ def synthetic_shards(root: Path, n_items: int, points: int = 128, seed: int = 0,
         records.append({"name": f"shard-{s:05d}.zarr", **info, "scans": [r.scan_id for r in chunk], "failed": [],
                         "skipped": [], "timing": {"parse": 0.0, "sample": 0.0, "descriptors": 0.0, "write": 0.0},
                         **shard_stats(arrays, vocab)})
-    atomic_write_json(root / "manifest.json", build_manifest(cfg, vocab, Plan([], []), records, root))
+    atomic_write_json(root / "manifest.json", build_manifest(cfg, vocab, ShardPlan([], []), records, root))
     return root
 
 

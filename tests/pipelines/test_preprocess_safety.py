@@ -16,6 +16,7 @@ from tiny_dataset import REF, RESCAN
 import pipelines.preprocess as pp
 from oar_data.errors import DiskFullError, FolderError, JSONFormatError, ShardError
 from oar_data.schema import ARRAYS
+from pipelines.preprocess_plan import BYTES_PER_EDGE, BYTES_PER_OBJECT, row_bytes
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -239,14 +240,14 @@ def test_shard_size_not_finite_refused(tmp_path, size):
 
 
 def test_size_estimate_constants_follow_the_schema():
-    assert (pp.BYTES_PER_OBJECT, pp.BYTES_PER_EDGE) == (12, 26 + 4 + 4 * 17 + 4 * 4 * (7 + 11))
-    assert pp.row_bytes("K", False) == 2 + 4 + 4 * 6  # obj_class, obj_instance, obj_eta: the estimate keeps 28
+    assert (BYTES_PER_OBJECT, BYTES_PER_EDGE) == (12, 26 + 4 + 4 * 17 + 4 * 4 * (7 + 11))
+    assert row_bytes("K", False) == 2 + 4 + 4 * 6  # obj_class, obj_instance, obj_eta: the estimate keeps 28
     assert {a.name for a in ARRAYS if a.axis in ("K", "E") and not a.optional} == {
         "obj_class", "obj_instance", "obj_points", "obj_eta", "edge_pairs", "edge_labels", "d_ind", "d_dep", "d_uni"}
     assert [a.name for a in ARRAYS if a.optional] == ["rule_dir"]  # not in the estimate: shards cut as without it
 
 
 def test_comments_cite_no_file_outside_the_repository():
-    for path in (ROOT / "pipelines" / "preprocess.py", ROOT / "oar_data" / "shard_io.py"):
+    for path in (*(ROOT / "pipelines").glob("preprocess*.py"), ROOT / "oar_data" / "shard_io.py"):
         text = path.read_text()
         assert "formats.md" not in text and "measured-facts" not in text, path
