@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from oar_data.layout import ALIGNED, RSCAN_DIR, SSG_DIR, relationships_file
 from oar_data.ply import read_ply
 from oar_data.samplegen.ply_writer import write_ply
 
@@ -122,12 +123,12 @@ def subset_ssg(ssg: Path, out: Path, n_scans: int) -> Path:
         if f.suffix == ".txt":
             shutil.copy(f, out / f.name)
     keep: list[str] = []
-    for name in ("relationships_train.json", "relationships_validation.json"):
+    for name in (relationships_file("train"), relationships_file("validation")):
         for e in json.loads((ssg / name).read_text())["scans"]:
             if e["scan"] not in keep:
                 keep.append(e["scan"])
     keep_set = set(keep[:n_scans])
-    for name in ("relationships_train.json", "relationships_validation.json"):
+    for name in (relationships_file("train"), relationships_file("validation")):
         d = json.loads((ssg / name).read_text())
         d["scans"] = [e for e in d["scans"] if e["scan"] in keep_set]
         (out / name).write_text(json.dumps(d))
@@ -148,13 +149,13 @@ def run_preprocess(a) -> None:
         sys.exit(f"--rows: expected names from {', '.join(ROWS)}, got {a.rows!r}")
     work = Path(a.work)
     data = work / f"samples-{a.scans}-{a.seed}"
-    if not (data / "3DSSG_subset" / "relationships_validation.json").exists():
+    if not (data / SSG_DIR / relationships_file("validation")).exists():
         from oar_data.samplegen import SampleConfig, make_samples
 
         t = time.perf_counter()
         make_samples(SampleConfig(out=str(data), scans=a.scans, seed=a.seed, density=1.0))
         print(f"generated {a.scans} real-size scans in {time.perf_counter() - t:.1f} s")
-    rscan, ssg = data / "3RScan", data / "3DSSG_subset"
+    rscan, ssg = data / RSCAN_DIR, data / SSG_DIR
     small = subset_ssg(ssg, work / f"ssg-first-{a.small}", a.small)
     mb = a.memory_shard_mb
     runs = {"j1": ("all", 1, 64.0, lambda: preprocess(rscan, ssg, work / "sh-j1", 1)),
@@ -190,7 +191,7 @@ def run_preprocess(a) -> None:
 def anchor_item(folder: Path, sg, use_trimesh: bool, rng) -> list[np.ndarray]:
     from oar_data.ply import read_ply
 
-    path = folder / sg.scan / "labels.instances.align.annotated.v2.ply"
+    path = folder / sg.scan / ALIGNED
     if use_trimesh:
         import trimesh
 
@@ -218,14 +219,14 @@ def run_read(a) -> None:
     for start in range(0, len(s), 8):
         collate([s.item(i, 0) for i in range(start, min(start + 8, len(s)))])
     shard_per_item = (time.perf_counter() - t) / len(s)
-    sgs = read_relationships(Path(a.data) / "3DSSG_subset" / "relationships_train.json", bundled_vocabulary())
+    sgs = read_relationships(Path(a.data) / SSG_DIR / relationships_file("train"), bundled_vocabulary())
     sgs = sgs[: a.anchor_items]
     rng = np.random.default_rng(0)
     res = {}
     for name, tm in (("trimesh", True), ("read_ply", False)):
         t = time.perf_counter()
         for sg in sgs:
-            anchor_item(Path(a.data) / "3RScan", sg, tm, rng)
+            anchor_item(Path(a.data) / RSCAN_DIR, sg, tm, rng)
         res[name] = (time.perf_counter() - t) / len(sgs)
     print(f"shards: {shard_per_item * 1e3:.3f} ms per item over {len(s)} train sub-graphs (first epoch, cold cache)")
     for name, v in res.items():
@@ -241,11 +242,12 @@ from pathlib import Path
 from pipelines.preprocess import PreprocessConfig
 from pipelines.preprocess_plan import make_plan
 from oar_data.convert import convert_scan, process_peak_rss_mb
+from oar_data.layout import RSCAN_JSON
 from oar_data.rscan import read_3rscan_json, transforms_by_scan
 from oar_data.vocab import read_vocabulary
 cfg = PreprocessConfig(rscan={rscan!r}, ssg={ssg!r}, out="unused")
 vocab = read_vocabulary(cfg.ssg)
-transforms = transforms_by_scan(read_3rscan_json(Path(cfg.rscan) / "3RScan.json"))
+transforms = transforms_by_scan(read_3rscan_json(Path(cfg.rscan) / RSCAN_JSON))
 jobs = make_plan(cfg, vocab).jobs
 base = process_peak_rss_mb()
 def size(job):
@@ -263,7 +265,7 @@ def run_worker_memory(a) -> None:
     data = Path(a.data)
     print(f"{'scans':>12}{'largest PLY MB':>16}{'start MB':>10}{'peak MB':>9}")
     for n in [0, *a.counts]:
-        code = CONVERT_CHILD.format(rscan=str(data / "3RScan"), ssg=str(data / "3DSSG_subset"), n=n)
+        code = CONVERT_CHILD.format(rscan=str(data / RSCAN_DIR), ssg=str(data / SSG_DIR), n=n)
         r = json.loads(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                                       check=True).stdout.strip().splitlines()[-1])
         label = "largest only" if n == 0 else str(r["scans"])

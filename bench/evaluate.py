@@ -42,6 +42,7 @@ import numpy as np
 from _common import seconds
 
 from oar_data.convert import ScanResult, subgraph_arrays
+from oar_data.layout import ALIGNED, RSCAN_DIR
 from oar_data.registry import CONTEXTS, ENCODERS
 from oar_data.types import SubGraph
 from oar_data.vocab import N_CLASSES, N_PREDICATES, bundled_vocabulary
@@ -286,7 +287,7 @@ def largest_generated_scan(root: Path) -> Path:
     from pipelines.make_samples import run
 
     run(SampleConfig(out=str(root), scans=8, seed=11, density=1.0, progress=False))
-    folders = [p for p in (root / "3RScan").iterdir() if p.is_dir()]
+    folders = [p for p in (root / RSCAN_DIR).iterdir() if p.is_dir()]
     return max(folders, key=lambda p: len(read_semseg(p / "semseg.v2.json")))
 
 
@@ -315,7 +316,7 @@ def run_predict(args) -> None:
         tmp = Path(tmp)
         scan = Path(args.scan) if args.scan else largest_generated_scan(tmp / "samples")
         ck = args.checkpoint or str(untrained_predict_checkpoint(tmp / "untrained.pt"))
-        ply = next(p for p in (scan / "labels.instances.align.annotated.v2.ply",
+        ply = next(p for p in (scan / ALIGNED,
                                scan / "labels.instances.annotated.v2.ply") if p.is_file())
         mesh = read_ply(ply)
         n_obj = len([i for i in np.unique(mesh.object_ids) if i >= 1])

@@ -48,14 +48,14 @@ from pathlib import Path
 import numpy as np
 
 from oar_data.ids import check_scan_id
-from oar_data.layout import SEMSEG
+from oar_data.layout import RSCAN_DIR, RSCAN_JSON, SEMSEG, SSG_DIR, relationships_file
 from oar_data.registry import HEADINGS
 from oar_data.rscan import read_3rscan_json, read_semseg, transforms_by_scan
 
 ROOT = Path(__file__).resolve().parents[2]
 
-REAL = ROOT / "tests" / "data" / "real" / "3DSSG_subset" / "relationships_validation.json"
-REAL_RSCAN = ROOT / "tests" / "data" / "real" / "3RScan" / "3RScan.json"
+REAL = ROOT / "tests" / "data" / "real" / SSG_DIR / relationships_file("validation")
+REAL_RSCAN = ROOT / "tests" / "data" / "real" / RSCAN_DIR / RSCAN_JSON
 X_PREDICATES, Y_PREDICATES = ("left", "right"), ("front", "behind")
 STRUCTURE = ("floor", "wall", "ceiling")
 BINS = (0.0, 15.0, 30.0, 45.0 + 1e-9)
@@ -170,14 +170,14 @@ def long_side_from_x(axes: np.ndarray, lengths: np.ndarray) -> float:
 
 def geometry_stats(rscan: Path, ssg: Path) -> dict:
     """The geometric statistics of the module docstring over the train and validation sub-graphs."""
-    transforms = transforms_by_scan(read_3rscan_json(rscan / "3RScan.json"))
+    transforms = transforms_by_scan(read_3rscan_json(rscan / RSCAN_JSON))
     yaw, pair_yaw, extents, long_side = [], [], [], []
     dirs = {"x": [], "y": []}
     along_object = {"x": [], "y": []}
     abs_dx, abs_dy = [], []
     done_scans = set()
     for split in ("train", "validation"):
-        path = ssg / f"relationships_{split}.json"
+        path = ssg / relationships_file(split)
         if not path.exists():
             continue
         for entry in json.loads(path.read_text(encoding="utf-8"))["scans"]:
@@ -380,7 +380,7 @@ def main(argv: list[str] | None = None) -> int:
             out = stack.enter_context(sample_benchmark(a.keep, "axis-stats-", scans=a.scans, seed=a.seed,
                                                        density=a.density, axis_aligned=a.axis_aligned,
                                                        heading=a.heading))
-            datasets.append((out / "3RScan", out / "3DSSG_subset", f"generated: {a.scans} scans, seed {a.seed}"
+            datasets.append((out / RSCAN_DIR, out / SSG_DIR, f"generated: {a.scans} scans, seed {a.seed}"
                              + (", axis-aligned" if a.axis_aligned else f", heading {a.heading}")
                              + (f", symmetric rule {a.symmetric_rule}" if a.symmetric_rule is not None else "")))
         for rscan, ssg, name in datasets:
@@ -390,7 +390,7 @@ def main(argv: list[str] | None = None) -> int:
                       "unique": sum((x["unique"] for x in lab), Counter()),
                       **{k: sum(x[k] for x in lab) for k in ("pairs", "x_only", "y_only", "both")},
                       "pair_labels": {k: v for x in lab for k, v in x["pair_labels"].items()}}
-            agree = agreement_row(merged["pair_labels"], rscan / "3RScan.json")
+            agree = agreement_row(merged["pair_labels"], rscan / RSCAN_JSON)
             columns.append((name, label_rows(merged) + [agree] + geometry_rows(geometry_stats(rscan, ssg), None)))
     print_table(columns)
     return 0

@@ -55,6 +55,7 @@ from axis_statistics import (
 )
 
 from oar_data.frames import CARDINAL, permute_labels
+from oar_data.layout import RSCAN_DIR, RSCAN_JSON, SSG_DIR, relationships_file
 from oar_data.rscan import read_3rscan_json
 from oar_data.samplegen.subgraphs import SUPPORT
 from oar_data.ssg import filter_to_classes, read_relationships
@@ -63,7 +64,7 @@ from oar_data.vocab import bundled_vocabulary
 from oar_eval.metrics import mean_recall_over, scene_recall
 
 ROOT = Path(__file__).resolve().parents[2]
-REAL_TRAIN = ROOT / "tests" / "data" / "real" / "3DSSG_subset_trimmed" / "relationships_train.json"
+REAL_TRAIN = ROOT / "tests" / "data" / "real" / "3DSSG_subset_trimmed" / relationships_file("train")
 SMOOTHING = 2.0  # pseudo-counts of the global rate added to a class pair's counts (priors below)
 X_ONLY, Y_ONLY, BOTH = 0, 1, 2
 PREDICTORS = ("class-pair prior", "  axis part only (no sign)", "  global axis rate only (no sign, no class pair axis)",
@@ -401,9 +402,9 @@ def main(argv: list[str] | None = None) -> int:
             out = stack.enter_context(sample_benchmark(a.keep, "frame-regularities-", scans=a.scans, seed=a.seed,
                                                        density=a.density))
             name = f"generated: {a.scans} scans, seed {a.seed}, density {a.density}"
-        ssg = out / "3DSSG_subset"
-        columns.append((name, column(ssg / "relationships_train.json", ssg / "relationships_validation.json",
-                                     out / "3RScan" / "3RScan.json", cap)))
+        ssg = out / SSG_DIR
+        columns.append((name, column(ssg / relationships_file("train"), ssg / relationships_file("validation"),
+                                     out / RSCAN_DIR / RSCAN_JSON, cap)))
     print_table(columns)
     return 0
 

@@ -28,6 +28,7 @@ import numpy as np
 from oar_data.convert import multi_hot, sample_scan_objects
 from oar_data.descriptors import all_pairs
 from oar_data.frames import permute_labels
+from oar_data.layout import RSCAN_DIR, RSCAN_JSON, SSG_DIR
 from oar_data.rscan import read_3rscan_json, transforms_by_scan
 from oar_data.scan import load_scan
 from oar_data.ssg import filter_to_classes, read_relationships
@@ -101,9 +102,9 @@ def main() -> None:
     points = int(ck["model_cfg"]["n_points"])
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.eval) if args.eval else generate(Path(tmp) / "eval", args.scans, args.seed)
-        rscan, ssg = root / "3RScan", root / "3DSSG_subset"
+        rscan, ssg = root / RSCAN_DIR, root / SSG_DIR
         vocab = read_vocabulary(ssg)
-        transforms = transforms_by_scan(read_3rscan_json(rscan / "3RScan.json"))
+        transforms = transforms_by_scan(read_3rscan_json(rscan / RSCAN_JSON))
         by_scan: dict[str, list] = {}
         for name in ("train", "validation"):
             for sg in read_relationships(ssg / f"relationships_{name}.json", vocab):

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from oar_data.layout import ALIGNED, RSCAN_DIR, SSG_DIR, relationships_file
 from oar_data.ply import read_ply
 from oar_data.samplegen import SampleConfig, make_samples
 from oar_data.samplegen.stats import RelStats, relationship_stats
@@ -25,7 +26,7 @@ from oar_data.sampling import faces_by_object, sample_surface
 
 ROOT = Path(__file__).resolve().parents[2]
 
-REAL = ROOT / "tests" / "data" / "real" / "3DSSG_subset" / "relationships_validation.json"  # the excerpt
+REAL = ROOT / "tests" / "data" / "real" / SSG_DIR / relationships_file("validation")  # the excerpt
 SIDE = {"left": (0, -1), "right": (0, 1), "front": (1, -1), "behind": (1, 1)}
 
 
@@ -61,9 +62,9 @@ def sampled_agreement(out: Path, n_points: int, seed: int = 0) -> tuple[int, int
     rng = np.random.default_rng(seed)
     ok = total = 0
     for split in ("train", "validation"):
-        data = json.loads((out / "3DSSG_subset" / f"relationships_{split}.json").read_text())
+        data = json.loads((out / SSG_DIR / relationships_file(split)).read_text())
         for sg in data["scans"]:
-            scan = read_ply(out / "3RScan" / sg["scan"] / "labels.instances.align.annotated.v2.ply")
+            scan = read_ply(out / RSCAN_DIR / sg["scan"] / ALIGNED)
             groups = faces_by_object(scan.object_ids.astype(np.int64), scan.faces)
             cent = {int(k): sample_surface(scan.vertices, groups[int(k)][0], n_points, rng).mean(0)
                     for k in sg["objects"]}
@@ -93,7 +94,7 @@ def main() -> None:
           f"vertices per scan median {int(np.median(v))} (min {v.min()}, max {v.max()})")
     gen = {"scans": []}
     for split in ("train", "validation"):
-        gen["scans"] += json.loads((out / "3DSSG_subset" / f"relationships_{split}.json").read_text())["scans"]
+        gen["scans"] += json.loads((out / SSG_DIR / relationships_file(split)).read_text())["scans"]
     real = relationship_stats(json.loads(Path(args.real).read_text()))
     print(table(real, relationship_stats(gen)))
     for n in (128, 1024):
