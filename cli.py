@@ -17,6 +17,7 @@ from oar_data.registry import (
     DEVICES,
     ENCODERS,
     HEADINGS,
+    OBJECTIVES,
     PRECISIONS,
     SCALES,
     SPLITS,
@@ -263,7 +264,7 @@ def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, enc
 @click.option("--epochs", default=10, show_default=True, type=POSITIVE)
 @click.option("--mask-ratio", default=0.75, show_default=True, type=FloatRange(0, 1, min_open=True, max_open=True),
               help="Share of each object's patches the student does not see.")
-@click.option("--objective", type=click.Choice(["latent", "reconstruct"]), default="latent", show_default=True,
+@click.option("--objective", type=click.Choice(list(OBJECTIVES)), default="latent", show_default=True,
               help="latent: predict the EMA teacher's features of the masked patches (RI-MAE); reconstruct: their "
                    "points in each patch's yaw frame (Chamfer distance).")
 @click.option("--seed", default=0, show_default=True, type=COUNT)

@@ -11,7 +11,8 @@ them as choices without loading torch. Each name is implemented where its layer 
 - HEADINGS: where a generated scan's frame faces (``oar_data.samplegen.heading``);
 - COMPRESSORS: the shard codecs (``oar_data.shard_io.compressors``);
 - BCE_REDUCTIONS: how the relation BCE reduces an edge's predicates (``oar_model.config``);
-- CONTEXTS: how `oar predict` groups a scan's objects (``pipelines.predict_scan``).
+- CONTEXTS: how `oar predict` groups a scan's objects (``pipelines.predict_scan``);
+- OBJECTIVES: what `oar pretrain`'s predictor predicts (``oar_model.pretrain.LatentPretrainer``).
 """
 from __future__ import annotations
 
@@ -31,3 +32,6 @@ COMPRESSORS = ("zstd", "lz4", "none")
 # VL-SAT convention, the default) or "sum" (the paper's 1/|E| sum_ij BCE(s_ij, y_ij) read with a summed BCE).
 BCE_REDUCTIONS = ("mean", "sum")
 CONTEXTS = ("whole", "subgraphs")
+# What the predictor predicts for the masked patches: the teacher's tokens ("latent", RI-MAE) or the patches' own
+# points in their yaw frames ("reconstruct", Point-MAE's target made invariant, scored by Chamfer distance).
+OBJECTIVES = ("latent", "reconstruct")

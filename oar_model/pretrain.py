@@ -21,14 +21,12 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from oar_data.registry import OBJECTIVES
 from oar_model.fsoe import FSOEncoder, RelPosBlock
 from oar_model.layers import mlp
 
 # RI-MAE's teacher momentum, raised along a cosine from the first to the last step.
 EMA_START, EMA_END = 0.99, 0.9996
-# What the predictor predicts for the masked patches: the teacher's tokens ("latent", RI-MAE) or the patches' own
-# points in their yaw frames ("reconstruct", Point-MAE's target made invariant, scored by Chamfer distance).
-OBJECTIVES = ("latent", "reconstruct")
 
 
 def ema_momentum(step: int, total_steps: int) -> float:

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from oar_data.atomic import append_line, dumps
-from oar_data.registry import DEVICES, PRECISIONS
+from oar_data.registry import DEVICES, OBJECTIVES, PRECISIONS
 from pipelines.checkpoint import load_weights, lr_factor, plot_curves, save, training_payload
 from pipelines.encoder_init import ENCODER_FILE, encoder_payload
 
@@ -41,7 +41,7 @@ class PretrainConfig:
     weight_decay: float = 0.05
     warmup_epochs: float = 3.0
     mask_ratio: float = 0.75
-    objective: str = "latent"      # see oar_model.pretrain.OBJECTIVES
+    objective: str = "latent"      # a name of OBJECTIVES (oar_data.registry)
     resume: bool = False
     threads: int = 0               # 0: all cores of this process's share
     device: str = "auto"
@@ -60,8 +60,6 @@ class PretrainConfig:
             if not ok or not low <= value < high or (name in ("lr", "mask_ratio") and value == 0):
                 raise ValueError(f"pretrain: {name} = {value!r}; expected a finite number in "
                                  f"{'(' if name in ('lr', 'mask_ratio') else '['}{low}, {high})")
-        from oar_model.pretrain import OBJECTIVES
-
         if self.objective not in OBJECTIVES:
             raise ValueError(f"pretrain: objective = {self.objective!r}; expected one of {OBJECTIVES}")
         if self.device not in DEVICES:
