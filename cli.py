@@ -44,6 +44,44 @@ SEED = click.IntRange(0, 2**31 - 1)
 THREADS = click.IntRange(0, 4096)
 
 
+class ConfigOption(click.Option):
+    """An option whose default is the field of its name in its command's config dataclasses (``StageCommand``),
+    shown in --help: the config says it once."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("show_default", True)
+        super().__init__(*args, **kwargs)
+
+
+def option(*param_decls: str, **kwargs):
+    """``click.option`` of a ConfigOption (no ``default=``: the config's)."""
+    return click.option(*param_decls, cls=ConfigOption, **kwargs)
+
+
+class StageCommand(click.Command):
+    """A command that builds the config dataclasses ``configs`` ("module:Class"). Its ConfigOptions take the
+    defaults of their fields (the first class that has the field) when the command parses its arguments, its --help
+    included: the stages are imported then, so `oar --help` imports none of them."""
+
+    def __init__(self, *args, configs: tuple[str, ...], **kwargs):
+        super().__init__(*args, **kwargs)
+        self.configs = configs
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        import dataclasses
+        import importlib
+
+        defaults: dict = {}
+        for path in reversed(self.configs):
+            module, name = path.split(":")
+            fields = dataclasses.fields(getattr(importlib.import_module(module), name))
+            defaults.update({f.name: f.default for f in fields if f.default is not dataclasses.MISSING})
+        for param in self.params:
+            if isinstance(param, ConfigOption):
+                param.default = defaults[param.name]
+        return super().parse_args(ctx, args)
+
+
 class FloatRange(click.FloatRange):
     """click.FloatRange that also refuses NaN and infinities (NaN passes every comparison)."""
 
@@ -84,22 +122,22 @@ def main() -> None:
     """OAR: observer-aware 3D scene graph generation on 3RScan / 3DSSG."""
 
 
-@main.command("make-samples")
+@main.command("make-samples", cls=StageCommand, configs=("oar_data.samplegen.config:SampleConfig",))
 @click.argument("out", type=click.Path(file_okay=False))
-@click.option("--scans", default=12, show_default=True, type=POSITIVE, help="Scans in all (references and rescans).")
-@click.option("--seed", default=0, show_default=True, type=SEED)
-@click.option("--density", default=1.0, show_default=True, type=FloatRange(min=0, min_open=True),
-              help="Vertex density: 1.0 real size, e.g. 0.05 light.")
-@click.option("--axis-aligned", is_flag=True, help="Walls along x/y instead of an arbitrary yaw per environment.")
-@click.option("--heading", default="entrance", show_default=True, type=click.Choice(list(HEADINGS)),
-              help="Where a scan's frame faces: from the door into the room (as real rescans), or anywhere "
-                   "(ignored with --axis-aligned).")
-@click.option("--val-fraction", default=0.25, show_default=True, type=FloatRange(0, 1),
-              help="Share of scans in validation (whole environments go to one split).")
-@click.option("--rule-labels/--no-rule-labels", default=True, show_default=True,
-              help="Also write the rule's directional labels at every 15 degrees (3DSSG_subset/"
-                   "oar_directional_rule.json, an OAR extension: docs/formats.md), for `oar evaluate --dense`.")
-@click.option("--overwrite", is_flag=True, help="Replace an existing sample set in OUT.")
+@option("--scans", type=POSITIVE, help="Scans in all (references and rescans).")
+@option("--seed", type=SEED)
+@option("--density", type=FloatRange(min=0, min_open=True),
+        help="Vertex density: 1.0 real size, e.g. 0.05 light.")
+@option("--axis-aligned", is_flag=True, help="Walls along x/y instead of an arbitrary yaw per environment.")
+@option("--heading", type=click.Choice(list(HEADINGS)),
+        help="Where a scan's frame faces: from the door into the room (as real rescans), or anywhere "
+             "(ignored with --axis-aligned).")
+@option("--val-fraction", type=FloatRange(0, 1),
+        help="Share of scans in validation (whole environments go to one split).")
+@option("--rule-labels/--no-rule-labels",
+        help="Also write the rule's directional labels at every 15 degrees (3DSSG_subset/"
+             "oar_directional_rule.json, an OAR extension: docs/formats.md), for `oar evaluate --dense`.")
+@option("--overwrite", is_flag=True, help="Replace an existing sample set in OUT.")
 def make_samples(out, scans, seed, density, axis_aligned, heading, val_fraction, rule_labels, overwrite):
     """Write synthetic scans in the real 3RScan v2 + 3DSSG layout (for demos, tests and benchmarks).
 
@@ -118,20 +156,20 @@ def make_samples(out, scans, seed, density, axis_aligned, heading, val_fraction,
         _fail(e)
 
 
-@main.command("preprocess")
+@main.command("preprocess", cls=StageCommand, configs=("pipelines.preprocess:PreprocessConfig",))
 @click.option("--rscan", required=True, type=click.Path(file_okay=False), help="3RScan folder (with 3RScan.json).")
 @click.option("--ssg", required=True, type=click.Path(file_okay=False), help="3DSSG_subset folder.")
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Shard folder to write (resumable).")
-@click.option("--split", type=click.Choice([*SPLITS, "all"]), default="all", show_default=True)
-@click.option("--points", default=128, show_default=True, type=click.IntRange(min=1), help="Points sampled per object.")
-@click.option("--jobs", default=1, show_default=True, type=click.IntRange(min=-1),
-              help="Parallel processes (joblib; -1 = one per core).")
-@click.option("--seed", default=0, show_default=True, type=SEED)
-@click.option("--shard-size-mb", default=64.0, show_default=True, type=FloatRange(min=0, min_open=True),
-              help="Uncompressed size of a shard (estimated from the JSON); zstd shards take about half that on disk. "
-                   "The writing process holds one shard, so its memory is a few times this, whatever the scan count.")
-@click.option("--compressor", type=click.Choice(list(COMPRESSORS)), default="zstd", show_default=True)
-@click.option("--tolerate-failures", is_flag=True, help="Exit 0 even if some scans failed (they are still recorded).")
+@option("--split", type=click.Choice([*SPLITS, "all"]))
+@option("--points", type=click.IntRange(min=1), help="Points sampled per object.")
+@option("--jobs", type=click.IntRange(min=-1),
+        help="Parallel processes (joblib; -1 = one per core).")
+@option("--seed", type=SEED)
+@option("--shard-size-mb", type=FloatRange(min=0, min_open=True),
+        help="Uncompressed size of a shard (estimated from the JSON); zstd shards take about half that on disk. "
+             "The writing process holds one shard, so its memory is a few times this, whatever the scan count.")
+@option("--compressor", type=click.Choice(list(COMPRESSORS)))
+@option("--tolerate-failures", is_flag=True, help="Exit 0 even if some scans failed (they are still recorded).")
 def preprocess(rscan, ssg, out, split, points, jobs, seed, shard_size_mb, compressor, tolerate_failures):
     """Convert 3RScan + 3DSSG into zarr shards (points, OAGE descriptors for 0/90/180/270°, labels).
 
@@ -166,9 +204,9 @@ def preprocess(rscan, ssg, out, split, points, jobs, seed, shard_size_mb, compre
         sys.exit(1)
 
 
-@main.command("inspect")
+@main.command("inspect", cls=StageCommand, configs=("pipelines.inspect_shards:InspectConfig",))
 @click.argument("shards", type=click.Path(exists=True, file_okay=False))
-@click.option("--json", "as_json", is_flag=True, help="One JSON object instead of tables.")
+@option("--json", "as_json", is_flag=True, help="One JSON object instead of tables.")
 def inspect_cmd(shards, as_json):
     """Counts, predicate histogram, label consistency per frame, Π_θ, size, failed scans."""
     from oar_data.errors import OARError
@@ -180,51 +218,51 @@ def inspect_cmd(shards, as_json):
         _fail(e)
 
 
-@main.command("train")
+@main.command("train", cls=StageCommand, configs=("pipelines.train:TrainConfig", "oar_model.config:ModelConfig"))
 @click.option("--shards", required=True, type=click.Path(exists=True, file_okay=False),
               help="Folder from `oar preprocess`.")
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Run folder: *.pt, log.jsonl, curves.png.")
-@click.option("--epochs", default=100, show_default=True, type=POSITIVE)
-@click.option("--seed", default=0, show_default=True, type=SEED)
-@click.option("--batch-size", default=8, show_default=True, type=POSITIVE, help="Sub-graphs per batch (per rank).")
-@click.option("--lr", default=1e-4, show_default=True, type=FloatRange(min=0, min_open=True))
-@click.option("--warmup-epochs", default=5.0, show_default=True, type=FloatRange(min=0))
-@click.option("--augment", type=click.Choice(list(AUGMENTS)), default="none", show_default=True,
-              help="cardinal: one random cardinal frame per item and epoch; cardinal4: every item in all four "
-                   "cardinal frames per epoch (4x the steps, the paper's '(aug)' baselines); yaw: one random multiple "
-                   "of 15 degrees per item and epoch, with the rule labels of a benchmark from `oar make-samples`.")
-@click.option("--encoder", type=click.Choice(list(ENCODERS)), default="fsoe", show_default=True)
-@click.option("--specialize/--no-specialize", default=True, show_default=True,
-              help="Two relation GNNs with L_orth and L_aux, or one.")
-@click.option("--oage/--no-oage", default=True, show_default=True,
-              help="OAGE descriptors d_ind/d_dep, or the anchors' unified 11-d descriptor.")
-@click.option("--lambda-orth", default=0.05, show_default=True, type=FloatRange(min=0),
-              help="Weight of L_orth (0: the no_orth ablation).")
-@click.option("--lambda-aux", default=0.1, show_default=True, type=FloatRange(min=0),
-              help="Weight of L_aux (0: the no_aux ablation).")
-@click.option("--bce-reduction", default="mean", show_default=True, type=click.Choice(list(BCE_REDUCTIONS)),
-              help="Relation BCE (L_bce, L_aux) per edge: mean or sum over its predicates (docs/model.md).")
-@click.option("--shared-relation-gnn", is_flag=True, help="Both relation pathways share one set of GNN weights.")
-@click.option("--dep-head", type=click.Choice(list(DEP_HEADS)), default="plain", show_default=True,
-              help="plain: the paper's observer-dependent pathway; lifted: run on the four cardinal turns of d_dep "
-                   "so that a 90-degree turn of the observer permutes the directional outputs exactly (C_ind from "
-                   "z_ind and the turns' mean; lifted-zind: z_ind alone). docs/observer.md.")
-@click.option("--val-every", default=1, show_default=True, type=POSITIVE,
-              help="Validate every N epochs (reference frame).")
-@click.option("--resume", is_flag=True, help="Continue from RUN/last.pt.")
-@click.option("--threads", default=0, show_default=True, type=THREADS,
-              help="torch threads (0: the CPUs this process may use, divided among the ranks).")
-@click.option("--device", type=click.Choice(list(DEVICES)), default="auto", show_default=True,
-              help="auto: CUDA when torch sees a GPU, else the CPU.")
-@click.option("--max-steps-per-epoch", default=0, show_default=True, type=COUNT,
-              help="Cap steps per epoch (smoke runs; 0: no cap).")
-@click.option("--precision", type=click.Choice(list(PRECISIONS)), default="fp32", show_default=True,
-              help="bf16: the training forward under bfloat16 autocast, where bf16 is fast (AVX512-BF16/AMX CPUs, "
-                   "CUDA); validation and evaluation stay fp32 (docs/model.md).")
-@click.option("--init", default="", type=click.Path(dir_okay=False),
-              help="Start the encoder from P/encoder.pt of `oar pretrain` (same encoder sizes and points).")
-@click.option("--train-fraction", default=1.0, show_default=True, type=FloatRange(0, 1, min_open=True),
-              help="Train on this seeded share of the train scans (label scarcity; docs/model.md).")
+@option("--epochs", type=POSITIVE)
+@option("--seed", type=SEED)
+@option("--batch-size", type=POSITIVE, help="Sub-graphs per batch (per rank).")
+@option("--lr", type=FloatRange(min=0, min_open=True))
+@option("--warmup-epochs", type=FloatRange(min=0))
+@option("--augment", type=click.Choice(list(AUGMENTS)),
+        help="cardinal: one random cardinal frame per item and epoch; cardinal4: every item in all four "
+             "cardinal frames per epoch (4x the steps, the paper's '(aug)' baselines); yaw: one random multiple "
+             "of 15 degrees per item and epoch, with the rule labels of a benchmark from `oar make-samples`.")
+@option("--encoder", type=click.Choice(list(ENCODERS)))
+@option("--specialize/--no-specialize",
+        help="Two relation GNNs with L_orth and L_aux, or one.")
+@option("--oage/--no-oage",
+        help="OAGE descriptors d_ind/d_dep, or the anchors' unified 11-d descriptor.")
+@option("--lambda-orth", type=FloatRange(min=0),
+        help="Weight of L_orth (0: the no_orth ablation).")
+@option("--lambda-aux", type=FloatRange(min=0),
+        help="Weight of L_aux (0: the no_aux ablation).")
+@option("--bce-reduction", type=click.Choice(list(BCE_REDUCTIONS)),
+        help="Relation BCE (L_bce, L_aux) per edge: mean or sum over its predicates (docs/model.md).")
+@option("--shared-relation-gnn", is_flag=True, help="Both relation pathways share one set of GNN weights.")
+@option("--dep-head", type=click.Choice(list(DEP_HEADS)),
+        help="plain: the paper's observer-dependent pathway; lifted: run on the four cardinal turns of d_dep "
+             "so that a 90-degree turn of the observer permutes the directional outputs exactly (C_ind from "
+             "z_ind and the turns' mean; lifted-zind: z_ind alone). docs/observer.md.")
+@option("--val-every", type=POSITIVE,
+        help="Validate every N epochs (reference frame).")
+@option("--resume", is_flag=True, help="Continue from RUN/last.pt.")
+@option("--threads", type=THREADS,
+        help="torch threads (0: the CPUs this process may use, divided among the ranks).")
+@option("--device", type=click.Choice(list(DEVICES)),
+        help="auto: CUDA when torch sees a GPU, else the CPU.")
+@option("--max-steps-per-epoch", type=COUNT,
+        help="Cap steps per epoch (smoke runs; 0: no cap).")
+@option("--precision", type=click.Choice(list(PRECISIONS)),
+        help="bf16: the training forward under bfloat16 autocast, where bf16 is fast (AVX512-BF16/AMX CPUs, "
+             "CUDA); validation and evaluation stay fp32 (docs/model.md).")
+@option("--init", type=click.Path(dir_okay=False), show_default=False,
+        help="Start the encoder from P/encoder.pt of `oar pretrain` (same encoder sizes and points).")
+@option("--train-fraction", type=FloatRange(0, 1, min_open=True),
+        help="Train on this seeded share of the train scans (label scarcity; docs/model.md).")
 def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, encoder, specialize, oage, lambda_orth,
           lambda_aux, bce_reduction, shared_relation_gnn, dep_head, val_every, resume, threads, device,
           max_steps_per_epoch, precision, init, train_fraction):
@@ -256,25 +294,25 @@ def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, enc
                    f"curves.png in {res['out']}")
 
 
-@main.command("pretrain")
+@main.command("pretrain", cls=StageCommand, configs=("pipelines.pretrain:PretrainConfig",))
 @click.option("--shards", required=True, type=click.Path(exists=True, file_okay=False),
               help="Folder from `oar preprocess`: its train objects (points only) are the data.")
 @click.option("--out", required=True, type=click.Path(file_okay=False),
               help="Run folder: encoder.pt, last.pt, log.jsonl, curves.png.")
-@click.option("--epochs", default=10, show_default=True, type=POSITIVE)
-@click.option("--mask-ratio", default=0.75, show_default=True, type=FloatRange(0, 1, min_open=True, max_open=True),
-              help="Share of each object's patches the student does not see.")
-@click.option("--objective", type=click.Choice(list(OBJECTIVES)), default="latent", show_default=True,
-              help="latent: predict the EMA teacher's features of the masked patches (RI-MAE); reconstruct: their "
-                   "points in each patch's yaw frame (Chamfer distance).")
-@click.option("--seed", default=0, show_default=True, type=COUNT)
-@click.option("--resume", is_flag=True, help="Continue from OUT/last.pt.")
-@click.option("--threads", default=0, show_default=True, type=COUNT,
-              help="torch threads (0: the CPUs this process may use).")
-@click.option("--device", type=click.Choice(list(DEVICES)), default="auto", show_default=True,
-              help="auto: CUDA when torch sees a GPU, else the CPU.")
-@click.option("--precision", type=click.Choice(list(PRECISIONS)), default="fp32", show_default=True,
-              help="bf16: the forward under bfloat16 autocast, where bf16 is fast (see oar train).")
+@option("--epochs", type=POSITIVE)
+@option("--mask-ratio", type=FloatRange(0, 1, min_open=True, max_open=True),
+        help="Share of each object's patches the student does not see.")
+@option("--objective", type=click.Choice(list(OBJECTIVES)),
+        help="latent: predict the EMA teacher's features of the masked patches (RI-MAE); reconstruct: their "
+             "points in each patch's yaw frame (Chamfer distance).")
+@option("--seed", type=COUNT)
+@option("--resume", is_flag=True, help="Continue from OUT/last.pt.")
+@option("--threads", type=THREADS,
+        help="torch threads (0: the CPUs this process may use).")
+@option("--device", type=click.Choice(list(DEVICES)),
+        help="auto: CUDA when torch sees a GPU, else the CPU.")
+@option("--precision", type=click.Choice(list(PRECISIONS)),
+        help="bf16: the forward under bfloat16 autocast, where bf16 is fast (see oar train).")
 def pretrain(shards, out, epochs, mask_ratio, objective, seed, resume, threads, device, precision):
     """Pretrain the yaw-invariant encoder without labels (latent prediction, EMA teacher); a linear probe on
     validation objects reports each epoch. Then `oar train --init OUT/encoder.pt`."""
@@ -292,23 +330,23 @@ def pretrain(shards, out, epochs, mask_ratio, objective, seed, resume, threads, 
     click.echo(f"{res['objects']} train objects; encoder.pt, last.pt, log.jsonl and curves.png in {res['out']}")
 
 
-@main.command("evaluate")
+@main.command("evaluate", cls=StageCommand, configs=("pipelines.evaluate:EvaluateConfig",))
 @click.option("--checkpoint", "checkpoints", required=True, multiple=True, type=click.Path(exists=True, dir_okay=False),
               help="Repeat to compare models side by side; runs differing only by seed are aggregated.")
 @click.option("--shards", required=True, type=click.Path(exists=True, file_okay=False))
-@click.option("--split", type=click.Choice(list(SPLITS)), default="validation", show_default=True)
+@option("--split", type=click.Choice(list(SPLITS)))
 @click.option("--frames", default="0,90,180,270", show_default=True, type=AngleList(integers=True),
               help="Cardinal frames, comma-separated.")
-@click.option("--dense", is_flag=True, help="Also every --dense-step degrees, the scene rotated on the fly.")
-@click.option("--dense-step", default=30, show_default=True, type=click.IntRange(1, 360),
-              help="Degrees between the dense sweep's angles (a divisor of 360; 15 reaches every angle a generated "
-                   "benchmark's rule labels).")
-@click.option("--georule", is_flag=True, help="Add '<model> + GeoRule-Hybrid' rows (the paper's control).")
-@click.option("--frame-average", is_flag=True, help=FRAME_AVERAGE_HELP)
+@option("--dense", is_flag=True, help="Also every --dense-step degrees, the scene rotated on the fly.")
+@option("--dense-step", type=click.IntRange(1, 360),
+        help="Degrees between the dense sweep's angles (a divisor of 360; 15 reaches every angle a generated "
+             "benchmark's rule labels).")
+@option("--georule", is_flag=True, help="Add '<model> + GeoRule-Hybrid' rows (the paper's control).")
+@option("--frame-average", is_flag=True, help=FRAME_AVERAGE_HELP)
 @click.option("--out", default=None, type=click.Path(file_okay=False), help="metrics.json, CSV, PNGs.")
-@click.option("--threads", default=0, show_default=True, type=THREADS,
-              help="torch threads (0: the CPUs this process may use).")
-@click.option("--device", type=click.Choice(list(DEVICES)), default="auto", show_default=True)
+@option("--threads", type=THREADS,
+        help="torch threads (0: the CPUs this process may use).")
+@option("--device", type=click.Choice(list(DEVICES)))
 def evaluate(checkpoints, shards, split, frames, dense, dense_step, georule, frame_average, out, threads, device):
     """The benchmark's metrics (Tables 1-3 of the paper) in each observer frame.
 
@@ -332,21 +370,21 @@ def evaluate(checkpoints, shards, split, frames, dense, dense_step, georule, fra
         click.echo(f"metrics.json, metrics.csv, tables.txt and PNGs in {out}")
 
 
-@main.command("export-graphs")
+@main.command("export-graphs", cls=StageCommand, configs=("pipelines.export_graphs:ExportConfig",))
 @click.option("--checkpoint", required=True, type=click.Path(exists=True, dir_okay=False))
 @click.option("--shards", required=True, type=click.Path(exists=True, file_okay=False))
 @click.option("--out", required=True, type=click.Path(file_okay=False))
-@click.option("--split", type=click.Choice(list(SPLITS)), default="validation", show_default=True)
+@option("--split", type=click.Choice(list(SPLITS)))
 @click.option("--frames", default="0,90,180,270", show_default=True, type=AngleList(integers=False),
               help="Comma-separated angles in degrees.")
-@click.option("--threshold", default=0.5, show_default=True, type=FloatRange(0, 1, max_open=True),
-              help="Write predicates with probability above it.")
+@option("--threshold", type=FloatRange(0, 1, max_open=True),
+        help="Write predicates with probability above it.")
 @click.option("--format", "formats", default="json,h5", show_default=True, help="json, h5 or both.")
-@click.option("--pictures", is_flag=True, help="A top-down PNG per sub-graph and frame.")
-@click.option("--frame-average", is_flag=True, help=FRAME_AVERAGE_HELP)
-@click.option("--threads", default=0, show_default=True, type=THREADS,
-              help="torch threads (0: the CPUs this process may use).")
-@click.option("--device", type=click.Choice(list(DEVICES)), default="auto", show_default=True)
+@option("--pictures", is_flag=True, help="A top-down PNG per sub-graph and frame.")
+@option("--frame-average", is_flag=True, help=FRAME_AVERAGE_HELP)
+@option("--threads", type=THREADS,
+        help="torch threads (0: the CPUs this process may use).")
+@option("--device", type=click.Choice(list(DEVICES)))
 def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pictures, frame_average, threads,
                   device):
     """Write predicted scene graphs: 3DSSG-layout JSON per frame, dense HDF5, optional pictures.
@@ -369,7 +407,7 @@ def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pi
         click.echo(f"{len(res['pictures'])} pictures under {out}/pictures")
 
 
-@main.command("predict")
+@main.command("predict", cls=StageCommand, configs=("pipelines.predict_scan:PredictConfig",))
 @click.option("--checkpoint", required=True, type=click.Path(exists=True, dir_okay=False))
 @click.option("--scan", required=True, type=click.Path(exists=True),
               help="A 3RScan scan folder, or a mesh / point cloud file (PLY, OBJ, GLB, ...) with --instances.")
@@ -389,17 +427,17 @@ def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pi
 @click.option("--labels", default=None, type=click.Path(exists=True, dir_okay=False),
               help='JSON {"<id>": "<class>" or null}; null: the model predicts the class (marked).')
 @click.option("--objects", default="all", show_default=True, help="all, or comma-separated object ids.")
-@click.option("--threshold", default=0.5, show_default=True, type=FloatRange(0, 1, max_open=True),
-              help="Write predicates with probability above it.")
+@option("--threshold", type=FloatRange(0, 1, max_open=True),
+        help="Write predicates with probability above it.")
 @click.option("--points", default=None, type=POSITIVE, help="Points per object (default: the checkpoint's).")
-@click.option("--seed", default=0, show_default=True, type=SEED, help="Sampling seed (as `oar preprocess --seed`).")
-@click.option("--context", type=click.Choice(list(CONTEXTS)), default="whole", show_default=True,
-              help="Predict the whole graph at once, or overlapping 9-object neighbourhoods merged per pair.")
-@click.option("--pictures", is_flag=True, help="A top view in the observer's frame: DIR/view.png "
-              "(DIR/view_<θ>.png per frame with several yaws).")
-@click.option("--frame-average", is_flag=True, help=FRAME_AVERAGE_HELP)
-@click.option("--device", type=click.Choice(list(DEVICES)), default="auto", show_default=True)
-@click.option("--threads", default=0, show_default=True, type=THREADS, help="torch threads (0: torch's default).")
+@option("--seed", type=SEED, help="Sampling seed (as `oar preprocess --seed`).")
+@option("--context", type=click.Choice(list(CONTEXTS)),
+        help="Predict the whole graph at once, or overlapping 9-object neighbourhoods merged per pair.")
+@option("--pictures", is_flag=True, help="A top view in the observer's frame: DIR/view.png "
+        "(DIR/view_<θ>.png per frame with several yaws).")
+@option("--frame-average", is_flag=True, help=FRAME_AVERAGE_HELP)
+@option("--device", type=click.Choice(list(DEVICES)))
+@option("--threads", type=THREADS, help="torch threads (0: torch's default).")
 def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_json, instances, labels, objects,
             threshold, points, seed, context, pictures, frame_average, device, threads):
     """The scene graph of one scan as an observer at a given pose sees it (every object, every pair).
@@ -425,10 +463,10 @@ def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_
         click.echo(f"  {path}")
 
 
-@main.command("view")
+@main.command("view", cls=StageCommand, configs=("pipelines.view:ViewConfig",))
 @click.argument("input_dir", metavar="INPUT", type=click.Path(exists=True, file_okay=False))
-@click.option("--out", default="view.html", show_default=True, type=click.Path(dir_okay=False),
-              help="The HTML file to write (opens from disk, no network).")
+@option("--out", type=click.Path(dir_okay=False),
+        help="The HTML file to write (opens from disk, no network).")
 @click.option("--scan", default=None, help="With an `oar export-graphs` folder: the scan to show.")
 @click.option("--shards", default=None, type=click.Path(exists=True, file_okay=False),
               help="With an export: its shards, if they moved (default: the folder graphs.h5 names).")
@@ -445,7 +483,7 @@ def view(input_dir, out, scan, shards):
                f"{res['bytes'] / 1e6:.2f} MB: {res['html']}")
 
 
-@main.command("experiment")
+@main.command("experiment", cls=StageCommand, configs=("pipelines.experiment.config:ExperimentConfig",))
 @click.option("--work", type=click.Path(file_okay=False), help="Work folder (resumable; per-run metrics files).")
 @click.option("--report", "report_work", type=click.Path(exists=True, file_okay=False),
               help="Write the tables of a work folder instead of running (with --out).")
@@ -458,18 +496,18 @@ def view(input_dir, out, scan, shards):
 @click.option("--rscan", type=click.Path(exists=True, file_okay=False), help="A 3RScan folder instead of the "
               "scale's generated benchmark (with --ssg).")
 @click.option("--ssg", type=click.Path(exists=True, file_okay=False), help="Its 3DSSG_subset folder.")
-@click.option("--plan", default="paper", show_default=True, help="A plan name in experiments/ or a .toml file.")
-@click.option("--scale", type=click.Choice(list(SCALES)), default="small", show_default=True)
+@option("--plan", help="A plan name in experiments/ or a .toml file.")
+@option("--scale", type=click.Choice(list(SCALES)))
 @click.option("--benchmark-seed", default=None, type=SEED,
               help="Generate the scale's benchmark with this make-samples seed instead of the plan's (a second "
                    "benchmark made by the same command).")
 @click.option("--seeds", default=None, help="Comma-separated training seeds (default: the scale's).")
 @click.option("--only", default="", help="Comma-separated row names to run.")
-@click.option("--parallel", default=1, show_default=True, type=POSITIVE, help="Trainings side by side.")
-@click.option("--threads", default=0, show_default=True, type=THREADS,
-              help="torch threads in all (0: the CPUs this process may use).")
-@click.option("--precision", type=click.Choice(list(PRECISIONS)), default="fp32", show_default=True,
-              help="Every training's --precision (see oar train); a work folder holds one.")
+@option("--parallel", type=POSITIVE, help="Trainings side by side.")
+@option("--threads", type=THREADS,
+        help="torch threads in all (0: the CPUs this process may use).")
+@option("--precision", type=click.Choice(list(PRECISIONS)),
+        help="Every training's --precision (see oar train); a work folder holds one.")
 def experiment(work, report_work, out, restore_from, project, rscan, ssg, plan, scale, benchmark_seed, seeds, only,
                parallel, threads, precision):
     """The paper's protocol (Tables 1-4, several seeds) as one resumable command; --report publishes the tables.
@@ -512,14 +550,14 @@ def experiment(work, report_work, out, restore_from, project, rscan, ssg, plan, 
     click.echo(f"runs and metrics in {work}; publish with: oar experiment --report {work} --out docs")
 
 
-@main.command("demo")
-@click.option("--out", default="demo-out", show_default=True, type=click.Path(file_okay=False))
+@main.command("demo", cls=StageCommand, configs=("pipelines.demo:DemoConfig",))
+@option("--out", type=click.Path(file_okay=False))
 @click.option("--samples", default=None, type=click.Path(file_okay=False),
               help="Sample set (default: the repo's samples/).")
-@click.option("--epochs", default=80, show_default=True, type=POSITIVE)
-@click.option("--lr", default=1e-3, show_default=True, type=FloatRange(min=0, min_open=True),
-              help="Higher than the paper's 1e-4: the demo run is short.")
-@click.option("--jobs", default=2, show_default=True, type=click.IntRange(min=-1))
+@option("--epochs", type=POSITIVE)
+@option("--lr", type=FloatRange(min=0, min_open=True),
+        help="Higher than the paper's 1e-4: the demo run is short.")
+@option("--jobs", type=click.IntRange(min=-1))
 def demo(out, samples, epochs, lr, jobs):
     """End to end on the shipped samples: preprocess -> train -> evaluate 4 frames -> export.
 

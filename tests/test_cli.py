@@ -63,3 +63,31 @@ def test_good_frames_reach_the_config_as_numbers():
 
     assert AngleList(integers=True).convert("0, 90,270", None, None) == (0, 90, 270)
     assert AngleList(integers=False).convert("22.5,-90", None, None) == (22.5, -90.0)
+
+
+def test_options_take_their_defaults_from_the_configs_and_the_help_shows_them():
+    import dataclasses
+    import importlib
+
+    from cli import ConfigOption
+
+    for name, command in main.commands.items():
+        res = _run([name, "--help"])  # parsing resolves the defaults
+        assert res.exit_code == 0, res.output
+        classes = [getattr(importlib.import_module(p.split(":")[0]), p.split(":")[1]) for p in command.configs]
+        options = [p for p in command.params if isinstance(p, ConfigOption)]
+        assert options, name
+        for param in options:
+            field = next(f for c in classes for f in dataclasses.fields(c) if f.name == param.name)
+            assert param.default == field.default and type(param.default) is type(field.default), (name, param.name)
+    assert "[default: 100; x>=1]" in _run(["train", "--help"]).output  # TrainConfig.epochs
+
+
+def test_top_level_help_imports_no_stage():
+    import subprocess
+    import sys
+
+    code = "import sys, cli; sys.argv = ['oar', '--help']\ntry:\n    cli.main()\nexcept SystemExit:\n    pass\n" \
+           "print(sorted(m for m in ('torch', 'numpy', 'zarr', 'pipelines.train') if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]"
