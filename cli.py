@@ -42,6 +42,8 @@ COUNT = click.IntRange(min=0)
 # Seeds and thread counts reach torch and numpy as C integers (the train seed times 100003, see pipelines.train).
 SEED = click.IntRange(0, 2**31 - 1)
 THREADS = click.IntRange(0, 4096)
+# What --threads 0 means for every command that runs the model (pipelines.threads.choose_threads).
+AUTO_THREADS = "0: the CPUs this process may use but one, at least 1"
 
 
 class ConfigOption(click.Option):
@@ -251,7 +253,7 @@ def inspect_cmd(shards, as_json):
         help="Validate every N epochs (reference frame).")
 @option("--resume", is_flag=True, help="Continue from RUN/last.pt.")
 @option("--threads", type=THREADS,
-        help="torch threads (0: the CPUs this process may use, divided among the ranks).")
+        help=f"torch threads ({AUTO_THREADS}; divided among the ranks).")
 @option("--device", type=click.Choice(list(DEVICES)),
         help="auto: CUDA when torch sees a GPU, else the CPU.")
 @option("--max-steps-per-epoch", type=COUNT,
@@ -308,7 +310,7 @@ def train(shards, out, epochs, seed, batch_size, lr, warmup_epochs, augment, enc
 @option("--seed", type=COUNT)
 @option("--resume", is_flag=True, help="Continue from OUT/last.pt.")
 @option("--threads", type=THREADS,
-        help="torch threads (0: the CPUs this process may use).")
+        help=f"torch threads ({AUTO_THREADS}).")
 @option("--device", type=click.Choice(list(DEVICES)),
         help="auto: CUDA when torch sees a GPU, else the CPU.")
 @option("--precision", type=click.Choice(list(PRECISIONS)),
@@ -345,7 +347,7 @@ def pretrain(shards, out, epochs, mask_ratio, objective, seed, resume, threads, 
 @option("--frame-average", is_flag=True, help=FRAME_AVERAGE_HELP)
 @click.option("--out", default=None, type=click.Path(file_okay=False), help="metrics.json, CSV, PNGs.")
 @option("--threads", type=THREADS,
-        help="torch threads (0: the CPUs this process may use).")
+        help=f"torch threads ({AUTO_THREADS}).")
 @option("--device", type=click.Choice(list(DEVICES)))
 def evaluate(checkpoints, shards, split, frames, dense, dense_step, georule, frame_average, out, threads, device):
     """The benchmark's metrics (Tables 1-3 of the paper) in each observer frame.
@@ -383,7 +385,7 @@ def evaluate(checkpoints, shards, split, frames, dense, dense_step, georule, fra
 @option("--pictures", is_flag=True, help="A top-down PNG per sub-graph and frame.")
 @option("--frame-average", is_flag=True, help=FRAME_AVERAGE_HELP)
 @option("--threads", type=THREADS,
-        help="torch threads (0: the CPUs this process may use).")
+        help=f"torch threads ({AUTO_THREADS}).")
 @option("--device", type=click.Choice(list(DEVICES)))
 def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pictures, frame_average, threads,
                   device):
@@ -437,7 +439,7 @@ def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pi
         "(DIR/view_<θ>.png per frame with several yaws).")
 @option("--frame-average", is_flag=True, help=FRAME_AVERAGE_HELP)
 @option("--device", type=click.Choice(list(DEVICES)))
-@option("--threads", type=THREADS, help="torch threads (0: torch's default).")
+@option("--threads", type=THREADS, help=f"torch threads ({AUTO_THREADS}).")
 def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_json, instances, labels, objects,
             threshold, points, seed, context, pictures, frame_average, device, threads):
     """The scene graph of one scan as an observer at a given pose sees it (every object, every pair).
@@ -505,7 +507,7 @@ def view(input_dir, out, scan, shards):
 @click.option("--only", default="", help="Comma-separated row names to run.")
 @option("--parallel", type=POSITIVE, help="Trainings side by side.")
 @option("--threads", type=THREADS,
-        help="torch threads in all (0: the CPUs this process may use).")
+        help="torch threads in all, shared by the --parallel trainings (0: all the CPUs this process may use).")
 @option("--precision", type=click.Choice(list(PRECISIONS)),
         help="Every training's --precision (see oar train); a work folder holds one.")
 def experiment(work, report_work, out, restore_from, project, rscan, ssg, plan, scale, benchmark_seed, seeds, only,

@@ -491,8 +491,7 @@ def run(cfg: PredictConfig) -> dict:
     observers = make_observers(cfg, src)  # a bad pose fails before the checkpoint or the mesh is read
     pictures = _picture_names(observers) if cfg.pictures else []
     paths = _check_out(Path(cfg.out), ["graph.json", "graph.h5"] + pictures)
-    if cfg.threads:
-        set_threads(cfg.threads)
+    set_threads(cfg.threads)
     model, ck = load_model(cfg.checkpoint)
     classes, relationships = tuple(ck["classes"]), tuple(ck["relationships"])
     n_points = int(ck["model_cfg"].get("n_points", 128))

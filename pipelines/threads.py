@@ -2,7 +2,7 @@
 
 On a shared 2-core machine OpenMP's default policy keeps idle worker threads spinning for a while after each
 parallel region; beside another CPU-bound process those spinning threads steal the cores the real work needs
-(the test suite ran ~10x slower beside two busy processes). ``OMP_WAIT_POLICY=PASSIVE`` makes idle threads sleep.
+(docs/performance.md, `step.py busy`). ``OMP_WAIT_POLICY=PASSIVE`` makes idle threads sleep.
 It must be in the environment before torch starts its OpenMP runtime, so ``cli.py`` and the tests set it first
 (``passive_wait_env``); a value the user set is kept.
 """
@@ -29,10 +29,11 @@ def usable_cpus() -> int:
 
 def choose_threads(requested: int = 0, share: int = 1) -> int:
     """``requested`` if > 0 (``--threads``), else one CPU fewer than this process may use, divided among ``share``
-    processes (>= 1). Why one fewer: the step is thousands of small kernels; on a 2-core machine 2 threads are
-    barely faster than 1 when idle but several times slower beside one busy process (spinning threads), and slower
-    when idle with passive waiting, while 1 thread keeps its speed (`python bench/step.py busy`; the figures are in
-    docs/performance.md). The spare CPU also serves the data loading, the metrics threads and other processes."""
+    processes (>= 1): what ``--threads 0`` means for every command that runs the model. Why one fewer: the step is
+    thousands of small kernels; on a 2-core machine 2 threads are barely faster than 1 when idle but several times
+    slower beside one busy process (spinning threads), and slower when idle with passive waiting, while 1 thread
+    keeps its speed (`python bench/step.py busy`; the figures are in docs/performance.md). The spare CPU also serves
+    the data loading, the metrics threads and other processes."""
     if requested < 0 or share < 1:
         raise ValueError(f"threads: requested = {requested}, share = {share}; expected requested >= 0, share >= 1")
     return requested if requested > 0 else max(1, (usable_cpus() - 1) // share)
