@@ -23,11 +23,15 @@ VIEW_YAWS = (0.0, 30.0, 90.0, -90.0)  # `oar predict --yaw` of the view tests: f
 RESCAN_T = np.array([[0.0, -1.0, 0.0, 0.5], [1.0, 0.0, 0.0, -0.25], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
 
 
-def small_model():
-    """The ModelConfig the training tests use: every part of OAR, at sizes a 2-core CPU trains in seconds."""
+# The model sizes of the tests that train on shards: every part of OAR, at sizes a 2-core CPU trains in seconds.
+SMALL_MODEL = {"hidden": 32, "gnn_heads": 4, "fsoe_dim": 32, "fsoe_heads": 2}
+
+
+def small_model(**switches):
+    """The ModelConfig of those tests (SMALL_MODEL), with ``switches`` on top."""
     from oar_model import ModelConfig
 
-    return ModelConfig(hidden=32, gnn_heads=4, fsoe_dim=32, fsoe_heads=2)
+    return ModelConfig(**SMALL_MODEL, **switches)
 
 
 def box(centre, size, subdiv: int = 3) -> tuple[np.ndarray, np.ndarray]:

@@ -11,6 +11,9 @@ import math
 import pytest
 import torch
 
+# The model sizes of the unit tests on random batches (their points: random_batch's default 32 per object).
+SMALL = {"hidden": 32, "n_points": 32, "fsoe_patches": 8, "fsoe_k": 8, "fsoe_dim": 32, "gnn_heads": 4}
+
 
 def random_batch(n_graphs: int = 2, n_objects: int = 4, n_points: int = 32, seed: int = 0,
                  n_classes: int = 160, n_predicates: int = 26) -> dict[str, torch.Tensor]:

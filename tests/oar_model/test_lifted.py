@@ -11,9 +11,10 @@ from oar_data.frames import CARDINAL, columns_permutation, rotate_points
 from oar_model import ModelConfig, build_model
 from oar_model.losses import compute_loss
 from oar_model.oar import turned_dep
+from tests.oar_model.conftest import SMALL as UNIT_SIZES
 from tests.oar_model.conftest import random_batch
 
-SMALL = dict(hidden=32, n_points=32, fsoe_patches=8, fsoe_k=8, fsoe_dim=32, gnn_heads=4, dropout=0.0)
+SMALL = {**UNIT_SIZES, "dropout": 0.0}  # exact comparisons: no dropout
 N_GRAPHS, N_OBJECTS = 2, 4
 
 

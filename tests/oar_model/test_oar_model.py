@@ -7,10 +7,9 @@ import pytest
 import torch
 
 from oar_model import ModelConfig, build_model, check_batch, compute_loss, orth_loss
+from tests.oar_model.conftest import SMALL
 
 pytestmark = pytest.mark.usefixtures("single_thread")
-
-SMALL = dict(hidden=32, n_points=32, fsoe_patches=8, fsoe_k=8, fsoe_dim=32, gnn_heads=4)
 
 
 def _model(seed: int = 0, **overrides):

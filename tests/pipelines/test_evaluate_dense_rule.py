@@ -4,6 +4,7 @@ import json
 import numpy as np
 import pytest
 from test_evaluate import Oracle, cfg_for
+from tiny_dataset import small_model
 
 from oar_data.frames import CARDINAL
 from oar_data.rule_labels import RULE_ANGLES
@@ -37,13 +38,12 @@ def test_dense_step_that_misses_rule_angles_scores_them_c_ind_only(rule_benchmar
 
 @pytest.fixture(scope="module")
 def rule_checkpoint(rule_benchmark, tmp_path_factory):
-    from oar_model import ModelConfig
     from pipelines.train import TrainConfig
     from pipelines.train import run as train
 
     out = tmp_path_factory.mktemp("rule_run")
     train(TrainConfig(shards=str(rule_benchmark[2]), out=str(out), epochs=1, warmup_epochs=0, progress=False),
-          ModelConfig(hidden=32, gnn_heads=4, fsoe_dim=32, fsoe_heads=2))
+          small_model())
     return out / "best.pt"
 
 

@@ -9,16 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from tiny_dataset import REF
+from tiny_dataset import REF, small_model
 
 from oar_data.frames import column_permutation
 from oar_data.stream import ShardSet
-from oar_model import ModelConfig, build_model
+from oar_model import build_model
 from pipelines.evaluate import EvaluateConfig, evaluate_model
 from pipelines.export_graphs import ExportConfig, read_h5_items, run
 from pipelines.predict_shards import predict_items
 
-SMALL = dict(hidden=32, gnn_heads=4, fsoe_dim=32, fsoe_heads=2)
 MODELS = {"oar": {}, "baseline": dict(encoder="pointnet", specialize=False, oage=False)}
 
 
@@ -29,7 +28,7 @@ def val_set(tiny_shards):
 
 def model_of(name: str):
     torch.manual_seed(0)
-    return build_model(ModelConfig(**SMALL, **MODELS[name])).eval()
+    return build_model(small_model(**MODELS[name])).eval()
 
 
 def worst_turn_error(model, shardset, theta: float, frame_average: bool) -> tuple[float, float]:
@@ -112,7 +111,7 @@ def lifted_run(tiny_shards, tmp_path_factory):
 
     out = tmp_path_factory.mktemp("lifted")
     train(TrainConfig(shards=str(tiny_shards), out=str(out), epochs=1, warmup_epochs=0, progress=False),
-          ModelConfig(**SMALL, dep_head="lifted"))
+          small_model(dep_head="lifted"))
     return out
 
 
@@ -140,7 +139,7 @@ def test_resume_refuses_the_other_head(lifted_run, tiny_shards):
 
     with pytest.raises(OARError, match="dep_head"):
         train(TrainConfig(shards=str(tiny_shards), out=str(lifted_run), epochs=1, warmup_epochs=0, resume=True,
-                          progress=False), ModelConfig(**SMALL))
+                          progress=False), small_model())
 
 
 @pytest.mark.parametrize("context", ["whole", "subgraphs"])

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from tiny_dataset import SMALL_MODEL
 
 import pipelines.pretrain as pt
 from oar_data.frames import rotate_points
@@ -14,8 +15,6 @@ from pipelines.checkpoint import load
 from pipelines.encoder_init import ENCODER_KIND
 from pipelines.errors import CheckpointError
 from pipelines.train import model_config
-
-SMALL = {"hidden": 32, "gnn_heads": 4, "fsoe_dim": 32, "fsoe_heads": 2}
 
 
 def _cfg(shards, out, **kw):
@@ -32,7 +31,7 @@ def _records(folder):
 def pretrained(tiny_shards, tmp_path_factory):
     """A 2-epoch pretraining run of the small FSOE on the tiny shards' 4 train objects."""
     out = tmp_path_factory.mktemp("pre")
-    res = pt.run(_cfg(tiny_shards, out), model_config(tiny_shards, **SMALL))
+    res = pt.run(_cfg(tiny_shards, out), model_config(tiny_shards, **SMALL_MODEL))
     return out, res
 
 
@@ -57,7 +56,7 @@ def test_labels_never_reach_the_loss(tiny_shards, tmp_path, monkeypatch, pretrai
         return (real(shards, split) * 7 + 3) % 160
 
     monkeypatch.setattr(pt, "object_labels", other_labels)
-    pt.run(_cfg(tiny_shards, tmp_path / "other"), model_config(tiny_shards, **SMALL))
+    pt.run(_cfg(tiny_shards, tmp_path / "other"), model_config(tiny_shards, **SMALL_MODEL))
     assert calls  # the probe did read them
     a, b = load(pretrained[0] / "last.pt"), load(tmp_path / "other" / "last.pt")
     assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
@@ -68,7 +67,7 @@ def test_labels_never_reach_the_loss(tiny_shards, tmp_path, monkeypatch, pretrai
 def test_encoder_is_yaw_invariant_before_and_after_pretraining(tiny_shards, pretrained):
     points = torch.from_numpy(pt.split_objects(tiny_shards, "train"))
     rotated = {d: torch.from_numpy(rotate_points(points.numpy(), d)).float() for d in (33.3, 90, 217.0)}
-    mc = model_config(tiny_shards, **SMALL)
+    mc = model_config(tiny_shards, **SMALL_MODEL)
     torch.manual_seed(0)
     scratch = FSOEncoder(mc.hidden, mc.fsoe_patches, mc.fsoe_k, mc.fsoe_dim, mc.fsoe_layers, mc.fsoe_heads)
     after = FSOEncoder(mc.hidden, mc.fsoe_patches, mc.fsoe_k, mc.fsoe_dim, mc.fsoe_layers, mc.fsoe_heads)
@@ -90,10 +89,10 @@ def test_resume_after_a_kill_gives_the_uninterrupted_run(tiny_shards, tmp_path, 
 
     monkeypatch.setattr(pt, "plot_curves", killed_after_first_epoch)
     with pytest.raises(KeyboardInterrupt):
-        pt.run(_cfg(tiny_shards, tmp_path / "part"), model_config(tiny_shards, **SMALL))
+        pt.run(_cfg(tiny_shards, tmp_path / "part"), model_config(tiny_shards, **SMALL_MODEL))
     assert load(tmp_path / "part" / "last.pt")["epoch"] == 0
     monkeypatch.setattr(pt, "plot_curves", real)
-    pt.run(_cfg(tiny_shards, tmp_path / "part", resume=True), model_config(tiny_shards, **SMALL))
+    pt.run(_cfg(tiny_shards, tmp_path / "part", resume=True), model_config(tiny_shards, **SMALL_MODEL))
     a, b = load(pretrained[0] / "last.pt"), load(tmp_path / "part" / "last.pt")
     assert b["epoch"] == 1 and all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
     assert _records(pretrained[0]) == _records(tmp_path / "part")
@@ -102,9 +101,9 @@ def test_resume_after_a_kill_gives_the_uninterrupted_run(tiny_shards, tmp_path, 
 def test_an_existing_run_is_not_overwritten_and_resume_refuses_other_options(tiny_shards, pretrained):
     out = pretrained[0]
     with pytest.raises(ValueError, match="holds a run"):
-        pt.run(_cfg(tiny_shards, out), model_config(tiny_shards, **SMALL))
+        pt.run(_cfg(tiny_shards, out), model_config(tiny_shards, **SMALL_MODEL))
     with pytest.raises(CheckpointError, match=r"mask_ratio: 0.75 in the checkpoint, 0.5 now"):
-        pt.run(_cfg(tiny_shards, out, resume=True, mask_ratio=0.5), model_config(tiny_shards, **SMALL))
+        pt.run(_cfg(tiny_shards, out, resume=True, mask_ratio=0.5), model_config(tiny_shards, **SMALL_MODEL))
 
 
 @pytest.mark.parametrize("field,value,expected", [("mask_ratio", 1.0, "mask_ratio"), ("epochs", 0, "epochs"),

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from tiny_dataset import SMALL_MODEL
 
 import pipelines.pretrain as pt
 from oar_data.stream import scan_subset
@@ -15,14 +16,12 @@ from pipelines.errors import CheckpointError
 from pipelines.evaluate import identity_key, model_label
 from pipelines.train import TrainConfig, model_config, run, setup, without_later_defaults
 
-SMALL = {"hidden": 32, "gnn_heads": 4, "fsoe_dim": 32, "fsoe_heads": 2}
-
 
 @pytest.fixture(scope="module")
 def encoder_pt(tiny_shards, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("pre")
     pt.run(pt.PretrainConfig(shards=str(tiny_shards), out=str(out), epochs=1, progress=False),
-           model_config(tiny_shards, **SMALL))
+           model_config(tiny_shards, **SMALL_MODEL))
     return out / "encoder.pt"
 
 
@@ -45,7 +44,7 @@ def _train(shards, out, **kw):
 
 
 def test_init_starts_the_encoder_from_the_pretrained_weights_and_records_the_file(tiny_shards, tmp_path, encoder_pt):
-    r = setup(_train(tiny_shards, tmp_path / "run", init=str(encoder_pt)), model_config(tiny_shards, **SMALL))
+    r = setup(_train(tiny_shards, tmp_path / "run", init=str(encoder_pt)), model_config(tiny_shards, **SMALL_MODEL))
     weights = load(encoder_pt)["model"]
     assert all(torch.equal(v, weights[k]) for k, v in r.model.encoder.state_dict().items())
     assert r.init["sha256"] == hashlib.sha256(encoder_pt.read_bytes()).hexdigest()
@@ -53,7 +52,7 @@ def test_init_starts_the_encoder_from_the_pretrained_weights_and_records_the_fil
 
 def test_init_is_part_of_the_identity_and_resume_keeps_pretrained_and_scratch_apart(tiny_shards, tmp_path,
                                                                                     encoder_pt):
-    mc = model_config(tiny_shards, **SMALL)
+    mc = model_config(tiny_shards, **SMALL_MODEL)
     run(_train(tiny_shards, tmp_path / "pre", init=str(encoder_pt)), mc)
     run(_train(tiny_shards, tmp_path / "scratch"), mc)
     pre, scratch = load(tmp_path / "pre" / "last.pt"), load(tmp_path / "scratch" / "last.pt")
@@ -71,7 +70,7 @@ def test_init_is_part_of_the_identity_and_resume_keeps_pretrained_and_scratch_ap
 
 @pytest.mark.parametrize("field,value", [("fsoe_dim", 64), ("hidden", 64), ("encoder", "pointnet")])
 def test_init_refuses_an_encoder_of_another_configuration_by_name(tiny_shards, tmp_path, encoder_pt, field, value):
-    mc = model_config(tiny_shards, **(SMALL | {field: value}))
+    mc = model_config(tiny_shards, **(SMALL_MODEL | {field: value}))
     with pytest.raises(CheckpointError, match=rf"encoder configuration differs: {field}: .* in the encoder, "
                                               rf"{value!r} in the model"):
         run(_train(tiny_shards, tmp_path / "run", init=str(encoder_pt)), mc)
@@ -83,13 +82,13 @@ def test_init_refuses_another_point_count_by_name(tiny_shards, tmp_path, encoder
     other = tmp_path / "encoder64.pt"
     save(other, ck | {"model_cfg": ck["model_cfg"] | {"n_points": 64}})
     with pytest.raises(CheckpointError, match=r"n_points: 64 in the encoder, 128 in the model"):
-        run(_train(tiny_shards, tmp_path / "run", init=str(other)), model_config(tiny_shards, **SMALL))
+        run(_train(tiny_shards, tmp_path / "run", init=str(other)), model_config(tiny_shards, **SMALL_MODEL))
 
 
 def test_init_refuses_an_untrusted_file_and_a_checkpoint_of_train(tiny_shards, tmp_path, encoder_pt):
     hostile = tmp_path / "hostile.pt"
     torch.save(load(encoder_pt) | {"payload": argparse.Namespace(x=1)}, hostile)
-    mc = model_config(tiny_shards, **SMALL)
+    mc = model_config(tiny_shards, **SMALL_MODEL)
     with pytest.raises(CheckpointError, match="refused without unpickling"):
         run(_train(tiny_shards, tmp_path / "a", init=str(hostile)), mc)
     run(_train(tiny_shards, tmp_path / "b"), mc)
@@ -115,7 +114,7 @@ def test_scan_subset_is_seeded_and_sized_by_the_fraction():
 
 
 def test_train_fraction_trains_on_the_subset_of_scans_and_joins_the_identity(sample_shards, tmp_path):
-    mc = model_config(sample_shards, **SMALL)
+    mc = model_config(sample_shards, **SMALL_MODEL)
     full = setup(_train(sample_shards, tmp_path / "full"), mc)
     part = setup(_train(sample_shards, tmp_path / "part", train_fraction=0.3), mc)
     scans = set(full.stream.set.scans())

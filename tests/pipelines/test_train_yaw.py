@@ -4,14 +4,14 @@ from collections import Counter
 
 import numpy as np
 import pytest
+from tiny_dataset import small_model
 
 from oar_data.errors import ShardError
 from oar_data.rule_labels import RULE_ANGLES
 from oar_data.stream import ShardSet, StreamConfig, SubgraphStream, epoch_order, frame_for
-from oar_model import ModelConfig
 from pipelines.train import TrainConfig, run
 
-SMALL = ModelConfig(hidden=32, gnn_heads=4, fsoe_dim=32, fsoe_heads=2)
+SMALL = small_model()
 
 
 def test_yaw_frames_are_seeded_multiples_of_15_with_rule_labels(rule_benchmark):

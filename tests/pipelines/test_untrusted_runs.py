@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from tiny_dataset import small_model
 
 from oar_data.errors import FolderError, NonFiniteError
-from oar_model import ModelConfig
 from pipelines.checkpoint import load
 from pipelines.errors import CheckpointError
 from pipelines.evaluate import EvaluateConfig
@@ -23,7 +23,7 @@ from pipelines.export_graphs import run as export
 from pipelines.train import TrainConfig
 from pipelines.train import run as train
 
-SMALL = ModelConfig(hidden=32, gnn_heads=4, fsoe_dim=32, fsoe_heads=2)
+SMALL = small_model()
 ROOT = Path(__file__).resolve().parents[2]
 
 
