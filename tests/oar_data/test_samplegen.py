@@ -213,11 +213,24 @@ def test_entrance_heading_faces_the_door_and_couples_rescans(tmp_path):
         SampleConfig(out=str(tmp_path), heading="north")
 
 
-@pytest.mark.slow
-def test_rescans_start_near_the_reference_heading(tmp_path):
+def _without_meshes(monkeypatch) -> None:
+    """make_samples writing 3RScan.json but no scan: the rescan transforms are drawn before a scan is meshed, from
+    each scan's own generator, so they are those of a full run (checked by the test below)."""
+    import oar_data.samplegen.generate as generate
+
+    monkeypatch.setattr(generate, "_scan", lambda *args: ([], 0, []))
+
+
+def test_rescans_start_near_the_reference_heading(tmp_path, monkeypatch):
+    full = SampleConfig(out=str(tmp_path / "full"), scans=8, seed=2, density=0.005, heading="uniform")
+    make_samples(full)
+    _without_meshes(monkeypatch)
+    make_samples(SampleConfig(**{**full.__dict__, "out": str(tmp_path / "fast"), "rule_labels": False}))
+    assert (tmp_path / "fast/3RScan/3RScan.json").read_bytes() == (tmp_path / "full/3RScan/3RScan.json").read_bytes()
     near = {}
     for heading in ("entrance", "uniform"):
-        make_samples(SampleConfig(out=str(tmp_path), scans=100, seed=2, density=0.005, heading=heading, overwrite=True))
+        make_samples(SampleConfig(out=str(tmp_path), scans=100, seed=2, density=0.005, heading=heading, overwrite=True,
+                                  rule_labels=False))
         envs = read_3rscan_json(tmp_path / "3RScan/3RScan.json")
         yaws = np.array([np.arctan2(t[1, 0], t[0, 0]) for env in envs for t in env.rescans.values()])
         assert len(yaws) >= 40
