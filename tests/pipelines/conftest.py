@@ -29,6 +29,16 @@ def tiny_checkpoint(tiny_shards, tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def tiny_work(tmp_path_factory):
+    """The tiny scale of experiments/paper.toml run once: oar and baseline (seed 0, 2 epochs), GeoRule-Hybrid:
+    (work folder, what ``run`` returned). Read it; a test that changes a work folder changes a copy of it."""
+    import pipelines.experiment as ex
+
+    work = tmp_path_factory.mktemp("experiment") / "work"
+    return work, ex.run(ex.ExperimentConfig(work=str(work), scale="tiny", threads=1, progress=False))
+
+
+@pytest.fixture(scope="session")
 def predicted(tiny_checkpoint, tiny_shards, tmp_path_factory):
     """An `oar predict` folder of the reference scan in the frames of VIEW_YAWS."""
     from pipelines.predict_scan import PredictConfig

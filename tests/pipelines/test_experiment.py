@@ -27,13 +27,6 @@ def tiny(work, **kw) -> ex.ExperimentConfig:
     return ex.ExperimentConfig(work=str(work), scale="tiny", threads=1, progress=False, **kw)
 
 
-@pytest.fixture(scope="module")
-def tiny_work(tmp_path_factory):
-    """The tiny scale of experiments/paper.toml run once: oar and baseline (seed 0, 2 epochs), GeoRule-Hybrid."""
-    work = tmp_path_factory.mktemp("experiment") / "work"
-    return work, ex.run(tiny(work))
-
-
 # ----------------------------------------------------------------------------------------------- end to end
 @pytest.mark.slow  # the tiny_work fixture: a whole experiment folder
 def test_tiny_scale_writes_every_table_the_summary_and_the_metrics_files(tiny_work):

@@ -4,6 +4,7 @@ still recognised."""
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -58,11 +59,11 @@ def test_the_convergence_rule(curve, want):
     assert converged(curve) is want
 
 
-@pytest.mark.slow  # a whole experiment folder at the tiny scale
-def test_a_frame_average_row_runs_on_a_finished_work_folder(tmp_path):
+@pytest.mark.slow  # the tiny_work fixture: a whole experiment folder
+def test_a_frame_average_row_runs_on_a_finished_work_folder(tiny_work, tmp_path):
     work = tmp_path / "work"
-    first = ex.run(ex.ExperimentConfig(work=str(work), scale="tiny", threads=1, progress=False, only=("baseline",)))
-    assert first["ran"] == ["baseline/seed0"]
+    shutil.copytree(tiny_work[0], work)
+    assert "baseline/seed0" in tiny_work[1]["ran"]
     res = ex.run(ex.ExperimentConfig(work=str(work), scale="tiny", threads=1, progress=False,
                                      only=("baseline_fa",)))
     assert res["ran"] == ["baseline_fa/seed0"] and res["skipped"] == ["baseline/seed0"]
@@ -126,14 +127,13 @@ def test_an_error_in_a_worker_process_reaches_the_parent_as_itself():
     assert type(e) is MissingFileError and str(e) == "/x/best.pt: checkpoint: expected a .pt file"
 
 
-def test_a_frame_average_row_trains_its_source_again_when_the_checkpoint_is_gone(tmp_path):
+@pytest.mark.slow  # the tiny_work fixture: a whole experiment folder
+def test_a_frame_average_row_trains_its_source_again_when_the_checkpoint_is_gone(tiny_work, tmp_path):
     """A work folder restored from a publication has metrics but no checkpoints: the source run is trained again,
     to the same result, and then evaluated."""
-    import shutil
-
     work = tmp_path / "work"
+    shutil.copytree(tiny_work[0], work)
     cfg = dict(work=str(work), scale="tiny", threads=1, progress=False)
-    ex.run(ex.ExperimentConfig(**cfg, only=("baseline",)))
     shutil.rmtree(work / "runs")
     res = ex.run(ex.ExperimentConfig(**cfg, only=("baseline_fa",)))
     assert res["ran"] == ["baseline_fa/seed0"] and (work / "metrics" / "baseline_fa" / "seed0.json").is_file()
