@@ -14,7 +14,8 @@ def object_rng(seed: int, scan_id: str, instance: int) -> np.random.Generator:
 def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """vertices: (N, 3), faces: (M, 3) -> (M,) float64 triangle areas, |(b - a) × (c - a)| / 2.
 
-    Computed per coordinate column with ``take`` (4× faster than gathering (M, 3, 3) triangles; same bits)."""
+    Computed per coordinate column with ``take`` (faster than gathering (M, 3, 3) triangles, a temporary it never
+    builds; the same bits)."""
     x, y, z = (np.ascontiguousarray(vertices[:, k], dtype=np.float64) for k in range(3))
     i, j, k = (np.ascontiguousarray(faces[:, c]) for c in range(3))
     ax, ay, az = x.take(i), y.take(i), z.take(i)

@@ -118,7 +118,7 @@ class ShardSet:
     def items(self, indices: Sequence[int], theta: float = 0) -> list[dict]:
         """``[self.item(i, theta) for i in indices]``, the same arrays; off the cardinal frames the descriptors of
         all these sub-graphs are computed in one ``pair_descriptors`` call over their objects together (per
-        object and per edge the same arithmetic; per sub-graph its many small numpy calls cost ~4x more)."""
+        object and per edge the same arithmetic; per sub-graph its many small numpy calls cost several times more)."""
         if is_cardinal(theta) or not len(indices):
             return [self.item(i, theta) for i in indices]
         out = [self._item(i, theta, descriptors=False) for i in indices]

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 
 _FEW_RANKS = 8  # up to this many rank tuples, _products indexes them directly instead of gathering whole rows
-_CHUNK = 512  # queries per block: (512, ~1450) float64 products, 6 MB, stay in cache (2048: 1.7-1.9x slower)
+_CHUNK = 512  # queries per block: (512, ~1450) float64 products, 6 MB, stay in cache (larger blocks do not)
 
 
 @functools.lru_cache(maxsize=32)
@@ -43,7 +43,7 @@ def rank_product_grid(n: int, dims: tuple[int, ...]) -> tuple[np.ndarray, np.nda
 def _products(sorted_factors: Sequence[np.ndarray], rows: Sequence[np.ndarray], ranks: np.ndarray) -> np.ndarray:
     """(Q, M) products ((f0 * f1) * f2 ...) of sorted_factors[k][rows[k], ranks[:, k]]; fixed order, so a
     threshold computed in the same order is bit-identical to its own tuple. For many ranks, rows are gathered
-    first, then the ranks along axis 1 with one 1-D index (3-4x faster than one broadcast (Q, M) fancy index);
+    first, then the ranks along axis 1 with one 1-D index (faster than one broadcast (Q, M) fancy index);
     for a few (the first-rank screen over all queries) the broadcast index reads only those. Same values."""
     if len(ranks) <= _FEW_RANKS:
         out = sorted_factors[0][rows[0][:, None], ranks[None, :, 0]]

@@ -56,7 +56,7 @@ def pairwise_sq_dist(q: torch.Tensor) -> torch.Tensor:
     """q: (K, P, 3) -> (K, P, P) squared distances, summed per coordinate.
 
     Exact differences (not the |a|^2 + |b|^2 - 2ab expansion, whose rounding would differ between frames
-    more), one coordinate at a time: 3x faster than broadcasting a (K, P, P, 3) tensor.
+    more), one coordinate at a time: faster than broadcasting a (K, P, P, 3) tensor, which it never builds.
     """
     dist = (q[:, :, None, 0] - q[:, None, :, 0]).square_()
     for c in (1, 2):

@@ -9,8 +9,9 @@ from torch import nn
 def fast_dropout(x: torch.Tensor, p: float) -> torch.Tensor:
     """Inverted dropout with ``p`` rounded to a multiple of 1/256; x: any shape.
 
-    torch's CPU dropout draws one Bernoulli sample per element (bernoulli_ was 12 % of a training step here);
-    one 64-bit draw gives eight 8-bit uniforms, about 5x faster forward and backward. Same global generator.
+    torch's CPU dropout draws one Bernoulli sample per element (bernoulli_ was a sizeable share of a training
+    step); one 64-bit draw gives eight 8-bit uniforms, several times faster forward and backward. Same global
+    generator.
     """
     n = x.numel()
     bits = torch.randint(-2**63, 2**63 - 1, ((n + 7) // 8,), dtype=torch.int64, device=x.device)
@@ -67,8 +68,8 @@ def mlp_max(net: nn.Sequential, x: torch.Tensor, dim: int) -> torch.Tensor:
 
 def _max(x: torch.Tensor, dim: int) -> torch.Tensor:
     """``x.max(dim).values``, the same values. With autograd, max(): its backward scatters to the argmax where
-    amax's builds a tie mask (1.2-2x slower here). Without, amax(): it tracks no indices, 6-12x faster forward
-    on a (K, 16, 16, 128) patch tensor reduced over its neighbours (dim 2)."""
+    amax's builds a tie mask (slower). Without, amax(): it tracks no indices, several times faster forward on a
+    (K, 16, 16, 128) patch tensor reduced over its neighbours (dim 2)."""
     if torch.is_grad_enabled() and x.requires_grad:
         return x.max(dim=dim).values
     return x.amax(dim=dim)

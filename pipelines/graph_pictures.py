@@ -191,7 +191,8 @@ def draw_subgraph(item: dict, classes: tuple[str, ...], predicates: tuple[str, .
     fig.text(0.01, 0.01, f"p > {threshold}; not drawn: {left_out['skipped']} predicted 'close by', "
              f"{left_out['beyond_top']} beyond the top {max_arrows}", fontsize=7, color="#555555")
     _legend(ax)
-    fig.subplots_adjust(left=0.07, right=0.7, bottom=0.1, top=0.94)  # fixed: tight_layout cost 0.1 s a picture
+    # Fixed margins: tight_layout costs a sizeable share of a picture's drawing time.
+    fig.subplots_adjust(left=0.07, right=0.7, bottom=0.1, top=0.94)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     try:
