@@ -6,6 +6,7 @@ import pickle
 import numpy as np
 import pytest
 import torch
+from pictures import drawn_png
 
 from oar_data.errors import DiskFullError
 from oar_data.manifest import read_manifest
@@ -126,7 +127,7 @@ def test_curves_are_written_atomically_as_png(tmp_path, monkeypatch):
         {"kind": "step", "epoch": 0, "step": 1, "loss": 2.0, "obj": 1.0, "bce": 0.5},
         {"kind": "val", "epoch": 0, "sgcls_mR@50": 1.0, "predcls_R@50": 2.0, "object_R@1": 3.0})))
     plot_curves(log, tmp_path / "curves.png")
-    assert (tmp_path / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert drawn_png(tmp_path / "curves.png") == (440, 1210)  # 11 x 4 inches at 110 dpi
     import matplotlib.figure
 
     def full(self, fname, **kw):

@@ -4,6 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pictures import drawn_png
 from tiny_dataset import RESCAN
 
 from oar_data.frames import permute_labels
@@ -154,8 +155,7 @@ def test_a_picture_per_subgraph_and_frame(export):
     assert sorted(written["pictures"]) == sorted(str(Path(cfg.out) / "pictures" / str(t) / f"{RESCAN}_{n}.png")
                                                  for t in FRAMES for n in (1, 2))
     for p in written["pictures"]:
-        data = Path(p).read_bytes()
-        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
+        assert drawn_png(p) == (650, 900)  # 9 x 6.5 inches at 100 dpi
 
 
 def test_json_only_export_writes_no_h5(tiny_checkpoint, tiny_shards, tmp_path):

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from pictures import drawn_png
 from tiny_dataset import OBJECTS, REF, RESCAN, RESCAN_T, scene_mesh
 
 from cli import main
@@ -138,7 +139,7 @@ def test_outputs_json_h5_and_picture(tiny_checkpoint, rscan, tmp_path):
     out = tmp_path / "out"
     res = predict(tiny_checkpoint, rscan / REF, out, yaw=0, pictures=True)
     assert sorted(p.name for p in out.iterdir()) == ["graph.h5", "graph.json", "view.png"]
-    assert Path(res["picture"]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert drawn_png(res["picture"]) == (800, 1000)  # 10 x 8 inches at 100 dpi
     g, item = graph(res), dense(res)
     ids = [str(i) for i in OBJECTS]
     assert g["scan"] == REF and g["frame"] == 90 and g["set"] == "predict" and list(g["objects"]) == ids
