@@ -124,7 +124,7 @@ def main() -> None:
     """OAR: observer-aware 3D scene graph generation on 3RScan / 3DSSG."""
 
 
-@main.command("make-samples", cls=StageCommand, configs=("oar_data.samplegen.config:SampleConfig",))
+@main.command("make-samples", cls=StageCommand, configs=("oar_samplegen.config:SampleConfig",))
 @click.argument("out", type=click.Path(file_okay=False))
 @option("--scans", type=POSITIVE, help="Scans in all (references and rescans).")
 @option("--seed", type=SEED)
@@ -148,7 +148,7 @@ def make_samples(out, scans, seed, density, axis_aligned, heading, val_fraction,
     seed. samples/ holds a light set made this way (samples/README.md); its statistics against the real
     validation file: docs/sample-statistics.md."""
     from oar_data.errors import OARError
-    from oar_data.samplegen import SampleConfig
+    from oar_samplegen import SampleConfig
     from pipelines.make_samples import run
 
     try:

@@ -34,7 +34,7 @@ import numpy as np
 
 from oar_data.layout import ALIGNED, RSCAN_DIR, SSG_DIR, relationships_file
 from oar_data.ply import read_ply
-from oar_data.samplegen.ply_writer import write_ply
+from oar_samplegen.ply_writer import write_ply
 
 # ----------------------------------------------------------------------------------------------- ply
 # Time the PLY reader against trimesh on a real-size synthetic ASCII file (80k vertices, 110k faces).
@@ -150,7 +150,7 @@ def run_preprocess(a) -> None:
     work = Path(a.work)
     data = work / f"samples-{a.scans}-{a.seed}"
     if not (data / SSG_DIR / relationships_file("validation")).exists():
-        from oar_data.samplegen import SampleConfig, make_samples
+        from oar_samplegen import SampleConfig, make_samples
 
         t = time.perf_counter()
         make_samples(SampleConfig(out=str(data), scans=a.scans, seed=a.seed, density=1.0))

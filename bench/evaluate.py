@@ -283,7 +283,7 @@ STAGES = ("setup", "read", "sample", "predict", "write", "total")
 
 def largest_generated_scan(root: Path) -> Path:
     from oar_data.rscan import read_semseg
-    from oar_data.samplegen import SampleConfig
+    from oar_samplegen import SampleConfig
     from pipelines.make_samples import run
 
     run(SampleConfig(out=str(root), scans=8, seed=11, density=1.0, progress=False))

@@ -3,7 +3,7 @@
 The vertex layout is fixed (docs/formats.md): x y z float, red green blue uchar, objectId globalId ushort,
 NYU40 Eigen13 RIO27 uchar; faces are optional triangles (``property list uchar uint|int vertex_indices``).
 VERTEX_LAYOUT says it once; the column counts, label ranges and dtypes below are derived from it, and the
-sample generator's writer (oar_data/samplegen/ply_writer.py) uses them too. ASCII is parsed with pandas' C reader
+sample generator's writer (oar_samplegen/ply_writer.py) uses them too. ASCII is parsed with pandas' C reader
 (faster than trimesh: bench/data.py ply, docs/performance.md), with ``np.fromstring`` as the general-whitespace
 fallback and a per-row pass only to word an error.
 """

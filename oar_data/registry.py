@@ -8,7 +8,7 @@ them as choices without loading torch. Each name is implemented where its layer 
 - DEP_HEADS: the observer-dependent pathway of ``oar_model.oar.OARModel`` (``ModelConfig.dep_head``);
 - SCALES: the benchmark sizes of an `oar experiment` plan (``pipelines.experiment.plan``);
 - SPLITS: the dataset splits, in the shards' ``sg_split`` code order (``oar_data.schema``);
-- HEADINGS: where a generated scan's frame faces (``oar_data.samplegen.heading``);
+- HEADINGS: where a generated scan's frame faces (``oar_samplegen.heading``);
 - COMPRESSORS: the shard codecs (``oar_data.shard_io.compressors``);
 - BCE_REDUCTIONS: how the relation BCE reduces an edge's predicates (``oar_model.config``);
 - CONTEXTS: how `oar predict` groups a scan's objects (``pipelines.predict_scan``);

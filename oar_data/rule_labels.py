@@ -2,7 +2,7 @@
 
 The 3DSSG files carry directional labels in the reference frame only; off the cardinal frames the paper's
 protocol leaves them undefined, and at 90° / 180° / 270° it re-indexes them by Π_θ. `oar make-samples` knows the
-rule that made its labels (oar_data/samplegen/relations.py), so it writes beside the 3DSSG files what that rule
+rule that made its labels (oar_samplegen/relations.py), so it writes beside the 3DSSG files what that rule
 says for an observer turned by θ = 0, 15, ..., 345° (frame θ: the scene rotated actively by +θ about +z, as in
 oar_data/frames.py). Layout of ``3DSSG_subset/oar_directional_rule.json`` (docs/formats.md)::
 

@@ -1,4 +1,4 @@
-"""`oar make-samples`: synthetic scans in the real 3RScan v2 + 3DSSG layout (oar_data.samplegen)."""
+"""`oar make-samples`: synthetic scans in the real 3RScan v2 + 3DSSG layout (oar_samplegen)."""
 from __future__ import annotations
 
 import os
@@ -26,8 +26,8 @@ from oar_data.layout import (
     relationships_file,
     scans_file,
 )
-from oar_data.samplegen import SampleConfig, Summary, make_samples
 from oar_data.schema import SPLITS
+from oar_samplegen import SampleConfig, Summary, make_samples
 
 
 def _disk_mb(folder: Path) -> float:

@@ -22,7 +22,7 @@ def tiny_dataset(tmp_path) -> tuple[Path, Path]:
 @pytest.fixture(scope="session")
 def rule_benchmark(tmp_path_factory) -> tuple[Path, Path, Path]:
     """A small generated benchmark with its rule-label file, and its shards: (3RScan, 3DSSG_subset, shards)."""
-    from oar_data.samplegen import SampleConfig, make_samples
+    from oar_samplegen import SampleConfig, make_samples
     from pipelines.preprocess import PreprocessConfig, run
 
     root = tmp_path_factory.mktemp("rule_benchmark")

@@ -9,11 +9,12 @@ ROOT = Path(__file__).resolve().parents[1]
 # package -> the first-party packages it may import (besides itself)
 ALLOWED = {
     "oar_data": set(),
+    "oar_samplegen": {"oar_data"},
     "oar_eval": {"oar_data"},
     "oar_model": {"oar_data"},
-    "pipelines": {"oar_data", "oar_eval", "oar_model"},
+    "pipelines": {"oar_data", "oar_samplegen", "oar_eval", "oar_model"},
 }
-FIRST_PARTY = {"oar_data", "oar_eval", "oar_model", "pipelines", "cli"}
+FIRST_PARTY = {"oar_data", "oar_samplegen", "oar_eval", "oar_model", "pipelines", "cli"}
 EVAL_ORDER = ["items", "ranking", "edge", "scene", "metrics"]  # each may import only those before it
 
 
@@ -51,7 +52,7 @@ def test_evaluation_modules_import_one_way():
         assert used <= set(EVAL_ORDER[:k]), (name, used)
 
 
-@pytest.mark.parametrize("package", ["oar_data", "oar_eval", "oar_model", "pipelines"])
+@pytest.mark.parametrize("package", ["oar_data", "oar_samplegen", "oar_eval", "oar_model", "pipelines"])
 def test_no_import_cycles_inside_a_package(package):
     """Function-level imports count too: a cycle hidden in a function is still a cycle."""
     graph = {}

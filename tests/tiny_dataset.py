@@ -73,7 +73,7 @@ def scene_mesh(objects: dict) -> dict:
 
 def write_tiny_dataset(root: Path) -> tuple[Path, Path]:
     """root/3RScan and root/3DSSG_subset; the rescan holds only the unaligned PLY (moved by RESCAN_T⁻¹)."""
-    from oar_data.samplegen.ply_writer import write_ply
+    from oar_samplegen.ply_writer import write_ply
 
     rscan, ssg = root / "3RScan", root / "3DSSG_subset"
     mesh = scene_mesh(OBJECTS)

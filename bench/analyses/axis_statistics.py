@@ -25,7 +25,7 @@ prints, per source, one table column:
     exchangeable), and the scan extents along x and y;
   * 3RScan.json rescan -> reference rotations: the yaw of each, folded as above (scans captured at any heading
     give a uniform fold), and by the nearest quadrant (0 / 90 / 180 / 270°: a quarter each when the scans of a
-    room start at independent headings; the real file has 43 % near 0°, see oar_data/samplegen/heading.py).
+    room start at independent headings; the real file has 43 % near 0°, see oar_samplegen/heading.py).
 
 The default sources: the real validation slice in tests/data/real (labels only: no meshes ship with the tests)
 and a benchmark generated with `oar make-samples` (--scans/--seed/--density, into a temporary folder unless
@@ -333,7 +333,7 @@ def print_table(columns: list[tuple[str, list[tuple[str, str]]]]) -> None:
 def sample_benchmark(keep: str | None, prefix: str, **config):
     """The folder of a fresh `oar make-samples` benchmark (``config``: SampleConfig fields): ``keep``, or a
     temporary folder removed on exit."""
-    from oar_data.samplegen import SampleConfig, make_samples
+    from oar_samplegen import SampleConfig, make_samples
 
     out = Path(keep) if keep else Path(tempfile.mkdtemp(prefix=prefix))
     try:
@@ -374,7 +374,7 @@ def main(argv: list[str] | None = None) -> int:
     with contextlib.ExitStack() as stack:
         if a.scans > 0:
             if a.symmetric_rule is not None:
-                from oar_data.samplegen import relations
+                from oar_samplegen import relations
 
                 relations.DIR_RATIO_X = relations.DIR_RATIO_Y = a.symmetric_rule
             out = stack.enter_context(sample_benchmark(a.keep, "axis-stats-", scans=a.scans, seed=a.seed,

@@ -57,11 +57,11 @@ from axis_statistics import (
 from oar_data.frames import CARDINAL, permute_labels
 from oar_data.layout import RSCAN_DIR, RSCAN_JSON, SSG_DIR, relationships_file
 from oar_data.rscan import read_3rscan_json
-from oar_data.samplegen.subgraphs import SUPPORT
 from oar_data.ssg import filter_to_classes, read_relationships
 from oar_data.types import SubGraph
 from oar_data.vocab import bundled_vocabulary
 from oar_eval.metrics import mean_recall_over, scene_recall
+from oar_samplegen.subgraphs import SUPPORT
 
 ROOT = Path(__file__).resolve().parents[2]
 REAL_TRAIN = ROOT / "tests" / "data" / "real" / "3DSSG_subset_trimmed" / relationships_file("train")

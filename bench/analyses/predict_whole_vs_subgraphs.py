@@ -41,7 +41,7 @@ MODES = ("given", "whole", "subgraphs")
 
 
 def generate(out: Path, scans: int, seed: int) -> Path:
-    from oar_data.samplegen import SampleConfig
+    from oar_samplegen import SampleConfig
     from pipelines.make_samples import run
 
     run(SampleConfig(out=str(out), scans=scans, seed=seed, density=0.03, progress=False))

@@ -20,9 +20,9 @@ import numpy as np
 
 from oar_data.layout import ALIGNED, RSCAN_DIR, SSG_DIR, relationships_file
 from oar_data.ply import read_ply
-from oar_data.samplegen import SampleConfig, make_samples
-from oar_data.samplegen.stats import RelStats, relationship_stats
 from oar_data.sampling import faces_by_object, sample_surface
+from oar_samplegen import SampleConfig, make_samples
+from oar_samplegen.stats import RelStats, relationship_stats
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -90,7 +90,7 @@ def prepare_data(work: Path, plan: ExperimentPlan, bench: dict, cfg: ExperimentC
         rscan, ssg = work / "benchmark" / RSCAN_DIR, work / "benchmark" / SSG_DIR
         made = work / "benchmark" / "benchmark.json"
         if not made.exists() or _read_json(made, "the benchmark stamp of oar experiment") != bench:
-            from oar_data.samplegen import SampleConfig
+            from oar_samplegen import SampleConfig
             from pipelines.make_samples import run as make_samples
 
             announce(f"generating the benchmark: {make_command(plan, bench, str(work / 'benchmark'))}")

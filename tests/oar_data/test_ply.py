@@ -10,7 +10,7 @@ import trimesh
 
 from oar_data.errors import MissingFileError, NonFiniteError, PLYFormatError, PLYTruncatedError
 from oar_data.ply import read_ply
-from oar_data.samplegen.ply_writer import write_ply
+from oar_samplegen.ply_writer import write_ply
 
 FIELDS = ("vertices", "colors", "object_ids", "global_ids", "nyu40", "eigen13", "rio27", "faces")
 

@@ -18,10 +18,10 @@ from oar_data.rule_labels import (
     rule_index,
     write_rule_file,
 )
-from oar_data.samplegen.relations import DIR_RATIO_X, DIR_RATIO_Y, ObjGeometry, directional
 from oar_data.ssg import read_relationships
 from oar_data.types import DIRECTIONAL
 from oar_data.vocab import read_vocabulary
+from oar_samplegen.relations import DIR_RATIO_X, DIR_RATIO_Y, ObjGeometry, directional
 
 SCAN = "16f7edb8-e6c3-b533-ef15-f2e9d24afd28"
 

@@ -9,8 +9,8 @@ from tiny_dataset import OBJECTS, REF, RESCAN, RESCAN_T, scene_mesh, write_tiny_
 
 from oar_data.errors import JSONFormatError
 from oar_data.rscan import read_3rscan_json, transforms_by_scan
-from oar_data.samplegen.ply_writer import write_ply
 from oar_data.scan import ALIGNED, load_scan, rigid_error
+from oar_samplegen.ply_writer import write_ply
 from pipelines.preprocess import PreprocessConfig, run
 
 

@@ -6,9 +6,9 @@ import pytest
 from tiny_dataset import OBJECTS, RESCAN, scene_mesh, write_tiny_dataset
 
 from oar_data.errors import JSONFormatError, MissingFileError, UnknownObjectError
-from oar_data.samplegen.ply_writer import write_ply
 from oar_data.ssg import read_relationships, read_split_list
 from oar_data.vocab import bundled_vocabulary
+from oar_samplegen.ply_writer import write_ply
 from pipelines.preprocess import PreprocessConfig, run
 
 VOCAB = bundled_vocabulary()

@@ -107,7 +107,7 @@ def test_only_the_medium_benchmark_holds_rule_labels(tmp_path):
 
 def test_make_samples_leaves_the_rule_file_out_when_asked(tmp_path):
     from oar_data.rule_labels import RULE_FILE
-    from oar_data.samplegen import SampleConfig
+    from oar_samplegen import SampleConfig
     from pipelines.make_samples import run
 
     run(SampleConfig(out=str(tmp_path / "a"), scans=2, density=0.02, rule_labels=False, progress=False))

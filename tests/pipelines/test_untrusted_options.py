@@ -70,8 +70,8 @@ def test_make_samples_on_a_full_disk_leaves_nothing_a_rerun_refuses(tmp_path, mo
     import errno
 
     from oar_data.errors import DiskFullError
-    from oar_data.samplegen import SampleConfig
-    from oar_data.samplegen import dataset_files as layout
+    from oar_samplegen import SampleConfig
+    from oar_samplegen import dataset_files as layout
     from pipelines.make_samples import run
 
     real, calls = layout.write_text, []
@@ -95,7 +95,7 @@ def test_make_samples_on_a_full_disk_leaves_nothing_a_rerun_refuses(tmp_path, mo
 @pytest.mark.parametrize("where", ["3RScan/important.txt", "3DSSG_subset/important.txt", "3RScan/{scan}/notes.md"])
 def test_make_samples_overwrite_refuses_a_set_holding_other_files(tmp_path, where):
     from oar_data.errors import FolderError
-    from oar_data.samplegen import SampleConfig
+    from oar_samplegen import SampleConfig
     from pipelines.make_samples import run
 
     cfg = SampleConfig(out=str(tmp_path / "s"), scans=2, seed=5, density=0.03, progress=False)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from oar_data.frames import rotation_z
-from oar_data.samplegen.rooms import Obj, Scene, rects_overlap
+from oar_samplegen.rooms import Obj, Scene, rects_overlap
 
 MAX_TILT_DEG = 0.9  # real rescans tilt < 1 degree at the median
 

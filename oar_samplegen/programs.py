@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from oar_data.samplegen.catalog import EXTRA_LABELS
-from oar_data.samplegen.groups import (
+from oar_samplegen.catalog import EXTRA_LABELS
+from oar_samplegen.groups import (
     SMALL_TOP,
     along,
     bed_group,
@@ -27,7 +27,7 @@ from oar_data.samplegen.groups import (
     tv_corner,
     wall_shelves,
 )
-from oar_data.samplegen.rooms import Obj, Scene
+from oar_samplegen.rooms import Obj, Scene
 
 ROOM_TYPES = ("living room", "bedroom", "kitchen", "bathroom", "office")
 ROOM_WEIGHTS = (0.3, 0.25, 0.17, 0.13, 0.15)

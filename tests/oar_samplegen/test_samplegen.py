@@ -9,14 +9,14 @@ import pytest
 
 from oar_data.frames import rotation_z
 from oar_data.rscan import read_3rscan_json, read_semseg, transforms_by_scan
-from oar_data.samplegen import SampleConfig, make_samples
-from oar_data.samplegen.catalog import CLASSES, EXTRA_LABELS, label_mapping
-from oar_data.samplegen.plan import plan
-from oar_data.samplegen.relations import ObjGeometry, directional
-from oar_data.samplegen.stats import relationship_stats
 from oar_data.scan import load_scan
 from oar_data.ssg import read_relationships, read_split_list
 from oar_data.vocab import BUNDLED, read_vocabulary
+from oar_samplegen import SampleConfig, make_samples
+from oar_samplegen.catalog import CLASSES, EXTRA_LABELS, label_mapping
+from oar_samplegen.plan import plan
+from oar_samplegen.relations import ObjGeometry, directional
+from oar_samplegen.stats import relationship_stats
 
 HEADER = ["ply", "format ascii 1.0", "element vertex {n}", "property float x", "property float y", "property float z",
           "property uchar red", "property uchar green", "property uchar blue", "property ushort objectId",
@@ -191,8 +191,8 @@ def test_axis_aligned_option_aligns_walls(sample, tmp_path):
 
 
 def test_entrance_heading_faces_the_door_and_couples_rescans(tmp_path):
-    from oar_data.samplegen.heading import ENTRANCE_P, frame_yaw, scan_heading
-    from oar_data.samplegen.rooms import Scene
+    from oar_samplegen.heading import ENTRANCE_P, frame_yaw, scan_heading
+    from oar_samplegen.rooms import Scene
 
     view = 0.3
     assert np.allclose(rotation_z(frame_yaw(view), radians=True) @ [np.cos(view), np.sin(view), 0.0], [0, 1, 0]), \
@@ -216,7 +216,7 @@ def test_entrance_heading_faces_the_door_and_couples_rescans(tmp_path):
 def _without_meshes(monkeypatch) -> None:
     """make_samples writing 3RScan.json but no scan: the rescan transforms are drawn before a scan is meshed, from
     each scan's own generator, so they are those of a full run (checked by the test below)."""
-    import oar_data.samplegen.generate as generate
+    import oar_samplegen.generate as generate
 
     monkeypatch.setattr(generate, "_scan", lambda *args: ([], 0, []))
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from oar_data.samplegen.catalog import pick_weight
-from oar_data.samplegen.rooms import Obj, Scene
+from oar_samplegen.catalog import pick_weight
+from oar_samplegen.rooms import Obj, Scene
 
 SMALL_TOP = ("vase", "plant", "book", "box", "cup", "bottle", "decoration", "item", "object", "lamp", "bag", "clutter",
              "pile of books", "frame", "plate", "basket", "jar", "telephone", "flowers", "papers", "bowl", "candle")

@@ -12,9 +12,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from oar_data.frames import rotation_z
-from oar_data.samplegen import recipes
-from oar_data.samplegen.catalog import info, support_predicate
-from oar_data.samplegen.shapes import parts_bounds
+from oar_samplegen import recipes
+from oar_samplegen.catalog import info, support_predicate
+from oar_samplegen.shapes import parts_bounds
 
 WALL_PREDS = ("attached to", "leaning against", "connected to", "build in", "hanging on")
 CLEARANCE = 0.03  # metres kept free between footprints on the floor, along walls and on surfaces

@@ -19,9 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from oar_data.frames import cos_sin
-from oar_data.samplegen.catalog import CLASSES, info
-from oar_data.samplegen.rooms import Obj
 from oar_data.types import DIRECTIONAL
+from oar_samplegen.catalog import CLASSES, info
+from oar_samplegen.rooms import Obj
 
 STRUCTURE = ("floor", "wall", "ceiling")
 DIR_RATIO_X = 0.19  # left/right needs |dx| >= 0.19 |dy|

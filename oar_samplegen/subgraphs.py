@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from oar_data.samplegen.relations import STRUCTURE, ObjGeometry
-from oar_data.samplegen.rooms import Obj
+from oar_samplegen.relations import STRUCTURE, ObjGeometry
+from oar_samplegen.rooms import Obj
 
 MAX_OBJECTS = 9
 MIN_OBJECTS = 5

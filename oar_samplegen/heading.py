@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from oar_data.registry import HEADINGS
-from oar_data.samplegen.rooms import Scene
+from oar_samplegen.rooms import Scene
 
 ENTRANCE_P = 0.65
 ENTRANCE_SPREAD_DEG = 35.0

@@ -19,10 +19,10 @@ from oar_data.layout import (
     relationships_file,
     scans_file,
 )
-from oar_data.samplegen.meshing import ScanMesh, instance_colors, vertex_labels
-from oar_data.samplegen.ply_writer import write_ply
-from oar_data.samplegen.rooms import Obj, linear
 from oar_data.vocab import BUNDLED
+from oar_samplegen.meshing import ScanMesh, instance_colors, vertex_labels
+from oar_samplegen.ply_writer import write_ply
+from oar_samplegen.rooms import Obj, linear
 
 
 def apply(transform: np.ndarray, points: np.ndarray) -> np.ndarray:

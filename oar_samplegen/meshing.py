@@ -5,9 +5,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from oar_data.samplegen.catalog import label_mapping
-from oar_data.samplegen.rooms import Obj
-from oar_data.samplegen.shapes import parts_mesh
+from oar_samplegen.catalog import label_mapping
+from oar_samplegen.rooms import Obj
+from oar_samplegen.shapes import parts_mesh
 
 NOISE_STD = 0.002  # metres of reconstruction noise on every vertex
 ORDER_CELL = 0.5  # vertices are ordered by coarse spatial cell, interleaving objects as real meshes do

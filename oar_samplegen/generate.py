@@ -12,18 +12,18 @@ import numpy as np
 from oar_data.frames import rotation_z
 from oar_data.layout import RSCAN_DIR, RSCAN_JSON, SSG_DIR
 from oar_data.rule_labels import RULE_ANGLES, RULE_FILE, write_rule_file
-from oar_data.samplegen import dataset_files
-from oar_data.samplegen.catalog import CLASSES
-from oar_data.samplegen.config import SampleConfig
-from oar_data.samplegen.heading import frame_yaw, scan_heading
-from oar_data.samplegen.meshing import mesh_scene
-from oar_data.samplegen.plan import EnvPlan, env_rng, plan
-from oar_data.samplegen.programs import furnish
-from oar_data.samplegen.relations import object_geometry, scan_relationships, turned_directional
-from oar_data.samplegen.rescan import rescan_objects, rescan_transform
-from oar_data.samplegen.rooms import Obj, Scene
-from oar_data.samplegen.subgraphs import sample_subgraphs, subgraph_rows
 from oar_data.vocab import bundled_vocabulary
+from oar_samplegen import dataset_files
+from oar_samplegen.catalog import CLASSES
+from oar_samplegen.config import SampleConfig
+from oar_samplegen.heading import frame_yaw, scan_heading
+from oar_samplegen.meshing import mesh_scene
+from oar_samplegen.plan import EnvPlan, env_rng, plan
+from oar_samplegen.programs import furnish
+from oar_samplegen.relations import object_geometry, scan_relationships, turned_directional
+from oar_samplegen.rescan import rescan_objects, rescan_transform
+from oar_samplegen.rooms import Obj, Scene
+from oar_samplegen.subgraphs import sample_subgraphs, subgraph_rows
 
 
 @dataclass(frozen=True)

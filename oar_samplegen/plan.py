@@ -5,7 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from oar_data.samplegen.config import SampleConfig
+from oar_samplegen.config import SampleConfig
 
 RESCANS_P = (0.3, 0.4, 0.3)  # 0, 1 or 2 rescans per environment
 # Generator streams: environment k builds from (seed, k, scan); its size, the split and the ids have their own.
