@@ -18,6 +18,19 @@ def tiny_shards(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def sample_shards(tmp_path_factory):
+    """The shipped samples' shards (the default preprocessing config): 40 train and 12 validation sub-graphs of
+    several scans. Read them; never write into the folder."""
+    from pipelines.preprocess import PreprocessConfig, run
+
+    samples = Path(__file__).resolve().parents[2] / "samples"
+    out = tmp_path_factory.mktemp("samples") / "sh"
+    run(PreprocessConfig(rscan=str(samples / "3RScan"), ssg=str(samples / "3DSSG_subset"), out=str(out),
+                         progress=False))
+    return out
+
+
+@pytest.fixture(scope="session")
 def tiny_checkpoint(tiny_shards, tmp_path_factory):
     """best.pt of a 2-epoch OAR run (fsoe, specialised, OAGE) on the tiny shards."""
     from oar_model import ModelConfig

@@ -92,11 +92,10 @@ def test_sigkill_mid_run_then_rerun_gives_identical_shards(tmp_path):
     assert checksums(out) == checksums(tmp_path / "full")
 
 
-def test_labels_at_theta_agree_with_geometry_on_the_samples(tmp_path):
-    pp.run(cfg(SAMPLES / "3RScan", SAMPLES / "3DSSG_subset", tmp_path / "sh"))
+def test_labels_at_theta_agree_with_geometry_on_the_samples(sample_shards):
     n = 0
     for split in ("train", "validation"):
-        s = ShardSet(tmp_path / "sh", split)
+        s = ShardSet(sample_shards, split)
         for i in range(len(s)):
             for t in CARDINAL:
                 it = s.item(i, t)

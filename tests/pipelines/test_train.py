@@ -1,5 +1,4 @@
 import json
-from pathlib import Path
 
 import torch
 from pictures import drawn_png
@@ -54,18 +53,13 @@ def test_resume_after_a_kill_gives_the_uninterrupted_result(tiny_shards, tmp_pat
     assert [r["step"] for r in steps if r["kind"] == "step"] == [1, 2, 3]
 
 
-def test_kill_mid_epoch_then_resume_leaves_the_log_of_an_uninterrupted_run(tmp_path, monkeypatch):
+def test_kill_mid_epoch_then_resume_leaves_the_log_of_an_uninterrupted_run(sample_shards, tmp_path, monkeypatch):
     import pytest
 
     import oar_model
-    from pipelines.preprocess import PreprocessConfig
-    from pipelines.preprocess import run as preprocess
 
-    samples = Path(__file__).resolve().parents[2] / "samples"
-    preprocess(PreprocessConfig(rscan=str(samples / "3RScan"), ssg=str(samples / "3DSSG_subset"),
-                                out=str(tmp_path / "sh"), progress=False))  # 40 train sub-graphs: 5 steps/epoch
-    mc = small_model()
-    full = TrainConfig(shards=str(tmp_path / "sh"), out=str(tmp_path / "full"), epochs=3, warmup_epochs=1,
+    mc = small_model()  # 40 train sub-graphs: 5 steps/epoch
+    full = TrainConfig(shards=str(sample_shards), out=str(tmp_path / "full"), epochs=3, warmup_epochs=1,
                        progress=False)
     run(full, mc)
     real, calls = oar_model.compute_loss, []

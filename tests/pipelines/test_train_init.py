@@ -25,19 +25,6 @@ def encoder_pt(tiny_shards, tmp_path_factory) -> Path:
     return out / "encoder.pt"
 
 
-@pytest.fixture(scope="module")
-def sample_shards(tmp_path_factory):
-    """The shipped samples' shards: several train scans, for the scan subset."""
-    from pipelines.preprocess import PreprocessConfig
-    from pipelines.preprocess import run as preprocess
-
-    samples = Path(__file__).resolve().parents[2] / "samples"
-    out = tmp_path_factory.mktemp("samples") / "sh"
-    preprocess(PreprocessConfig(rscan=str(samples / "3RScan"), ssg=str(samples / "3DSSG_subset"), out=str(out),
-                                progress=False))
-    return out
-
-
 def _train(shards, out, **kw):
     return TrainConfig(shards=str(shards), out=str(out), **({"epochs": 1, "warmup_epochs": 0.0, "progress": False,
                                                              "max_steps_per_epoch": 1} | kw))
