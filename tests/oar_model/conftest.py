@@ -11,6 +11,8 @@ import math
 import pytest
 import torch
 
+from oar_data.descriptors import D_DEP, D_IND, D_UNI
+
 # The model sizes of the unit tests on random batches (their points: random_batch's default 32 per object).
 SMALL = {"hidden": 32, "n_points": 32, "fsoe_patches": 8, "fsoe_k": 8, "fsoe_dim": 32, "gnn_heads": 4}
 
@@ -34,9 +36,9 @@ def random_batch(n_graphs: int = 2, n_objects: int = 4, n_points: int = 32, seed
         "obj_batch": obj_batch,
         "edge_index": edge_index,
         "edge_batch": obj_batch[edge_index[0]],
-        "d_ind": torch.randn(n_edges, 17, generator=gen),
-        "d_dep": torch.randn(n_edges, 7, generator=gen),
-        "d_uni": torch.randn(n_edges, 11, generator=gen),
+        "d_ind": torch.randn(n_edges, D_IND, generator=gen),
+        "d_dep": torch.randn(n_edges, D_DEP, generator=gen),
+        "d_uni": torch.randn(n_edges, D_UNI, generator=gen),
         "obj_labels": torch.randint(0, n_classes, (n_obj,), generator=gen),
         "rel_labels": (torch.rand(n_edges, n_predicates, generator=gen) < 0.15).float(),
     }
