@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from oar_data.descriptors import D_DEP, D_IND, D_UNI
+from oar_data.frames import rotate_points
 
 # The model sizes of the unit tests on random batches (their points: random_batch's default 32 per object).
 SMALL = {"hidden": 32, "n_points": 32, "fsoe_patches": 8, "fsoe_k": 8, "fsoe_dim": 32, "gnn_heads": 4}
@@ -45,16 +46,9 @@ def random_batch(n_graphs: int = 2, n_objects: int = 4, n_points: int = 32, seed
 
 
 def yaw(points: torch.Tensor, degrees: float) -> torch.Tensor:
-    """Rotate (..., 3) points about +z. Cardinal angles are exact coordinate swaps, as the data pipeline does."""
-    x, y, z = points.unbind(-1)
-    exact = {0: (x, y), 90: (-y, x), 180: (-x, -y), 270: (y, -x)}
-    if degrees in exact:
-        return torch.stack([*exact[degrees], z], dim=-1)
-    c, s = math.cos(math.radians(degrees)), math.sin(math.radians(degrees))
-    rotated = points.double()
-    rotated = torch.stack([c * rotated[..., 0] - s * rotated[..., 1], s * rotated[..., 0] + c * rotated[..., 1],
-                           rotated[..., 2]], dim=-1)
-    return rotated.to(points.dtype)
+    """Rotate (..., 3) points about +z as the data pipeline does (oar_data.frames.rotate_points: cardinal angles
+    exact coordinate swaps)."""
+    return torch.from_numpy(rotate_points(points.detach().numpy(), degrees))
 
 
 def tilt(points: torch.Tensor, degrees: float) -> torch.Tensor:
