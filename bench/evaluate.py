@@ -42,6 +42,8 @@ import numpy as np
 from _common import seconds
 
 from oar_data.convert import ScanResult, subgraph_arrays
+from oar_data.layout import ALIGNED, RSCAN_DIR
+from oar_data.registry import CONTEXTS, ENCODERS
 from oar_data.types import SubGraph
 from oar_data.vocab import N_CLASSES, N_PREDICATES, bundled_vocabulary
 from oar_eval import metrics
@@ -93,7 +95,8 @@ def synthetic_shards(root: Path, n_items: int, points: int = 128, seed: int = 0,
     """A shard folder with ``n_items`` validation sub-graphs (about 3.5 per scan), written like preprocess."""
     from oar_data.manifest import build_manifest
     from oar_data.shard_io import write_shard
-    from pipelines.preprocess import Plan, PreprocessConfig, atomic_write_json, concat, shard_stats
+    from pipelines.preprocess import PreprocessConfig, atomic_write_json, concat, shard_stats
+    from pipelines.preprocess_plan import ShardPlan
 
     vocab, rng = bundled_vocabulary(), np.random.default_rng(seed)
     results, made = [], 0
@@ -117,7 +120,7 @@ def synthetic_shards(root: Path, n_items: int, points: int = 128, seed: int = 0,
         records.append({"name": f"shard-{s:05d}.zarr", **info, "scans": [r.scan_id for r in chunk], "failed": [],
                         "skipped": [], "timing": {"parse": 0.0, "sample": 0.0, "descriptors": 0.0, "write": 0.0},
                         **shard_stats(arrays, vocab)})
-    atomic_write_json(root / "manifest.json", build_manifest(cfg, vocab, Plan([], []), records, root))
+    atomic_write_json(root / "manifest.json", build_manifest(cfg, vocab, ShardPlan([], []), records, root))
     return root
 
 
@@ -280,11 +283,11 @@ STAGES = ("setup", "read", "sample", "predict", "write", "total")
 
 def largest_generated_scan(root: Path) -> Path:
     from oar_data.rscan import read_semseg
-    from oar_data.samplegen import SampleConfig
+    from oar_samplegen import SampleConfig
     from pipelines.make_samples import run
 
     run(SampleConfig(out=str(root), scans=8, seed=11, density=1.0, progress=False))
-    folders = [p for p in (root / "3RScan").iterdir() if p.is_dir()]
+    folders = [p for p in (root / RSCAN_DIR).iterdir() if p.is_dir()]
     return max(folders, key=lambda p: len(read_semseg(p / "semseg.v2.json")))
 
 
@@ -313,7 +316,7 @@ def run_predict(args) -> None:
         tmp = Path(tmp)
         scan = Path(args.scan) if args.scan else largest_generated_scan(tmp / "samples")
         ck = args.checkpoint or str(untrained_predict_checkpoint(tmp / "untrained.pt"))
-        ply = next(p for p in (scan / "labels.instances.align.annotated.v2.ply",
+        ply = next(p for p in (scan / ALIGNED,
                                scan / "labels.instances.annotated.v2.ply") if p.is_file())
         mesh = read_ply(ply)
         n_obj = len([i for i in np.unique(mesh.object_ids) if i >= 1])
@@ -405,7 +408,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], formatter_class=argparse.RawTextHelpFormatter)
     sub = ap.add_subparsers(dest="what", required=True)
     p = sub.add_parser("run")
-    p.add_argument("--encoder", default="fsoe", choices=["fsoe", "pointnet"])
+    p.add_argument("--encoder", default="fsoe", choices=ENCODERS)
     p.add_argument("--batch-size", type=int, default=32)
     p.add_argument("--items", type=int, default=548)
     p.add_argument("--threads", type=int, default=0)
@@ -424,7 +427,7 @@ def main() -> None:
     p.add_argument("--scan", default=None)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--threads", type=int, default=0)
-    p.add_argument("--context", default="whole", choices=("whole", "subgraphs"))
+    p.add_argument("--context", default="whole", choices=CONTEXTS)
     p = sub.add_parser("turns")
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--items", type=int, default=548)

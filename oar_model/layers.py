@@ -9,8 +9,9 @@ from torch import nn
 def fast_dropout(x: torch.Tensor, p: float) -> torch.Tensor:
     """Inverted dropout with ``p`` rounded to a multiple of 1/256; x: any shape.
 
-    torch's CPU dropout draws one Bernoulli sample per element (bernoulli_ was 12 % of a training step here);
-    one 64-bit draw gives eight 8-bit uniforms, about 5x faster forward and backward. Same global generator.
+    torch's CPU dropout draws one Bernoulli sample per element (bernoulli_ was a sizeable share of a training
+    step); one 64-bit draw gives eight 8-bit uniforms, several times faster forward and backward. Same global
+    generator.
     """
     n = x.numel()
     bits = torch.randint(-2**63, 2**63 - 1, ((n + 7) // 8,), dtype=torch.int64, device=x.device)
@@ -67,8 +68,8 @@ def mlp_max(net: nn.Sequential, x: torch.Tensor, dim: int) -> torch.Tensor:
 
 def _max(x: torch.Tensor, dim: int) -> torch.Tensor:
     """``x.max(dim).values``, the same values. With autograd, max(): its backward scatters to the argmax where
-    amax's builds a tie mask (1.2-2x slower here). Without, amax(): it tracks no indices, 6-12x faster forward
-    on a (K, 16, 16, 128) patch tensor reduced over its neighbours (dim 2)."""
+    amax's builds a tie mask (slower). Without, amax(): it tracks no indices, several times faster forward on a
+    (K, 16, 16, 128) patch tensor reduced over its neighbours (dim 2)."""
     if torch.is_grad_enabled() and x.requires_grad:
         return x.max(dim=dim).values
     return x.amax(dim=dim)
@@ -83,35 +84,3 @@ def normalise_objects(points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]
     centred = points - points.mean(dim=1, keepdim=True)
     scale = centred.norm(dim=-1).amax(dim=1).clamp_min(1e-6)
     return centred / scale[:, None, None], scale.log()[:, None]
-
-
-def compile_available() -> str | None:
-    """None when ``torch.compile`` can run here on the CPU, else why not (no torch.compile, no C++ compiler)."""
-    if not hasattr(torch, "compile") or not hasattr(nn.Module, "compile"):
-        return f"torch {torch.__version__} has no torch.compile / nn.Module.compile"
-    import shutil
-    try:
-        from torch._inductor import config as inductor_config
-        cxx = inductor_config.cpp.cxx
-    except Exception as exc:  # noqa: BLE001 -- any import failure means "not here"
-        return f"torch._inductor unavailable ({exc})"
-    names = [c for c in (cxx if isinstance(cxx, tuple) else (cxx,)) if c]
-    if not any(shutil.which(c) for c in names):
-        return f"no C++ compiler found (looked for {', '.join(names)})"
-    return None
-
-
-def compile_model(model: nn.Module, parts: tuple[str, ...] = ("",), **options) -> bool:
-    """Opt-in ``torch.compile`` of ``model`` in place (``nn.Module.compile``: the module object, its
-    state_dict keys and its other methods stay as they are); ``parts`` names submodules ("" is the whole
-    model's forward). Returns False, with a warning and the model untouched, where compiling is unavailable.
-    ``options`` go to torch.compile (e.g. ``dynamic=True``: batches change their object and edge counts).
-    """
-    reason = compile_available()
-    if reason is not None:
-        import warnings
-        warnings.warn(f"compile_model: not compiling: {reason}", RuntimeWarning, stacklevel=2)
-        return False
-    for name in parts:
-        model.get_submodule(name).compile(**options)
-    return True

@@ -27,23 +27,21 @@ from oar_data.descriptors import all_pairs, pair_descriptors
 from oar_data.errors import InstanceError, MissingFileError, UnknownObjectError
 from oar_data.folders import owned_folder
 from oar_data.frames import rotate_points
-from oar_data.layout import ALIGNED, SEMSEG, UNALIGNED
+from oar_data.layout import ALIGNED, RSCAN_JSON, SEMSEG, UNALIGNED
 from oar_data.mesh import MeshScan, has_object_id, mesh_scan_id, read_instances, read_labels, read_mesh
+from oar_data.registry import CONTEXTS, DEVICES
 from oar_data.vocab import N_PREDICATES
 from pipelines.checkpoint import check_finite_outputs
 from pipelines.graph_pictures import draw_view
 from pipelines.observer import Observer, from_heading, from_look_at, from_pose, from_yaw
 
-CONTEXTS = ("whole", "subgraphs")
-DEVICES = ("auto", "cpu", "cuda")
-RSCAN_JSON = "3RScan.json"
 DEFAULT_YAW = 90.0  # no pose given: the reference frame's implied observer (θ = 0)
 SUBGRAPH_SIZE = 9   # objects per neighbourhood with context "subgraphs": the 3DSSG sub-graphs' maximum
 SUBGRAPH_BATCH = 64
 POINTS = "points"   # graph.h5's dataset of the sampled points
 
 
-def _ids(value) -> tuple[int, ...] | None:
+def _object_ids(value) -> tuple[int, ...] | None:
     """--objects "all" -> None; "3,1,2" or (3, 1, 2) -> (3, 1, 2): distinct integers >= 1, in the order given."""
     if value is None or (isinstance(value, str) and value.strip() == "all"):
         return None
@@ -104,7 +102,7 @@ class PredictConfig:
     frame_average: bool = False
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "objects", _ids(self.objects))
+        object.__setattr__(self, "objects", _object_ids(self.objects))
         object.__setattr__(self, "yaw", _yaws(self.yaw))
         given = [n for n in ("yaw", "heading", "look_at", "pose") if getattr(self, n) is not None]
         if len(given) > 1:
@@ -493,8 +491,7 @@ def run(cfg: PredictConfig) -> dict:
     observers = make_observers(cfg, src)  # a bad pose fails before the checkpoint or the mesh is read
     pictures = _picture_names(observers) if cfg.pictures else []
     paths = _check_out(Path(cfg.out), ["graph.json", "graph.h5"] + pictures)
-    if cfg.threads:
-        set_threads(cfg.threads)
+    set_threads(cfg.threads)
     model, ck = load_model(cfg.checkpoint)
     classes, relationships = tuple(ck["classes"]), tuple(ck["relationships"])
     n_points = int(ck["model_cfg"].get("n_points", 128))

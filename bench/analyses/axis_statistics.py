@@ -25,7 +25,7 @@ prints, per source, one table column:
     exchangeable), and the scan extents along x and y;
   * 3RScan.json rescan -> reference rotations: the yaw of each, folded as above (scans captured at any heading
     give a uniform fold), and by the nearest quadrant (0 / 90 / 180 / 270°: a quarter each when the scans of a
-    room start at independent headings; the real file has 43 % near 0°, see oar_data/samplegen/heading.py).
+    room start at independent headings; the real file has 43 % near 0°, see oar_samplegen/heading.py).
 
 The default sources: the real validation slice in tests/data/real (labels only: no meshes ship with the tests)
 and a benchmark generated with `oar make-samples` (--scans/--seed/--density, into a temporary folder unless
@@ -48,13 +48,14 @@ from pathlib import Path
 import numpy as np
 
 from oar_data.ids import check_scan_id
-from oar_data.layout import SEMSEG
+from oar_data.layout import RSCAN_DIR, RSCAN_JSON, SEMSEG, SSG_DIR, relationships_file
+from oar_data.registry import HEADINGS
 from oar_data.rscan import read_3rscan_json, read_semseg, transforms_by_scan
 
 ROOT = Path(__file__).resolve().parents[2]
 
-REAL = ROOT / "tests" / "data" / "real" / "3DSSG_subset" / "relationships_validation.json"
-REAL_RSCAN = ROOT / "tests" / "data" / "real" / "3RScan" / "3RScan.json"
+REAL = ROOT / "tests" / "data" / "real" / SSG_DIR / relationships_file("validation")
+REAL_RSCAN = ROOT / "tests" / "data" / "real" / RSCAN_DIR / RSCAN_JSON
 X_PREDICATES, Y_PREDICATES = ("left", "right"), ("front", "behind")
 STRUCTURE = ("floor", "wall", "ceiling")
 BINS = (0.0, 15.0, 30.0, 45.0 + 1e-9)
@@ -169,14 +170,14 @@ def long_side_from_x(axes: np.ndarray, lengths: np.ndarray) -> float:
 
 def geometry_stats(rscan: Path, ssg: Path) -> dict:
     """The geometric statistics of the module docstring over the train and validation sub-graphs."""
-    transforms = transforms_by_scan(read_3rscan_json(rscan / "3RScan.json"))
+    transforms = transforms_by_scan(read_3rscan_json(rscan / RSCAN_JSON))
     yaw, pair_yaw, extents, long_side = [], [], [], []
     dirs = {"x": [], "y": []}
     along_object = {"x": [], "y": []}
     abs_dx, abs_dy = [], []
     done_scans = set()
     for split in ("train", "validation"):
-        path = ssg / f"relationships_{split}.json"
+        path = ssg / relationships_file(split)
         if not path.exists():
             continue
         for entry in json.loads(path.read_text(encoding="utf-8"))["scans"]:
@@ -332,7 +333,7 @@ def print_table(columns: list[tuple[str, list[tuple[str, str]]]]) -> None:
 def sample_benchmark(keep: str | None, prefix: str, **config):
     """The folder of a fresh `oar make-samples` benchmark (``config``: SampleConfig fields): ``keep``, or a
     temporary folder removed on exit."""
-    from oar_data.samplegen import SampleConfig, make_samples
+    from oar_samplegen import SampleConfig, make_samples
 
     out = Path(keep) if keep else Path(tempfile.mkdtemp(prefix=prefix))
     try:
@@ -350,7 +351,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--density", type=float, default=0.05)
     ap.add_argument("--axis-aligned", action="store_true", help="generate with walls along x / y")
-    ap.add_argument("--heading", default="entrance", choices=("entrance", "uniform"),
+    ap.add_argument("--heading", default="entrance", choices=HEADINGS,
                     help="generate with this scan heading (oar make-samples --heading)")
     ap.add_argument("--symmetric-rule", type=float, default=None, metavar="R",
                     help="generate with one dominance ratio R for both axes (the generator's labelling rule uses "
@@ -373,13 +374,13 @@ def main(argv: list[str] | None = None) -> int:
     with contextlib.ExitStack() as stack:
         if a.scans > 0:
             if a.symmetric_rule is not None:
-                from oar_data.samplegen import relations
+                from oar_samplegen import relations
 
                 relations.DIR_RATIO_X = relations.DIR_RATIO_Y = a.symmetric_rule
             out = stack.enter_context(sample_benchmark(a.keep, "axis-stats-", scans=a.scans, seed=a.seed,
                                                        density=a.density, axis_aligned=a.axis_aligned,
                                                        heading=a.heading))
-            datasets.append((out / "3RScan", out / "3DSSG_subset", f"generated: {a.scans} scans, seed {a.seed}"
+            datasets.append((out / RSCAN_DIR, out / SSG_DIR, f"generated: {a.scans} scans, seed {a.seed}"
                              + (", axis-aligned" if a.axis_aligned else f", heading {a.heading}")
                              + (f", symmetric rule {a.symmetric_rule}" if a.symmetric_rule is not None else "")))
         for rscan, ssg, name in datasets:
@@ -389,7 +390,7 @@ def main(argv: list[str] | None = None) -> int:
                       "unique": sum((x["unique"] for x in lab), Counter()),
                       **{k: sum(x[k] for x in lab) for k in ("pairs", "x_only", "y_only", "both")},
                       "pair_labels": {k: v for x in lab for k, v in x["pair_labels"].items()}}
-            agree = agreement_row(merged["pair_labels"], rscan / "3RScan.json")
+            agree = agreement_row(merged["pair_labels"], rscan / RSCAN_JSON)
             columns.append((name, label_rows(merged) + [agree] + geometry_rows(geometry_stats(rscan, ssg), None)))
     print_table(columns)
     return 0

@@ -66,6 +66,27 @@ def collect(work: Path, rec: dict) -> tuple[dict, list[str]]:
     return finished, missing
 
 
+AS_TRAINED = ".as_trained"
+
+
+def with_retrained_sources(plan_rows: dict, runs: dict) -> dict:
+    """The plan's rows, and before each evaluation-only row whose source was trained again to another checkpoint
+    (its metrics hold ``source_result``: schedule._trained_source) a row ``<row>.as_trained`` of those same
+    checkpoints measured as trained; ``runs`` gains its entries. So the row is compared with its own checkpoints,
+    not with the recorded source run's."""
+    out = {}
+    for name, t in plan_rows.items():
+        got = [m for m in runs.get(name, []) if "source_result" in m]
+        if got:
+            shown = name + AS_TRAINED
+            runs[shown] = [m | {"result": m["source_result"], "row": shown,
+                                "model": {**m["model"], "frame_average": False}} for m in got]
+            out[shown] = {"label": f"the checkpoints of `{name}` as trained (its source row trained again here, "
+                                   "to another checkpoint than the recorded one)", "tables": t.get("tables", [])}
+        out[name] = t
+    return out
+
+
 def group_of(row: str, label: str, runs: list[dict]) -> dict:
     """evaluate's seed-group shape (members, seeds, model, n, mean, std) for one row's runs."""
     from pipelines.evaluate import aggregate
@@ -144,10 +165,9 @@ def _steps(run: dict, rec: dict) -> int | None:
     train = run.get("train", {})
     if "steps" in train:
         return train["steps"]
-    from oar_data.registry import AUGMENTS
-    from oar_data.stream import StreamConfig, views_per_item
+    from oar_data.stream import augment_views
 
-    views = views_per_item(StreamConfig(root="-", frame=AUGMENTS[run.get("model", {}).get("augment", "none")]))
+    views = augment_views(run.get("model", {}).get("augment", "none"))
     batch = run.get("config", {}).get("train", {}).get("batch_size", 8)
     n = rec.get("shards", {}).get("subgraphs", {}).get("train")
     return None if n is None or "epochs" not in train else train["epochs"] * math.ceil(n * views / batch)
@@ -338,7 +358,7 @@ def report(work: str, out: str) -> dict:
     if not runs:
         raise ValueError(f"{work_p / 'metrics'}: no finished run of {', '.join(rec['rows'])}; expected at least one "
                          "(run `oar experiment` first)")
-    plan_rows = rec["plan_data"].get("rows", {})
+    plan_rows = with_retrained_sources(rec["plan_data"].get("rows", {}), runs)
     order = [n for n in plan_rows if n in runs]
     groups = {n: group_of(n, plan_rows[n].get("label", n), runs[n]) for n in order}
     res_dir = out_p / "results"
@@ -393,7 +413,7 @@ def report(work: str, out: str) -> dict:
     write_text(res_dir / "summary.json",
                json.dumps(summary(rec["scale"], groups, runs, rec), indent=1, allow_nan=False))
     (res_dir / "runs").mkdir(exist_ok=True)
-    for name in order:
+    for name in (n for n in order if not n.endswith(AS_TRAINED)):  # those are in their row's files
         for m in runs[name]:
             src = metrics_path(work_p, metrics_row(plan_rows, name), m["seed"])
             dst = res_dir / "runs" / f"{src.parent.name}-{src.stem}.json"

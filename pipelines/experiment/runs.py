@@ -48,10 +48,9 @@ class RunSpec:
     @property
     def views(self) -> int:
         """Sub-graph views per item and epoch, as the training stream counts them (4 for the "(aug)" rows)."""
-        from oar_data.registry import AUGMENTS
-        from oar_data.stream import StreamConfig, views_per_item
+        from oar_data.stream import augment_views
 
-        return views_per_item(StreamConfig(root="-", frame=AUGMENTS[self.train.get("augment", "none")]))
+        return augment_views(self.train.get("augment", "none"))
 
 
 def shards_fingerprint(manifest: dict) -> str:
@@ -102,14 +101,12 @@ def _spec(plan: ExperimentPlan, scale: Scale, row: Row, seed: int, vocab, points
           precision: str) -> RunSpec:
     from dataclasses import asdict
 
-    from oar_data.registry import AUGMENTS
-    from oar_data.stream import StreamConfig, views_per_item
+    from oar_data.stream import augment_views
     from oar_model import ModelConfig
     from pipelines.train import FREE_ON_RESUME, TrainConfig, without_later_defaults
 
     model = ModelConfig.from_vocabulary(vocab, n_points=points, **row.model)
-    views = views_per_item(StreamConfig(root="-", frame=AUGMENTS[row.train.get("augment", "none")])) \
-        if scale.equal_steps else 1
+    views = augment_views(row.train.get("augment", "none")) if scale.equal_steps else 1
     epochs, warmup, stretch = scale.epochs // views, scale.warmup_epochs / views, {}
     fraction = row.train.get("train_fraction", 1.0)
     if fraction < 1:  # the full-label steps (see plan_runs); full-label rows keep the expressions they hashed with

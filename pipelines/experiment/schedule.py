@@ -48,10 +48,15 @@ def _training(work: Path, spec: RunSpec, threads: int, progress: bool) -> tuple[
                  "resumed": resume, "wall_s": time.perf_counter() - t0, **pretraining_entry(work, spec)}
 
 
-def _trained_source(work: Path, spec: RunSpec, threads: int, progress: bool) -> tuple[Path, dict]:
-    """An evaluation-only run's source: its run folder and the "train" entry of its metrics file (it has run).
-    A folder restored from a publication holds the metrics but no checkpoint: the source is trained again
-    (training is deterministic: the same checkpoint, the same metrics)."""
+def _trained_source(work: Path, spec: RunSpec, threads: int, progress: bool) -> tuple[Path, dict, bool]:
+    """An evaluation-only run's source: its run folder, the "train" entry of its metrics file (it has run), and
+    whether the checkpoint is not the one those metrics were measured on.
+
+    A folder restored from a publication holds the metrics but no checkpoint: the source is trained again. On the
+    machine and code that made it, that is the same checkpoint; elsewhere float rounding (the CPU's kernels, a
+    thread count) may lead training elsewhere. Then the "train" entry is the new training's, with the recorded
+    best score beside it, and the caller measures the new checkpoint as trained too (``source_result``), so that
+    the row compares one checkpoint with and without its evaluation option."""
     row, digest_ = spec.source
     path = metrics_path(work, row, spec.seed)
     if not path.exists() or read_metrics(path)["config_hash"] != digest_:
@@ -60,13 +65,16 @@ def _trained_source(work: Path, spec: RunSpec, threads: int, progress: bool) -> 
     source = RunSpec(row, spec.seed, spec.model, spec.train, {}, {}, digest_, pretrain=spec.pretrain)
     out = run_dir(work, source)
     recorded = read_metrics(path).get("train", {})
-    if not (out / "best.pt").is_file():
-        announce(f"{spec.key}: training {source.key} again for its checkpoint (not in this work folder)")
-        out, again = _training(work, source, threads, progress)
-        if again["best_sgcls_mR@50"] != recorded.get("best_sgcls_mR@50"):
-            raise ValueError(f"{out}: trained again, best validation SGCls mR@50 {again['best_sgcls_mR@50']}; "
-                             f"expected {recorded.get('best_sgcls_mR@50')} as {path} records (not the same run)")
-    return out, recorded | {"evaluates": source.key}
+    if (out / "best.pt").is_file():
+        return out, recorded | {"evaluates": source.key}, False
+    announce(f"{spec.key}: training {source.key} again for its checkpoint (not in this work folder)")
+    out, again = _training(work, source, threads, progress)
+    if again["best_sgcls_mR@50"] == recorded.get("best_sgcls_mR@50"):
+        return out, recorded | {"evaluates": source.key}, False
+    announce(f"{spec.key}: {source.key} trained again reached best validation SGCls mR@50 "
+             f"{again['best_sgcls_mR@50']:.2f}, not the {recorded.get('best_sgcls_mR@50')} that {path.name} records "
+             "(another machine or code); its checkpoint is measured as trained too")
+    return out, again | {"evaluates": source.key, "recorded_best_sgcls_mR@50": recorded.get("best_sgcls_mR@50")}, True
 
 
 def execute(work: str, spec: RunSpec, threads: int, progress: bool) -> dict:
@@ -79,17 +87,24 @@ def execute(work: str, spec: RunSpec, threads: int, progress: bool) -> dict:
     t0 = time.perf_counter()
     work_p = Path(work)
     shards = str(work_p / "shards")
+    retrained = False
     if spec.source:
-        out, trained = _trained_source(work_p, spec, threads, progress)
+        out, trained, retrained = _trained_source(work_p, spec, threads, progress)
     else:
         out, trained = _training(work_p, spec, threads, progress)
     t1 = time.perf_counter()
     ev = spec.evaluate
     ckpt = str(out / "best.pt")
     fa = ev.get("frame_average", False)
-    res = evaluate(EvaluateConfig(checkpoints=(ckpt,), shards=shards, split=ev["split"], frames=tuple(ev["frames"]),
-                                  dense=ev["dense"], dense_step=ev["dense_step"], georule=ev["georule"], out=None,
-                                  threads=threads, progress=progress, frame_average=fa))
+
+    def measured(frame_average: bool) -> dict:
+        return evaluate(EvaluateConfig(checkpoints=(ckpt,), shards=shards, split=ev["split"],
+                                       frames=tuple(ev["frames"]), dense=ev["dense"], dense_step=ev["dense_step"],
+                                       georule=ev["georule"], out=None, threads=threads, progress=progress,
+                                       frame_average=frame_average))
+
+    res = measured(fa)
+    as_trained = measured(False)["checkpoints"][ckpt] if retrained else None
     ckpt += FRAME_AVERAGE_SUFFIX if fa else ""
     entry = res["checkpoints"][ckpt]
     rule = res["checkpoints"].get(ckpt + GEORULE_SUFFIX)
@@ -100,6 +115,8 @@ def execute(work: str, spec: RunSpec, threads: int, progress: bool) -> dict:
               "dense_angles": res["dense_angles"], "model": entry["model"] | switches,
               "result": {k: entry[k] for k in ("frames", "delta", "dense") if k in entry},
               "georule": None if rule is None else {k: rule[k] for k in ("frames", "delta")},
+              **({} if as_trained is None else
+                 {"source_result": {k: as_trained[k] for k in ("frames", "delta", "dense") if k in as_trained}}),
               "train": trained,
               "evaluate": {"wall_s": time.perf_counter() - t1}, "run_dir": str(out.relative_to(work_p))}
     path = metrics_path(work_p, spec.row, spec.seed)

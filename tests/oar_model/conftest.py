@@ -11,6 +11,12 @@ import math
 import pytest
 import torch
 
+from oar_data.descriptors import D_DEP, D_IND, D_UNI
+from oar_data.frames import rotate_points
+
+# The model sizes of the unit tests on random batches (their points: random_batch's default 32 per object).
+SMALL = {"hidden": 32, "n_points": 32, "fsoe_patches": 8, "fsoe_k": 8, "fsoe_dim": 32, "gnn_heads": 4}
+
 
 def random_batch(n_graphs: int = 2, n_objects: int = 4, n_points: int = 32, seed: int = 0,
                  n_classes: int = 160, n_predicates: int = 26) -> dict[str, torch.Tensor]:
@@ -31,25 +37,18 @@ def random_batch(n_graphs: int = 2, n_objects: int = 4, n_points: int = 32, seed
         "obj_batch": obj_batch,
         "edge_index": edge_index,
         "edge_batch": obj_batch[edge_index[0]],
-        "d_ind": torch.randn(n_edges, 17, generator=gen),
-        "d_dep": torch.randn(n_edges, 7, generator=gen),
-        "d_uni": torch.randn(n_edges, 11, generator=gen),
+        "d_ind": torch.randn(n_edges, D_IND, generator=gen),
+        "d_dep": torch.randn(n_edges, D_DEP, generator=gen),
+        "d_uni": torch.randn(n_edges, D_UNI, generator=gen),
         "obj_labels": torch.randint(0, n_classes, (n_obj,), generator=gen),
         "rel_labels": (torch.rand(n_edges, n_predicates, generator=gen) < 0.15).float(),
     }
 
 
 def yaw(points: torch.Tensor, degrees: float) -> torch.Tensor:
-    """Rotate (..., 3) points about +z. Cardinal angles are exact coordinate swaps, as the data pipeline does."""
-    x, y, z = points.unbind(-1)
-    exact = {0: (x, y), 90: (-y, x), 180: (-x, -y), 270: (y, -x)}
-    if degrees in exact:
-        return torch.stack([*exact[degrees], z], dim=-1)
-    c, s = math.cos(math.radians(degrees)), math.sin(math.radians(degrees))
-    rotated = points.double()
-    rotated = torch.stack([c * rotated[..., 0] - s * rotated[..., 1], s * rotated[..., 0] + c * rotated[..., 1],
-                           rotated[..., 2]], dim=-1)
-    return rotated.to(points.dtype)
+    """Rotate (..., 3) points about +z as the data pipeline does (oar_data.frames.rotate_points: cardinal angles
+    exact coordinate swaps)."""
+    return torch.from_numpy(rotate_points(points.detach().numpy(), degrees))
 
 
 def tilt(points: torch.Tensor, degrees: float) -> torch.Tensor:

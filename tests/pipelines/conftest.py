@@ -18,6 +18,19 @@ def tiny_shards(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def sample_shards(tmp_path_factory):
+    """The shipped samples' shards (the default preprocessing config): 40 train and 12 validation sub-graphs of
+    several scans. Read them; never write into the folder."""
+    from pipelines.preprocess import PreprocessConfig, run
+
+    samples = Path(__file__).resolve().parents[2] / "samples"
+    out = tmp_path_factory.mktemp("samples") / "sh"
+    run(PreprocessConfig(rscan=str(samples / "3RScan"), ssg=str(samples / "3DSSG_subset"), out=str(out),
+                         progress=False))
+    return out
+
+
+@pytest.fixture(scope="session")
 def tiny_checkpoint(tiny_shards, tmp_path_factory):
     """best.pt of a 2-epoch OAR run (fsoe, specialised, OAGE) on the tiny shards."""
     from oar_model import ModelConfig
@@ -26,6 +39,16 @@ def tiny_checkpoint(tiny_shards, tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
     run(TrainConfig(shards=str(tiny_shards), out=str(out), epochs=2, warmup_epochs=1, progress=False), ModelConfig())
     return out / "best.pt"
+
+
+@pytest.fixture(scope="session")
+def tiny_work(tmp_path_factory):
+    """The tiny scale of experiments/paper.toml run once: oar and baseline (seed 0, 2 epochs), GeoRule-Hybrid:
+    (work folder, what ``run`` returned). Read it; a test that changes a work folder changes a copy of it."""
+    import pipelines.experiment as ex
+
+    work = tmp_path_factory.mktemp("experiment") / "work"
+    return work, ex.run(ex.ExperimentConfig(work=str(work), scale="tiny", threads=1, progress=False))
 
 
 @pytest.fixture(scope="session")

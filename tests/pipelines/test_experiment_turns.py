@@ -4,6 +4,7 @@ still recognised."""
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -58,11 +59,11 @@ def test_the_convergence_rule(curve, want):
     assert converged(curve) is want
 
 
-@pytest.mark.slow  # a whole experiment folder at the tiny scale
-def test_a_frame_average_row_runs_on_a_finished_work_folder(tmp_path):
+@pytest.mark.slow  # the tiny_work fixture: a whole experiment folder
+def test_a_frame_average_row_runs_on_a_finished_work_folder(tiny_work, tmp_path):
     work = tmp_path / "work"
-    first = ex.run(ex.ExperimentConfig(work=str(work), scale="tiny", threads=1, progress=False, only=("baseline",)))
-    assert first["ran"] == ["baseline/seed0"]
+    shutil.copytree(tiny_work[0], work)
+    assert "baseline/seed0" in tiny_work[1]["ran"]
     res = ex.run(ex.ExperimentConfig(work=str(work), scale="tiny", threads=1, progress=False,
                                      only=("baseline_fa",)))
     assert res["ran"] == ["baseline_fa/seed0"] and res["skipped"] == ["baseline/seed0"]
@@ -106,7 +107,7 @@ def test_only_the_medium_benchmark_holds_rule_labels(tmp_path):
 
 def test_make_samples_leaves_the_rule_file_out_when_asked(tmp_path):
     from oar_data.rule_labels import RULE_FILE
-    from oar_data.samplegen import SampleConfig
+    from oar_samplegen import SampleConfig
     from pipelines.make_samples import run
 
     run(SampleConfig(out=str(tmp_path / "a"), scans=2, density=0.02, rule_labels=False, progress=False))
@@ -126,15 +127,39 @@ def test_an_error_in_a_worker_process_reaches_the_parent_as_itself():
     assert type(e) is MissingFileError and str(e) == "/x/best.pt: checkpoint: expected a .pt file"
 
 
-def test_a_frame_average_row_trains_its_source_again_when_the_checkpoint_is_gone(tmp_path):
+@pytest.mark.slow  # the tiny_work fixture: a whole experiment folder
+def test_a_frame_average_row_trains_its_source_again_when_the_checkpoint_is_gone(tiny_work, tmp_path):
     """A work folder restored from a publication has metrics but no checkpoints: the source run is trained again,
     to the same result, and then evaluated."""
-    import shutil
-
     work = tmp_path / "work"
+    shutil.copytree(tiny_work[0], work)
     cfg = dict(work=str(work), scale="tiny", threads=1, progress=False)
-    ex.run(ex.ExperimentConfig(**cfg, only=("baseline",)))
     shutil.rmtree(work / "runs")
     res = ex.run(ex.ExperimentConfig(**cfg, only=("baseline_fa",)))
     assert res["ran"] == ["baseline_fa/seed0"] and (work / "metrics" / "baseline_fa" / "seed0.json").is_file()
     assert list((work / "runs" / "baseline").glob("seed0-*/best.pt"))
+
+
+@pytest.mark.slow  # the tiny_work fixture: a whole experiment folder
+def test_a_source_trained_again_to_another_checkpoint_is_measured_as_trained_too(tiny_work, tmp_path):
+    """Where training again does not give the recorded run (another machine's float rounding), the frame-average row
+    evaluates the new checkpoint, records the recorded score beside the new one, and the report shows the same
+    checkpoints as trained in a row of their own: the row is compared with its own checkpoints."""
+    work = tmp_path / "work"
+    shutil.copytree(tiny_work[0], work)
+    shutil.rmtree(work / "runs")
+    path = work / "metrics" / "baseline" / "seed0.json"
+    src = json.loads(path.read_text())
+    src["train"]["best_sgcls_mR@50"] += 1.5  # as if recorded on another machine
+    path.write_text(json.dumps(src))
+    ex.run(ex.ExperimentConfig(work=str(work), scale="tiny", threads=1, progress=False, only=("baseline_fa",)))
+    m = json.loads((work / "metrics" / "baseline_fa" / "seed0.json").read_text())
+    assert m["train"]["recorded_best_sgcls_mR@50"] == src["train"]["best_sgcls_mR@50"]
+    assert m["train"]["best_sgcls_mR@50"] == src["train"]["best_sgcls_mR@50"] - 1.5
+    assert set(m["source_result"]["delta"]["90"].values()) != {0.0}  # as trained: the turn costs something
+    assert set(m["result"]["delta"]["90"].values()) == {0.0}  # averaged: exact
+    ex.report(str(work), str(tmp_path / "out"))
+    rows = json.loads((tmp_path / "out" / "results" / "summary.json").read_text())["rows"]
+    shown = rows["baseline_fa.as_trained"]["frames"]["90"]["predcls_R@50"]
+    assert shown == pytest.approx(m["source_result"]["frames"]["90"]["predcls"]["R@50"])
+    assert "`baseline_fa.as_trained`" in (tmp_path / "out" / "results.md").read_text()

@@ -9,14 +9,14 @@ import pytest
 
 from oar_data.frames import rotation_z
 from oar_data.rscan import read_3rscan_json, read_semseg, transforms_by_scan
-from oar_data.samplegen import SampleConfig, make_samples
-from oar_data.samplegen.catalog import CLASSES, EXTRA_LABELS, label_mapping
-from oar_data.samplegen.plan import plan
-from oar_data.samplegen.relations import ObjGeometry, directional
-from oar_data.samplegen.stats import relationship_stats
 from oar_data.scan import load_scan
 from oar_data.ssg import read_relationships, read_split_list
 from oar_data.vocab import BUNDLED, read_vocabulary
+from oar_samplegen import SampleConfig, make_samples
+from oar_samplegen.catalog import CLASSES, EXTRA_LABELS, label_mapping
+from oar_samplegen.plan import plan
+from oar_samplegen.relations import ObjGeometry, directional
+from oar_samplegen.stats import relationship_stats
 
 HEADER = ["ply", "format ascii 1.0", "element vertex {n}", "property float x", "property float y", "property float z",
           "property uchar red", "property uchar green", "property uchar blue", "property ushort objectId",
@@ -191,8 +191,8 @@ def test_axis_aligned_option_aligns_walls(sample, tmp_path):
 
 
 def test_entrance_heading_faces_the_door_and_couples_rescans(tmp_path):
-    from oar_data.samplegen.heading import ENTRANCE_P, frame_yaw, scan_heading
-    from oar_data.samplegen.rooms import Scene
+    from oar_samplegen.heading import ENTRANCE_P, frame_yaw, scan_heading
+    from oar_samplegen.rooms import Scene
 
     view = 0.3
     assert np.allclose(rotation_z(frame_yaw(view), radians=True) @ [np.cos(view), np.sin(view), 0.0], [0, 1, 0]), \
@@ -213,11 +213,24 @@ def test_entrance_heading_faces_the_door_and_couples_rescans(tmp_path):
         SampleConfig(out=str(tmp_path), heading="north")
 
 
-@pytest.mark.slow
-def test_rescans_start_near_the_reference_heading(tmp_path):
+def _without_meshes(monkeypatch) -> None:
+    """make_samples writing 3RScan.json but no scan: the rescan transforms are drawn before a scan is meshed, from
+    each scan's own generator, so they are those of a full run (checked by the test below)."""
+    import oar_samplegen.generate as generate
+
+    monkeypatch.setattr(generate, "_scan", lambda *args: ([], 0, []))
+
+
+def test_rescans_start_near_the_reference_heading(tmp_path, monkeypatch):
+    full = SampleConfig(out=str(tmp_path / "full"), scans=8, seed=2, density=0.005, heading="uniform")
+    make_samples(full)
+    _without_meshes(monkeypatch)
+    make_samples(SampleConfig(**{**full.__dict__, "out": str(tmp_path / "fast"), "rule_labels": False}))
+    assert (tmp_path / "fast/3RScan/3RScan.json").read_bytes() == (tmp_path / "full/3RScan/3RScan.json").read_bytes()
     near = {}
     for heading in ("entrance", "uniform"):
-        make_samples(SampleConfig(out=str(tmp_path), scans=100, seed=2, density=0.005, heading=heading, overwrite=True))
+        make_samples(SampleConfig(out=str(tmp_path), scans=100, seed=2, density=0.005, heading=heading, overwrite=True,
+                                  rule_labels=False))
         envs = read_3rscan_json(tmp_path / "3RScan/3RScan.json")
         yaws = np.array([np.arctan2(t[1, 0], t[0, 0]) for env in envs for t in env.rescans.values()])
         assert len(yaws) >= 40
