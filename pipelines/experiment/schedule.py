@@ -57,6 +57,8 @@ def _trained_source(work: Path, spec: RunSpec, threads: int, progress: bool) -> 
     thread count) may lead training elsewhere. Then the "train" entry is the new training's, with the recorded
     best score beside it, and the caller measures the new checkpoint as trained too (``source_result``), so that
     the row compares one checkpoint with and without its evaluation option."""
+    from pipelines.checkpoint import load
+
     row, digest_ = spec.source
     path = metrics_path(work, row, spec.seed)
     if not path.exists() or read_metrics(path)["config_hash"] != digest_:
@@ -65,10 +67,12 @@ def _trained_source(work: Path, spec: RunSpec, threads: int, progress: bool) -> 
     source = RunSpec(row, spec.seed, spec.model, spec.train, {}, {}, digest_, pretrain=spec.pretrain)
     out = run_dir(work, source)
     recorded = read_metrics(path).get("train", {})
-    if (out / "best.pt").is_file():
+    best = out / "best.pt"
+    if best.is_file() and load(best).get("best") == recorded.get("best_sgcls_mR@50"):
         return out, recorded | {"evaluates": source.key}, False
-    announce(f"{spec.key}: training {source.key} again for its checkpoint (not in this work folder)")
-    out, again = _training(work, source, threads, progress)
+    if not best.is_file():
+        announce(f"{spec.key}: training {source.key} again for its checkpoint (not in this work folder)")
+    out, again = _training(work, source, threads, progress)  # or the end of an earlier such training
     if again["best_sgcls_mR@50"] == recorded.get("best_sgcls_mR@50"):
         return out, recorded | {"evaluates": source.key}, False
     announce(f"{spec.key}: {source.key} trained again reached best validation SGCls mR@50 "

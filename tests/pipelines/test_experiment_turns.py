@@ -163,3 +163,9 @@ def test_a_source_trained_again_to_another_checkpoint_is_measured_as_trained_too
     shown = rows["baseline_fa.as_trained"]["frames"]["90"]["predcls_R@50"]
     assert shown == pytest.approx(m["source_result"]["frames"]["90"]["predcls"]["R@50"])
     assert "`baseline_fa.as_trained`" in (tmp_path / "out" / "results.md").read_text()
+    # Run again with the new checkpoint in the folder (as after a stopped experiment): still not the recorded run
+    (work / "metrics" / "baseline_fa" / "seed0.json").unlink()
+    ex.run(ex.ExperimentConfig(work=str(work), scale="tiny", threads=1, progress=False, only=("baseline_fa",)))
+    again = json.loads((work / "metrics" / "baseline_fa" / "seed0.json").read_text())
+    assert again["train"]["recorded_best_sgcls_mR@50"] == src["train"]["best_sgcls_mR@50"]
+    assert again["source_result"] == m["source_result"] and again["result"] == m["result"]
