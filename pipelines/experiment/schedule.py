@@ -45,7 +45,17 @@ def _training(work: Path, spec: RunSpec, threads: int, progress: bool) -> tuple[
                  "best_epoch": load(out / "best.pt").get("best_epoch"), "best_sgcls_mR@50": trained["best_sgcls_mR@50"],
                  "val_sgcls_mR@50": curve, "converged": converged(curve),
                  "epoch_seconds": sum(r.get("seconds", 0.0) for r in trained["history"]),
-                 "resumed": resume, "wall_s": time.perf_counter() - t0, **pretraining_entry(work, spec)}
+                 "resumed": resume, "wall_s": time.perf_counter() - t0, "machine": machine(threads),
+                 **pretraining_entry(work, spec)}
+
+
+def machine(threads: int) -> dict:
+    """What a training's float rounding depends on besides its config (it is bit-identical only where these
+    match): torch's version, the CPU kernels torch dispatches to, and the intra-op thread count."""
+    import torch
+
+    return {"torch": torch.__version__, "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+            "threads": threads}
 
 
 def _trained_source(work: Path, spec: RunSpec, threads: int, progress: bool) -> tuple[Path, dict, bool]:
@@ -75,9 +85,11 @@ def _trained_source(work: Path, spec: RunSpec, threads: int, progress: bool) -> 
     out, again = _training(work, source, threads, progress)  # or the end of an earlier such training
     if again["best_sgcls_mR@50"] == recorded.get("best_sgcls_mR@50"):
         return out, recorded | {"evaluates": source.key}, False
+    was = recorded.get("machine")
+    why = "another machine or code" if was is None else f"recorded on {was}, trained again on {again['machine']}"
     announce(f"{spec.key}: {source.key} trained again reached best validation SGCls mR@50 "
              f"{again['best_sgcls_mR@50']:.2f}, not the {recorded.get('best_sgcls_mR@50')} that {path.name} records "
-             "(another machine or code); its checkpoint is measured as trained too")
+             f"({why}); its checkpoint is measured as trained too")
     return out, again | {"evaluates": source.key, "recorded_best_sgcls_mR@50": recorded.get("best_sgcls_mR@50")}, True
 
 

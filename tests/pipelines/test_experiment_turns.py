@@ -156,6 +156,8 @@ def test_a_source_trained_again_to_another_checkpoint_is_measured_as_trained_too
     m = json.loads((work / "metrics" / "baseline_fa" / "seed0.json").read_text())
     assert m["train"]["recorded_best_sgcls_mR@50"] == src["train"]["best_sgcls_mR@50"]
     assert m["train"]["best_sgcls_mR@50"] == src["train"]["best_sgcls_mR@50"] - 1.5
+    assert m["train"]["machine"] == src["train"]["machine"]  # what the rounding depends on, recorded with each run
+    assert set(m["train"]["machine"]) == {"torch", "cpu_capability", "threads"}
     assert set(m["source_result"]["delta"]["90"].values()) != {0.0}  # as trained: the turn costs something
     assert set(m["result"]["delta"]["90"].values()) == {0.0}  # averaged: exact
     ex.report(str(work), str(tmp_path / "out"))
