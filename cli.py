@@ -10,6 +10,7 @@ import click
 
 from oar_data.registry import (
     AUGMENTS,
+    AUTO_PRECISION,
     BACKENDS,
     BCE_REDUCTIONS,
     COMPRESSORS,
@@ -268,16 +269,20 @@ def inspect_cmd(shards, as_json):
         help="auto: CUDA when torch sees a GPU, else the CPU.")
 @option("--max-steps-per-epoch", type=COUNT,
         help="Cap steps per epoch (smoke runs; 0: no cap).")
-@option("--precision", type=click.Choice(list(PRECISIONS)),
+@option("--precision", type=click.Choice([AUTO_PRECISION, *PRECISIONS]),
         help="bf16: the training forward under bfloat16 autocast, where bf16 is fast (AVX512-BF16/AMX CPUs, "
-             "CUDA); validation and evaluation stay fp32 (docs/model.md).")
+             "CUDA); auto: bf16 on such a CPU, else fp32 (a resumed run keeps its own); validation and "
+             "evaluation stay fp32 (docs/model.md).")
+@click.option("--paper-schedule", is_flag=True,
+              help="The paper's training setting exactly: fp32 and the defaults of --epochs, --batch-size, --lr, "
+                   "--lr-scaling and the warm-up; any of them given otherwise is refused.")
 @option("--init", type=click.Path(dir_okay=False), show_default=False,
         help="Start the encoder from P/encoder.pt of `oar pretrain` (same encoder sizes and points).")
 @option("--train-fraction", type=FloatRange(0, 1, min_open=True),
         help="Train on this seeded share of the train scans (label scarcity; docs/model.md).")
 def train(shards, out, epochs, seed, batch_size, lr, lr_scaling, warmup_epochs, warmup_steps, augment, encoder,
           specialize, oage, lambda_orth, lambda_aux, bce_reduction, shared_relation_gnn, dep_head, val_every, resume,
-          threads, device, max_steps_per_epoch, precision, init, train_fraction):
+          threads, device, max_steps_per_epoch, precision, paper_schedule, init, train_fraction):
     """Train OAR (or an ablation / baseline via the switches) on the CPU, streaming the shards.
 
     AdamW, a linear warm-up then cosine decay; the model config comes from the shards' vocabulary. RUN/best.pt is
@@ -290,23 +295,38 @@ def train(shards, out, epochs, seed, batch_size, lr, lr_scaling, warmup_epochs, 
     from oar_data.errors import OARError
     from pipelines.train import TrainConfig, model_config, run
 
-    if warmup_steps and click.get_current_context().get_parameter_source("warmup_epochs").name == "DEFAULT":
-        warmup_epochs = 0.0  # the warm-up was given in steps; both given (> 0) is refused by TrainConfig
+    schedule = dict(epochs=epochs, batch_size=batch_size, lr=lr, lr_scaling=lr_scaling, warmup_epochs=warmup_epochs,
+                    warmup_steps=warmup_steps, precision=precision)
+    if paper_schedule:
+        schedule = _paper_schedule(schedule)
+    elif warmup_steps and click.get_current_context().get_parameter_source("warmup_epochs").name == "DEFAULT":
+        schedule["warmup_epochs"] = 0.0  # the warm-up was given in steps; both given (> 0) is refused by TrainConfig
     try:
         model_cfg = model_config(shards, encoder=encoder, specialize=specialize, oage=oage, lambda_orth=lambda_orth,
                                  lambda_aux=lambda_aux, shared_relation_gnn=shared_relation_gnn,
                                  bce_reduction=bce_reduction, dep_head=dep_head)
-        cfg = TrainConfig(shards=shards, out=out, epochs=epochs, seed=seed, batch_size=batch_size, lr=lr,
-                          lr_scaling=lr_scaling, warmup_epochs=warmup_epochs, warmup_steps=warmup_steps,
-                          augment=augment, val_every=val_every, resume=resume, threads=threads, device=device,
-                          max_steps_per_epoch=max_steps_per_epoch, precision=precision, init=init,
-                          train_fraction=train_fraction)
+        cfg = TrainConfig(shards=shards, out=out, seed=seed, augment=augment, val_every=val_every, resume=resume,
+                          threads=threads, device=device, max_steps_per_epoch=max_steps_per_epoch, init=init,
+                          train_fraction=train_fraction, **schedule)
         res = run(cfg, model_cfg)
     except (OARError, ValueError) as e:
         _fail(e)
     if res["rank"] == 0:
         click.echo(f"best validation SGCls mR@50 {res['best_sgcls_mR@50']:.2f}; checkpoints, log.jsonl and "
                    f"curves.png in {res['out']}")
+
+
+def _paper_schedule(given: dict) -> dict:
+    """--paper-schedule: pipelines.train.PAPER_SCHEDULE, refusing an option of it given with another value."""
+    from pipelines.train import PAPER_SCHEDULE
+
+    ctx = click.get_current_context()
+    for name, value in given.items():
+        if ctx.get_parameter_source(name).name != "DEFAULT" and value != PAPER_SCHEDULE[name]:
+            flag = "--" + name.replace("_", "-")
+            _fail(ValueError(f"--paper-schedule sets {flag} {PAPER_SCHEDULE[name]}; got {flag} {value} (drop one "
+                             "of the two)"))
+    return dict(PAPER_SCHEDULE)
 
 
 @main.command("pretrain", cls=StageCommand, configs=("pipelines.pretrain:PretrainConfig",))

@@ -137,7 +137,8 @@ def untrained_checkpoint(path: Path, shards: Path, encoder: str, seed: int = 0) 
     m = read_manifest(shards)
     mc = ModelConfig(encoder=encoder, n_points=m["config"]["points"])
     save(path, {"model": build_model(mc).state_dict(), "model_cfg": mc.to_dict(), "epoch": 0,
-                "train_cfg": asdict(TrainConfig(shards=str(shards), out=str(path.parent), seed=seed)),
+                "train_cfg": asdict(TrainConfig(shards=str(shards), out=str(path.parent), seed=seed,
+                                                  precision="fp32")),
                 "classes": m["classes"], "relationships": m["relationships"],
                 "schema_version": m["schema_version"], "shards_config_hash": m["config_hash"]})
     return path

@@ -118,9 +118,11 @@ def shards_identity(shards: Path) -> dict:
 
 
 # ------------------------------------------------------------------------------------------------ one run
-def train_options(setting: Setting, common: tuple[str, ...], seed: int) -> list[str]:
-    """The `oar train` options of one (setting, seed) but --shards and --out."""
-    return ["--seed", str(seed), *common, *setting.args]
+def train_options(setting: Setting, common: tuple[str, ...], seed: int, pin: bool = True) -> list[str]:
+    """The `oar train` options of one (setting, seed) but --shards and --out. A setting that names no precision is
+    pinned to fp32 (``pin``), the reference's, since `oar train`'s default (auto) differs between machines."""
+    pinned = ("--precision", "fp32") if pin and "--precision" not in setting.args else ()
+    return ["--seed", str(seed), *common, *pinned, *setting.args]
 
 
 def train_command(setting: Setting, common: tuple[str, ...], shards: Path, out: Path, seed: int) -> list[str]:
@@ -159,6 +161,8 @@ def run_one(name: str, setting: Setting, common: tuple[str, ...], shards: Path, 
     result_path, out = folder / RESULT, folder / "run"
     if result_path.is_file():
         kept = json.loads(result_path.read_text())
+        if kept.get("options") == train_options(setting, common, seed, pin=False):
+            kept["options"] = want["options"]  # kept from before the pin, when the default was fp32: the same run
         differ = [f"{k} {kept.get(k)!r} (now {v!r})" for k, v in want.items() if kept.get(k) != v]
         if differ:
             sys.exit(f"{result_path}: a result of another command or other shards: {'; '.join(differ)}; expected "

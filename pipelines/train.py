@@ -14,13 +14,13 @@ import math
 import os
 import time
 from contextlib import nullcontext
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from oar_data.atomic import append_line, dumps, write_text
 from oar_data.errors import NonFiniteError
 from oar_data.folders import owned_folder
-from oar_data.registry import AUGMENTS, DEVICES, LR_SCALINGS, PRECISIONS
+from oar_data.registry import AUGMENTS, AUTO_PRECISION, DEVICES, LR_SCALINGS, PRECISIONS
 from pipelines.checkpoint import check_compatible, load, load_weights, lr_factor, plot_curves, save
 
 # What a run folder holds: `oar train` refuses a folder with any of RUN_FILES unless --resume continues it.
@@ -40,8 +40,12 @@ CURVES_EVERY_S = 10.0
 # field had that value, and at that value the field stays out of identities and hashes (theirs do not change).
 ADDED_FIELD_DEFAULTS = {"precision": "fp32", "init": "", "train_fraction": 1.0, "lr_scaling": "none",
                         "warmup_steps": 0}
+# The paper's training setting (its Experiments section), which `oar train --paper-schedule` pins; TrainConfig's
+# defaults are these but for the precision, whose default (auto) is bf16 where a CPU has it in hardware.
+PAPER_SCHEDULE = {"epochs": 100, "batch_size": 8, "lr": 1e-4, "lr_scaling": "none", "warmup_epochs": 5.0,
+                  "warmup_steps": 0, "precision": "fp32"}
 # The batch the paper trains with: --lr-scaling scales --lr by the global batch relative to this one.
-REFERENCE_BATCH = 8
+REFERENCE_BATCH = PAPER_SCHEDULE["batch_size"]
 DIVERGED = "finite values: the run diverged (try a lower --lr); last.pt, if any, holds the last finished epoch"
 
 
@@ -49,12 +53,12 @@ DIVERGED = "finite values: the run diverged (try a lower --lr); last.pt, if any,
 class TrainConfig:
     shards: str
     out: str
-    epochs: int = 100
+    epochs: int = PAPER_SCHEDULE["epochs"]
     seed: int = 0
-    batch_size: int = 8
-    lr: float = 1e-4
+    batch_size: int = PAPER_SCHEDULE["batch_size"]
+    lr: float = PAPER_SCHEDULE["lr"]
     weight_decay: float = 1e-4
-    warmup_epochs: float = 5.0
+    warmup_epochs: float = PAPER_SCHEDULE["warmup_epochs"]
     augment: str = "none"          # a name of AUGMENTS (its stream frame option: stream.augment_frame)
     val_every: int = 1
     resume: bool = False
@@ -62,10 +66,10 @@ class TrainConfig:
     max_steps_per_epoch: int = 0   # 0: the whole epoch (a cap is for smoke runs and benchmarks)
     device: str = "auto"           # auto: CUDA when torch sees a GPU, else the CPU
     progress: bool = True
-    precision: str = "fp32"        # bf16: the training forward under bfloat16 autocast (pipelines.precision)
+    precision: str = AUTO_PRECISION  # bf16: the forward under bfloat16 autocast; auto: pipelines.precision
     init: str = ""                 # encoder.pt of `oar pretrain` to start the encoder from ("": random weights)
     train_fraction: float = 1.0    # train on this share of the train scans (oar_data.stream.scan_subset)
-    lr_scaling: str = "none"       # a name of LR_SCALINGS: lr as given, or scaled by the batch (scaled_lr)
+    lr_scaling: str = PAPER_SCHEDULE["lr_scaling"]  # a name of LR_SCALINGS: as given, or scaled (scaled_lr)
     warmup_steps: int = 0          # > 0: the warm-up in optimiser steps, instead of warmup_epochs (then 0)
 
     def __post_init__(self) -> None:
@@ -83,8 +87,8 @@ class TrainConfig:
             raise ValueError(f"train: augment = {self.augment!r}; expected one of {AUGMENTS}")
         if self.device not in DEVICES:
             raise ValueError(f"train: device = {self.device!r}; expected one of {DEVICES}")
-        if self.precision not in PRECISIONS:
-            raise ValueError(f"train: precision = {self.precision!r}; expected one of {PRECISIONS}")
+        if self.precision not in (AUTO_PRECISION, *PRECISIONS):
+            raise ValueError(f"train: precision = {self.precision!r}; expected one of {(AUTO_PRECISION, *PRECISIONS)}")
         if self.lr_scaling not in LR_SCALINGS:
             raise ValueError(f"train: lr_scaling = {self.lr_scaling!r}; expected one of {LR_SCALINGS}")
         if self.warmup_steps and self.warmup_epochs:
@@ -146,8 +150,9 @@ def check_run_folder(cfg: TrainConfig, model_cfg, manifest: dict, init: dict | N
     A folder with no checkpoint (a run stopped before its first epoch ended: log.jsonl at most) starts anew, with
     or without ``resume``. Otherwise, without ``resume``, it is refused; with it, last.pt must exist and agree with
     this call on the vocabularies and schema (check_compatible), on every model_cfg field, on the shards' config
-    hash and data digest (their content), on every TrainConfig field but FREE_ON_RESUME and on the encoder init
-    (``init``, see pipelines.encoder_init.init_record: both none, or the same file digest). Reads only.
+    hash and data digest (their content), on every TrainConfig field but FREE_ON_RESUME (a precision of auto
+    takes the run's) and on the encoder init (``init``, see pipelines.encoder_init.init_record: both none, or the
+    same file digest). Reads only.
     """
     from oar_data.errors import MissingFileError
     from oar_data.manifest import data_digest
@@ -182,7 +187,8 @@ def check_run_folder(cfg: TrainConfig, model_cfg, manifest: dict, init: dict | N
                               "(resume on those, or start anew with another --out)")
     now = asdict(cfg)
     saved = ADDED_FIELD_DEFAULTS | ck.get("train_cfg", {})
-    diff = _differences(saved, now, [n for n in now if n not in FREE_ON_RESUME])
+    chosen = [n for n in now if n not in FREE_ON_RESUME and not (n == "precision" and now[n] == AUTO_PRECISION)]
+    diff = _differences(saved, now, chosen)
     if diff:
         raise CheckpointError(last, "training options differ: " + "; ".join(diff),
                               "the options of the run being resumed, so that it ends as the uninterrupted run would "
@@ -271,13 +277,14 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
     from oar_model import build_model
     from pipelines.device import resolve_device
     from pipelines.encoder_init import init_record
-    from pipelines.precision import check_precision
+    from pipelines.precision import check_precision, resolve_precision
     from pipelines.threads import set_threads
 
     dist, rank, world = _dist()
     set_threads(cfg.threads, share=world)
     device = resolve_device(cfg.device)
-    check_precision(cfg.precision, device)
+    if cfg.precision != AUTO_PRECISION:
+        check_precision(cfg.precision, device)
     stream = SubgraphStream(StreamConfig(cfg.shards, "train", cfg.batch_size, cfg.seed, True,
                                          augment_frame(cfg.augment), rank, world))
     if cfg.train_fraction < 1:
@@ -293,6 +300,10 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
                          f"{model_cfg.n_predicates} and {model_cfg.dep_columns} (build it with train.model_config)")
     init_state, init = init_record(cfg.init, model_cfg) if cfg.init else (None, None)
     resumed = check_run_folder(cfg, model_cfg, manifest, init)
+    if cfg.precision == AUTO_PRECISION:  # what the run computes in, recorded as such (never "auto")
+        ran = (ADDED_FIELD_DEFAULTS | resumed.get("train_cfg", {}))["precision"] if resumed is not None else None
+        cfg = replace(cfg, precision=resolve_precision(cfg.precision, device, ran))
+        check_precision(cfg.precision, device)  # a bf16 run resumed where bf16 is not fast
     if dist:
         dist.barrier()  # every rank has checked the folder before rank 0 writes to it
     out = Path(cfg.out)

@@ -28,17 +28,20 @@ def converged(curve: list, within: float = CONVERGED_WITHIN) -> bool | None:
 
 
 def _training(work: Path, spec: RunSpec, threads: int, progress: bool) -> tuple[Path, dict]:
-    """Train (resuming from last.pt when there is one): (run folder, the metrics record's "train" entry)."""
+    """Train (resuming from last.pt when there is one): (run folder, the metrics record's "train" entry). spec.train
+    leaves out the later fields at the values runs had before them (their hashes stay), so those come back first:
+    an fp32 run is told fp32, not the CLI's machine-dependent default."""
     from oar_model import ModelConfig
     from pipelines.checkpoint import load
-    from pipelines.train import TrainConfig, prepare_run_folder
+    from pipelines.train import ADDED_FIELD_DEFAULTS, TrainConfig, prepare_run_folder
     from pipelines.train import run as train
 
     t0 = time.perf_counter()
     out = run_dir(work, spec)
     resume = prepare_run_folder(out)
+    options = ADDED_FIELD_DEFAULTS | spec.train | {"init": init_for(work, spec)}
     train_cfg = TrainConfig(shards=str(work / "shards"), out=str(out), resume=resume, threads=threads,
-                            progress=progress, init=init_for(work, spec), **spec.train)
+                            progress=progress, **options)
     trained = train(train_cfg, ModelConfig(**spec.model))
     curve = [r.get("sgcls_mR@50") for r in trained["history"]]
     return out, {"epochs": spec.train["epochs"], "steps": trained["steps"],

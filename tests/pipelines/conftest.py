@@ -32,12 +32,14 @@ def sample_shards(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def tiny_checkpoint(tiny_shards, tmp_path_factory):
-    """best.pt of a 2-epoch OAR run (fsoe, specialised, OAGE) on the tiny shards."""
+    """best.pt of a 2-epoch OAR run (fsoe, specialised, OAGE) on the tiny shards, in fp32 (the labels of evaluate's
+    groups name the precision; auto's depends on the machine)."""
     from oar_model import ModelConfig
     from pipelines.train import TrainConfig, run
 
     out = tmp_path_factory.mktemp("run")
-    run(TrainConfig(shards=str(tiny_shards), out=str(out), epochs=2, warmup_epochs=1, progress=False), ModelConfig())
+    run(TrainConfig(shards=str(tiny_shards), out=str(out), epochs=2, warmup_epochs=1, progress=False,
+                    precision="fp32"), ModelConfig())
     return out / "best.pt"
 
 

@@ -54,7 +54,7 @@ def seed_pair(tiny_shards, tmp_path_factory):
     for seed in (0, 1):
         out = tmp_path_factory.mktemp(f"seed{seed}")
         train(TrainConfig(shards=str(tiny_shards), out=str(out), epochs=1, warmup_epochs=0, seed=seed,
-                          progress=False), mc)
+                          progress=False, precision="fp32"), mc)  # fp32: labels name other precisions
         paths.append(str(out / "best.pt"))
     return paths
 

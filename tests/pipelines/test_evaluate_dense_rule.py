@@ -42,8 +42,8 @@ def rule_checkpoint(rule_benchmark, tmp_path_factory):
     from pipelines.train import run as train
 
     out = tmp_path_factory.mktemp("rule_run")
-    train(TrainConfig(shards=str(rule_benchmark[2]), out=str(out), epochs=1, warmup_epochs=0, progress=False),
-          small_model())
+    train(TrainConfig(shards=str(rule_benchmark[2]), out=str(out), epochs=1, warmup_epochs=0, progress=False,
+                      precision="fp32"), small_model())  # fp32: labels name other precisions
     return out / "best.pt"
 
 

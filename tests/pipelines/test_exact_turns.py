@@ -110,8 +110,8 @@ def lifted_run(tiny_shards, tmp_path_factory):
     from pipelines.train import run as train
 
     out = tmp_path_factory.mktemp("lifted")
-    train(TrainConfig(shards=str(tiny_shards), out=str(out), epochs=1, warmup_epochs=0, progress=False),
-          small_model(dep_head="lifted"))
+    train(TrainConfig(shards=str(tiny_shards), out=str(out), epochs=1, warmup_epochs=0, progress=False,
+                      precision="fp32"), small_model(dep_head="lifted"))  # fp32: labels name other precisions
     return out
 
 

@@ -1,5 +1,6 @@
 """`oar train --precision bf16`: the training forward under bfloat16 autocast, refused where bf16 is not fast;
-fp32 runs from before the option existed keep resuming and keep their identity."""
+fp32 runs from before the option existed keep resuming and keep their identity; the default, auto, resolves to one
+of the two and a run records which; --paper-schedule pins the paper's setting."""
 import json
 
 import pytest
@@ -59,7 +60,7 @@ def test_training_in_bf16_is_recorded_deterministic_and_near_fp32(tiny_shards, t
 
     monkeypatch.setattr(oar_model, "compute_loss", loss_of)
     base = TrainConfig(shards=str(tiny_shards), out=str(tmp_path / "fp32"), epochs=1, warmup_epochs=1,
-                       progress=False, device="cpu")
+                       progress=False, device="cpu", precision="fp32")
     half = TrainConfig(**{**base.__dict__, "out": str(tmp_path / "bf16"), "precision": "bf16"})
     run(base, SMALL)
     run(half, SMALL)
@@ -79,7 +80,8 @@ def test_training_in_bf16_is_recorded_deterministic_and_near_fp32(tiny_shards, t
 
 
 def test_a_checkpoint_from_before_the_option_resumes_as_fp32_and_keeps_its_identity(tiny_shards, tmp_path):
-    cfg = TrainConfig(shards=str(tiny_shards), out=str(tmp_path / "run"), epochs=1, warmup_epochs=1, progress=False)
+    cfg = TrainConfig(shards=str(tiny_shards), out=str(tmp_path / "run"), epochs=1, warmup_epochs=1, progress=False,
+                      precision="fp32")
     run(cfg, SMALL)
     last = tmp_path / "run" / "last.pt"
     ck = load(last)
@@ -141,3 +143,86 @@ def test_a_bf16_checkpoint_is_labelled_in_evaluate_groups():
 
     assert model_label({}, {"precision": "bf16", "augment": "cardinal"}) == "OAR (aug) bf16"
     assert model_label({}, {}) == model_label({}, {"precision": "fp32"}) == "OAR"
+
+
+def test_auto_is_bf16_on_a_cpu_with_it_in_hardware_and_fp32_elsewhere(monkeypatch):
+    monkeypatch.setattr(precision, "fast_bf16", lambda device: True)
+    assert precision.resolve_precision("auto", CPU) == "bf16"
+    assert precision.resolve_precision("auto", torch.device("cuda")) == "fp32"  # a CPU default: GPUs not measured
+    assert precision.resolve_precision("auto", CPU, resumed="fp32") == "fp32"  # a run continues as it began
+    assert precision.resolve_precision("fp32", CPU) == "fp32"
+    monkeypatch.setattr(precision, "fast_bf16", lambda device: False)
+    assert precision.resolve_precision("auto", CPU) == "fp32"
+    assert TrainConfig(shards="s", out="o").precision == "auto"
+
+
+def test_a_default_run_records_what_auto_resolved_to_and_resumes_as_it_began(tiny_shards, tmp_path, monkeypatch):
+    monkeypatch.setattr(precision, "fast_bf16", lambda device: False)
+    cfg = TrainConfig(shards=str(tiny_shards), out=str(tmp_path / "run"), epochs=2, warmup_epochs=1, progress=False,
+                      max_steps_per_epoch=2)
+    first = run(TrainConfig(**{**cfg.__dict__, "epochs": 1, "out": str(tmp_path / "one")}), SMALL)
+    assert load(tmp_path / "one" / "last.pt")["train_cfg"]["precision"] == "fp32"  # never "auto"
+    # A run begun where auto meant fp32 resumes as fp32 where auto would mean bf16 ...
+    ck = load(tmp_path / "one" / "last.pt")
+    save(tmp_path / "one" / "last.pt", dict(ck, train_cfg=ck["train_cfg"] | {"epochs": 2}))
+    monkeypatch.setattr(precision, "fast_bf16", lambda device: True)
+    res = run(TrainConfig(**{**cfg.__dict__, "out": str(tmp_path / "one"), "resume": True}), SMALL)
+    assert load(tmp_path / "one" / "last.pt")["train_cfg"]["precision"] == "fp32"
+    assert res["steps"] == 2 * first["steps"]  # its second epoch ran
+    # ... and a bf16 run resumed with auto where bf16 is not fast is refused by name, as an explicit bf16 is.
+    run(TrainConfig(**{**cfg.__dict__, "epochs": 1, "out": str(tmp_path / "half")}), SMALL)
+    assert load(tmp_path / "half" / "last.pt")["train_cfg"]["precision"] == "bf16"
+    monkeypatch.setattr(precision, "fast_bf16", lambda device: False)
+    with pytest.raises(ValueError, match="--precision bf16: cpu has no bf16 arithmetic in hardware"):
+        run(TrainConfig(**{**cfg.__dict__, "epochs": 1, "out": str(tmp_path / "half"), "resume": True}), SMALL)
+
+
+def test_paper_schedule_pins_the_papers_setting_and_refuses_an_option_of_it_given_otherwise(monkeypatch, tmp_path):
+    from click.testing import CliRunner
+
+    import pipelines.train as train
+    from cli import main
+
+    assert {k: getattr(TrainConfig(shards="s", out="o"), k) for k in train.PAPER_SCHEDULE} == \
+        train.PAPER_SCHEDULE | {"precision": "auto"}  # the defaults are the paper's, but for the precision
+    seen = []
+    monkeypatch.setattr(train, "model_config", lambda shards, **kw: SMALL)
+    monkeypatch.setattr(train, "run", lambda cfg, model_cfg: seen.append(cfg) or
+                        {"rank": 1, "out": cfg.out, "best_sgcls_mR@50": 0.0})
+    shards = tmp_path / "shards"
+    shards.mkdir()
+    args = ["train", "--shards", str(shards), "--out", str(tmp_path / "run")]
+    for extra in ([], ["--lr", "0.0001", "--precision", "fp32"]):  # the paper's own values may be given too
+        result = CliRunner().invoke(main, args + ["--paper-schedule", *extra])
+        assert result.exit_code == 0, result.output
+        assert {k: getattr(seen[-1], k) for k in train.PAPER_SCHEDULE} == train.PAPER_SCHEDULE
+    for flag, value in (("--lr", "0.001"), ("--precision", "bf16"), ("--warmup-steps", "10"), ("--epochs", "4")):
+        result = CliRunner().invoke(main, args + ["--paper-schedule", flag, value])
+        assert result.exit_code != 0 and f"--paper-schedule sets {flag} " in result.output, result.output
+        assert f"got {flag} {value}" in result.output
+    CliRunner().invoke(main, args + ["--lr", "0.001"])  # without it, the options are the user's
+    assert seen[-1].lr == 0.001 and seen[-1].precision == "auto" and len(seen) == 3
+
+
+def test_an_experiment_run_is_told_its_precision_where_the_default_would_differ(tmp_path, monkeypatch):
+    import pipelines.train as train
+    from oar_data.vocab import bundled_vocabulary
+    from pipelines.experiment import schedule
+    from pipelines.experiment.plan import load_plan
+    from pipelines.experiment.runs import plan_runs
+
+    monkeypatch.setattr(precision, "fast_bf16", lambda device: True)  # where auto means bf16
+    plan = load_plan("paper")
+    told = []
+
+    def stop(cfg, model_cfg):
+        told.append(cfg.precision)
+        raise RuntimeError("stop")
+
+    monkeypatch.setattr(train, "run", stop)
+    for prec in ("fp32", "bf16"):
+        spec = plan_runs(plan, plan.scales["small"], [(plan.rows["oar"], (0,))], bundled_vocabulary(), 128, "d",
+                         prec)[0]
+        with pytest.raises(RuntimeError, match="stop"):
+            schedule._training(tmp_path, spec, 1, False)
+    assert told == ["fp32", "bf16"]

@@ -26,8 +26,9 @@ def encoder_pt(tiny_shards, tmp_path_factory) -> Path:
 
 
 def _train(shards, out, **kw):
+    # fp32: the labels asserted below are those of one precision on every machine (auto's depends on the CPU)
     return TrainConfig(shards=str(shards), out=str(out), **({"epochs": 1, "warmup_epochs": 0.0, "progress": False,
-                                                             "max_steps_per_epoch": 1} | kw))
+                                                             "max_steps_per_epoch": 1, "precision": "fp32"} | kw))
 
 
 def test_init_starts_the_encoder_from_the_pretrained_weights_and_records_the_file(tiny_shards, tmp_path, encoder_pt):
@@ -118,7 +119,7 @@ def test_train_fraction_trains_on_the_subset_of_scans_and_joins_the_identity(sam
 
 
 def test_runs_without_init_or_fraction_keep_their_identity():
-    tc = dataclasses.asdict(TrainConfig(shards="s", out="o"))
+    tc = dataclasses.asdict(TrainConfig(shards="s", out="o", precision="fp32"))  # as recorded: never auto
     added = ("init", "train_fraction", "precision", "lr_scaling", "warmup_steps")
     old = {k: v for k, v in tc.items() if k not in added}
     assert without_later_defaults(tc) == old

@@ -35,7 +35,7 @@ def test_the_warmup_is_given_one_way_and_the_rule_must_be_known():
 
 
 def test_the_new_options_at_their_defaults_stay_out_of_run_identities():
-    recorded = without_later_defaults(dataclasses.asdict(TrainConfig(shards="s", out="o")))
+    recorded = without_later_defaults(dataclasses.asdict(TrainConfig(shards="s", out="o", precision="fp32")))
     assert "lr_scaling" not in recorded and "warmup_steps" not in recorded
     chosen = dataclasses.asdict(TrainConfig(shards="s", out="o", lr_scaling="sqrt", warmup_epochs=0, warmup_steps=9))
     kept = without_later_defaults(chosen)
