@@ -3,7 +3,7 @@
 INPUT is an `oar predict` folder (graph.json + graph.h5: every object of a scan, one frame per yaw) or an
 `oar export-graphs` folder (graphs.h5) with ``scan``: the sub-graphs of that scan merged, in the exported frames,
 with their ground truth, the points read from the shards the export names. The page (pipelines/view_js/view.js
-on the vendored plotly.js gl3d bundle, both inlined) shows the objects' points in the reference frame, the
+on the vendored three.js bundle, both inlined) shows the objects' points in the reference frame, the
 relations as arrows with a predicate filter and a probability threshold, and the observer of the frame chosen
 with the yaw control; docs/view.md says what is where.
 
@@ -28,7 +28,7 @@ from oar_data.vocab import DIRECTIONAL
 from pipelines.errors import ExportFileError
 
 JS = Path(__file__).resolve().parent / "view_js"
-PAGE_FILES = ("plotly-gl3d.min.js", "view.js", "view.css")
+PAGE_FILES = ("three-view.min.js", "view.js", "view.css")
 SCORE_SCALE = 10_000   # scores as integers ceil(p · SCORE_SCALE): see the module's docstring
 MM = 1000              # point coordinates as integer millimetres: finer than the sampled points' spacing
 
@@ -197,14 +197,14 @@ def export_scene(folder: Path, scan: str, shards: str | None) -> dict:
 
 
 def page(scene: dict) -> str:
-    """The HTML text: the scene as JSON and the page's script, style and plotly.js inlined."""
+    """The HTML text: the scene as JSON and the page's script, style and three.js inlined."""
     js = {name: (JS / name).read_text(encoding="utf-8") for name in PAGE_FILES}
     data = json.dumps(scene, separators=(",", ":")).replace("</", "<\\/")  # no "</script>" inside the JSON
     title = f"{scene['scan']}: {scene['source']}"
     return (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>{title}</title>\n'
             f'<style>{js["view.css"]}</style></head>\n<body>\n'
             f'<script id="scene" type="application/json">{data}</script>\n'
-            f'<script>{js["plotly-gl3d.min.js"]}</script>\n<script>{js["view.js"]}</script>\n</body></html>\n')
+            f'<script>{js["three-view.min.js"]}</script>\n<script>{js["view.js"]}</script>\n</body></html>\n')
 
 
 def run(cfg: ViewConfig) -> dict:

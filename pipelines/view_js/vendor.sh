@@ -1,13 +1,19 @@
 #!/usr/bin/env bash
-# Refreshes the vendored plotly.js bundle of `oar view` from the npm registry: the gl3d partial bundle (3D scatter,
-# lines and cones: all the view draws) is a third of the full bundle's size, which keeps a 50-object view.html
-# within its size budget. Change VERSION and run this script to move to another release; commit the result.
+# Rebuilds the vendored three.js of `oar view` from the npm registry. three ships ES modules only and the page is
+# one file with its scripts inline, so esbuild bundles the classes view.js uses (three-entry.js) into one minified
+# script that sets the global THREE. Change a VERSION and run this script to move to another release; commit the
+# result.
 set -euo pipefail
-VERSION=4.1.1
+THREE_VERSION=0.187.0
+ESBUILD_VERSION=0.28.2
 cd "$(dirname "$0")"
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
-(cd "$work" && npm pack --silent "plotly.js-gl3d-dist-min@$VERSION" > /dev/null && tar -xzf ./*.tgz)
-cp "$work/package/plotly-gl3d.min.js" plotly-gl3d.min.js
-cp "$work/package/LICENSE" LICENSE.plotly
-echo "plotly.js-gl3d-dist-min $VERSION: $(wc -c < plotly-gl3d.min.js) bytes"
+(cd "$work" && npm pack --silent "three@$THREE_VERSION" > /dev/null && tar -xzf ./*.tgz && mkdir node_modules \
+  && mv package node_modules/three)
+cp three-entry.js "$work/"
+(cd "$work" && npx --yes "esbuild@$ESBUILD_VERSION" three-entry.js --bundle --format=iife --global-name=THREE \
+  --minify --log-level=warning --outfile=three-view.min.js)
+cp "$work/three-view.min.js" three-view.min.js
+cp "$work/node_modules/three/LICENSE" LICENSE.three
+echo "three $THREE_VERSION: $(wc -c < three-view.min.js) bytes"

@@ -1,4 +1,5 @@
-// `oar view`'s page: the scene JSON that pipelines/view.py writes into <script id="scene">, drawn with plotly.js.
+// `oar view`'s page: the scene JSON that pipelines/view.py writes into <script id="scene">, drawn with three.js
+// (three-view.min.js: the global THREE).
 // Scores are integers q = ceil(p * SCALE), one per pair and predicate column, base64 little-endian uint16; a row
 // is shown at threshold t when q > round(t * SCALE), which is p > t exactly (graph.json's rule).
 "use strict";
@@ -13,18 +14,20 @@
   const K = S.objects.length;
   const R = S.predicates.length;
   const uint16 = (b64) => {
-    const bytes = Uint8Array.from(atob(b64), (ch) => ch.charCodeAt(0));
-    const view = new DataView(bytes.buffer);
-    return Uint16Array.from({ length: bytes.length / 2 }, (_, i) => view.getUint16(2 * i, true));
+    const bytes = atob(b64), out = new Uint16Array(bytes.length / 2);
+    for (let i = 0; i < out.length; i++) out[i] = bytes.charCodeAt(2 * i) | (bytes.charCodeAt(2 * i + 1) << 8);
+    return out;
   };
   const PAIRS = uint16(S.pairs);  // (pairs, 2) subject and object indices
-  for (const f of S.frames) {
-    f.scores = uint16(f.q);
-    f.inGT = new Set(f.gt);
-  }
+  const decoded = (f) => {  // a frame's scores when it is first shown: the page opens on one frame of many
+    f.scores ??= uint16(f.q);
+    f.inGT ??= new Set(f.gt);
+    return f;
+  };
   const LIST_MAX = 1000;   // rows listed, best first: a 50-object scan has 63,700 pair-predicate scores a frame
   const ARROWS_MAX = 300;  // rows drawn as arrows, best first
   const LIFT = 0.12;  // metres an arrow's midpoint rises per colour drawn before it
+  const MM = 1000;    // the scene's coordinates are integer millimetres
 
   // Frames in yaw order, so that moving the control turns the observer one way.
   const order = S.frames.map((f, i) => i).sort((a, b) => S.frames[a].yaw - S.frames[b].yaw);
@@ -73,27 +76,23 @@
 
   const pick = el("select", { id: "object-select" });
   pick.append(el("option", { value: "" }, "click an object, or choose it here"));
-  S.objects.forEach((o, k) => pick.append(el("option", { value: k }, S.frames[state.frame].labels[k][0]
-    .split("\n")[0])));
+  const colours = S.objects.map((o, k) => PALETTE[k % PALETTE.length]);
+  S.objects.forEach((o, k) => pick.append(el("option", { value: k, "data-colour": colours[k],
+    style: `color:${colours[k]}` }, S.frames[state.frame].labels[k][0].split("\n")[0])));
   const objectBox = el("div", { id: "object" });
   const legend = el("p", { class: "legend" });
   legend.innerHTML = `<span style="color:${KIND_COLOUR.directional}">■ directional</span> ` +
     `<span style="color:${KIND_COLOUR.independent}">■ observer-independent</span>` +
     (S.has_gt ? ` <span style="color:${KIND_COLOUR.wrong}">■ wrong</span> ` +
-      `<span style="color:${KIND_COLOUR.missed}">■ missed</span>` : "");
+      `<span style="color:${KIND_COLOUR.missed}">■ missed</span>` : "") + "; the grid's squares are 1 m";
   const count = el("p", { id: "count" });
   const list = el("ul", { id: "relations" });
   side.append(yawBox, thrBox, predBox, legend, el("h2", {}, "object"), pick, objectBox,
     el("h2", {}, "relations"), count, list);
 
   // ------------------------------------------------------------------------------------------ what is shown
-  const centroids = S.objects.map((o) => [o.x, o.y, o.z].map((a) => a.reduce((s, v) => s + v, 0) / a.length / 1000));
-  const tops = S.objects.map((o) => Math.max(...o.z) / 1000);
-  const POINTS = { x: [], y: [], z: [], object: [], colour: [] };
-  S.objects.forEach((o, k) => o.x.forEach((_, i) => {
-    POINTS.x.push(o.x[i] / 1000); POINTS.y.push(o.y[i] / 1000); POINTS.z.push(o.z[i] / 1000);
-    POINTS.object.push(k); POINTS.colour.push(PALETTE[k % PALETTE.length]);
-  }));
+  const mean = (a) => a.reduce((s, v) => s + v, 0) / a.length / MM;
+  const centroids = S.objects.map((o) => new THREE.Vector3(mean(o.x), mean(o.y), mean(o.z)));
 
   function judged(frame, c) {
     return S.has_gt && (frame.judged_directional || !directional.has(c));
@@ -101,7 +100,7 @@
 
   // Each shown row: {s, o, c, p, state} with state predicted (no ground truth), correct, wrong or missed.
   function shownRows() {
-    const f = S.frames[state.frame];
+    const f = decoded(S.frames[state.frame]);
     const t = Math.round(state.threshold * SCALE);
     const out = [];
     for (let i = 0; i < f.scores.length; i++) {
@@ -138,45 +137,6 @@
     return directional.has(r.c) ? KIND_COLOUR.directional : KIND_COLOUR.independent;
   }
 
-  function traces(rows) {
-    const f = S.frames[state.frame];
-    // Trace 0: every object's points (one trace: WebGL draws it at once); customdata is the object's index.
-    // Text is laid out as the scene's SVG annotations (layoutFor): WebGL text is triangulated glyph by glyph.
-    const out = [{ type: "scatter3d", mode: "markers", x: POINTS.x, y: POINTS.y, z: POINTS.z,
-      customdata: POINTS.object, marker: { size: 2, color: POINTS.colour },
-      hovertext: POINTS.object.map((k) => name(k)), hoverinfo: "text", showlegend: false }];
-    // One line trace and one cone trace per colour: the arrows subject -> object through a midpoint raised by
-    // LIFT per colour (so the colours of one pair do not hide each other), heads at the object's end.
-    const byColour = {};
-    for (const r of rows) (byColour[colourOf(r)] ||= []).push(r);
-    Object.entries(byColour).forEach(([colour, rs], n) => {
-      const x = [], y = [], z = [], hx = [], hy = [], hz = [], u = [], v = [], w = [], text = [];
-      for (const r of rs) {
-        const a = centroids[r.s], b = centroids[r.o];
-        const m = [0, 1, 2].map((i) => (a[i] + b[i]) / 2);
-        m[2] += LIFT * (n + 1);
-        const d = [0, 1, 2].map((i) => b[i] - m[i]);
-        const len = Math.hypot(...d) || 1;
-        x.push(a[0], m[0], b[0], null); y.push(a[1], m[1], b[1], null); z.push(a[2], m[2], b[2], null);
-        hx.push(b[0] - 0.1 * d[0]); hy.push(b[1] - 0.1 * d[1]); hz.push(b[2] - 0.1 * d[2]);
-        u.push(d[0] / len); v.push(d[1] / len); w.push(d[2] / len);
-        text.push(`${name(r.s)} ${S.predicates[r.c]} ${name(r.o)} (${r.p.toFixed(3)})`);
-      }
-      out.push({ type: "scatter3d", mode: "lines", x, y, z, line: { color: colour, width: 3 }, hoverinfo: "skip",
-        showlegend: false });
-      out.push({ type: "cone", x: hx, y: hy, z: hz, u, v, w, sizemode: "raw", sizeref: 0.15, anchor: "tip",
-        colorscale: [[0, colour], [1, colour]], showscale: false, hovertext: text, hoverinfo: "text" });
-    });
-    const ob = f.observer;
-    out.push({ type: "scatter3d", mode: "markers", x: [ob.position[0]], y: [ob.position[1]],
-      z: [ob.position[2]], hovertext: [`observer ψ = ${f.yaw}°`], marker: { size: 8, color: "#000000",
-        symbol: "diamond" }, hoverinfo: "text", showlegend: false });
-    out.push({ type: "cone", x: [ob.position[0] + 0.3 * ob.heading[0]], y: [ob.position[1] + 0.3 * ob.heading[1]],
-      z: [ob.position[2]], u: [ob.heading[0]], v: [ob.heading[1]], w: [0], sizemode: "raw", sizeref: 0.3,
-      anchor: "tip", colorscale: [[0, "#000000"], [1, "#000000"]], showscale: false, hoverinfo: "skip" });
-    return out;
-  }
-
   function showObject(rows) {
     objectBox.replaceChildren();
     if (state.selected === null) return;
@@ -188,18 +148,158 @@
     objectBox.append(mine);
   }
 
-  function layoutFor() {
-    const f = S.frames[state.frame];
-    const ob = f.observer.position;
-    const labels = S.objects.map((o, k) => ({ x: centroids[k][0], y: centroids[k][1], z: tops[k],
-      text: name(k), showarrow: false, yshift: 8, font: { size: 11, color: f.labels[k][1] ? "#c00000" : "#111111" },
-      bgcolor: "rgba(255,255,255,0.6)" }));
-    labels.push({ x: ob[0], y: ob[1], z: ob[2], text: `observer ψ = ${f.yaw}°`, showarrow: false, yshift: -14,
-      font: { size: 11, color: "#000000" } });
-    return { margin: { l: 0, r: 0, t: 0, b: 0 }, uirevision: "keep", showlegend: false,
-      scene: { aspectmode: "data", xaxis: { title: { text: "x (m)" } }, yaxis: { title: { text: "y (m)" } },
-        zaxis: { title: { text: "z (m)" } }, annotations: labels } };
+  // ------------------------------------------------------------------------------------------ the 3D view
+  // Rendered on demand (a control changed, the camera moved), not in a loop: software WebGL would keep a core busy.
+  // No multisampling: without a GPU it is a good part of the first frame's time, and the points are squares anyway.
+  const renderer = new THREE.WebGLRenderer();
+  renderer.setPixelRatio(window.devicePixelRatio);
+  renderer.setClearColor(0xffffff);
+  const overlay = el("div", { id: "labels" });  // text as HTML over the canvas: crisp, and no glyphs in WebGL
+  const tip = el("div", { id: "tip", hidden: "" });
+  plot.append(renderer.domElement, overlay, tip);
+  const scene = new THREE.Scene();
+  const camera = new THREE.PerspectiveCamera(40, 1, 0.01, 1000);
+  camera.up.set(0, 0, 1);  // the scan's z is up
+  const controls = new THREE.OrbitControls(camera, renderer.domElement);
+
+  const geometry = (xyz, rgb) => {
+    const g = new THREE.BufferGeometry();
+    g.setAttribute("position", new THREE.Float32BufferAttribute(xyz, 3));
+    if (rgb) g.setAttribute("color", new THREE.Float32BufferAttribute(rgb, 3));
+    return g;
+  };
+  // Every object's points in one draw call; owner[i] is point i's object.
+  const xyz = [], rgb = [], owner = [];
+  S.objects.forEach((o, k) => {
+    const c = new THREE.Color(colours[k]).toArray();
+    o.x.forEach((x, i) => { xyz.push(x / MM, o.y[i] / MM, o.z[i] / MM); rgb.push(...c); owner.push(k); });
+  });
+  const cloud = new THREE.Points(geometry(xyz, rgb), new THREE.PointsMaterial({ size: 3, sizeAttenuation: false,
+    vertexColors: true }));
+
+  // Arrows subject -> object through a midpoint raised by LIFT per colour (so that the colours of one pair do not
+  // hide each other): two segments a row, and a cone head short of the object's centre.
+  const arrows = new THREE.LineSegments(new THREE.BufferGeometry(), new THREE.LineBasicMaterial({
+    vertexColors: true }));
+  const HEAD = new THREE.ConeGeometry(0.04, 0.15, 12).translate(0, -0.075, 0);  // its tip at the origin, along +y
+  const heads = new THREE.InstancedMesh(HEAD, new THREE.MeshBasicMaterial(), ARROWS_MAX);
+  heads.frustumCulled = false;  // its bounds would change with every draw
+  const black = new THREE.MeshBasicMaterial({ color: 0x000000 });
+  const observer = new THREE.Mesh(new THREE.OctahedronGeometry(0.1), black);
+  const heading = new THREE.Mesh(HEAD, black);
+  heading.scale.setScalar(2);
+  const Y = new THREE.Vector3(0, 1, 0), ONE = new THREE.Vector3(1, 1, 1);
+  const toward = (d) => new THREE.Quaternion().setFromUnitVectors(Y, d.clone().normalize());
+
+  function drawArrows(rows) {
+    const lift = {}, xyz = [], rgb = [], m = new THREE.Matrix4();
+    rows.forEach((r, n) => {
+      const colour = colourOf(r);
+      lift[colour] ??= LIFT * (Object.keys(lift).length + 1);
+      const a = centroids[r.s], b = centroids[r.o];
+      const mid = a.clone().lerp(b, 0.5);
+      mid.z += lift[colour];
+      const d = b.clone().sub(mid);
+      const c = new THREE.Color(colour);
+      xyz.push(...a.toArray(), ...mid.toArray(), ...mid.toArray(), ...b.toArray());
+      for (let v = 0; v < 4; v++) rgb.push(...c.toArray());
+      heads.setMatrixAt(n, m.compose(b.clone().addScaledVector(d, -0.1), toward(d), ONE));
+      heads.setColorAt(n, c);
+    });
+    arrows.geometry.dispose();
+    arrows.geometry = geometry(xyz, rgb);
+    arrows.userData.rows = rows;
+    heads.count = rows.length;
+    heads.instanceMatrix.needsUpdate = true;
+    if (heads.instanceColor) heads.instanceColor.needsUpdate = true;
   }
+
+  // A 1 m grid on the floor, on whole metres, and the axes at the origin.
+  const bounds = new THREE.Box3().setFromObject(cloud);
+  S.frames.forEach((f) => bounds.expandByPoint(new THREE.Vector3(...f.observer.position)));
+  const centre = bounds.getCenter(new THREE.Vector3()), size = bounds.getSize(new THREE.Vector3());
+  const cells = 2 * Math.ceil(Math.max(size.x, size.y) / 2) + 2;
+  const grid = new THREE.GridHelper(cells, cells, 0xbbbbbb, 0xe0e0e0);
+  grid.rotation.x = Math.PI / 2;
+  grid.position.set(Math.round(centre.x), Math.round(centre.y), bounds.min.z);
+  scene.add(grid, new THREE.AxesHelper(1), cloud, arrows, heads, observer, heading);
+
+  // Labels: an HTML element per anchor, moved to the anchor's projection at each render.
+  const labels = S.objects.map((o, k) => ({ at: new THREE.Vector3(centroids[k].x, centroids[k].y,
+    Math.max(...o.z) / MM), div: el("div", { class: "label" }) }));
+  const observerLabel = { at: new THREE.Vector3(), div: el("div", { class: "label below" }) };
+  labels.push(observerLabel, ...["x", "y", "z"].map((axis, i) => ({
+    at: new THREE.Vector3().setComponent(i, 1.1), div: el("div", { class: "label axis" }, axis) })));
+  overlay.append(...labels.map((l) => l.div));
+
+  const px = new THREE.Vector2();  // the canvas's size in CSS pixels, read from the renderer: no layout forced
+  function render() {
+    renderer.render(scene, camera);
+    renderer.getSize(px);
+    for (const { at, div } of labels) {
+      const v = at.clone().project(camera);
+      div.hidden = Math.abs(v.z) > 1;  // behind the camera
+      div.style.left = `${((v.x + 1) / 2) * px.x}px`;
+      div.style.top = `${((1 - v.y) / 2) * px.y}px`;
+    }
+  }
+
+  function resize() {
+    renderer.setSize(plot.clientWidth, plot.clientHeight);
+    camera.aspect = plot.clientWidth / plot.clientHeight;
+    camera.updateProjectionMatrix();
+  }
+
+  // The whole scene and every frame's observer in view, from above the +x +y corner.
+  const radius = bounds.getBoundingSphere(new THREE.Sphere()).radius || 1;
+  controls.target.copy(centre);
+  camera.position.copy(centre).addScaledVector(new THREE.Vector3(1, 1, 1).normalize(),
+    radius / Math.sin((camera.fov * Math.PI) / 360));
+  camera.near = radius / 100;
+  camera.far = radius * 100;
+  controls.update();
+  controls.addEventListener("change", render);
+  window.addEventListener("resize", () => { resize(); render(); });
+
+  // What is under the pointer: points and lines are drawn a few pixels wide, so the ray's threshold is a few pixels
+  // in metres at the distance looked at.
+  const raycaster = new THREE.Raycaster();
+  function under(ev, object) {
+    const box = renderer.domElement.getBoundingClientRect();
+    const ndc = new THREE.Vector2(((ev.clientX - box.left) / box.width) * 2 - 1,
+      1 - ((ev.clientY - box.top) / box.height) * 2);
+    raycaster.setFromCamera(ndc, camera);
+    const pixel = (camera.position.distanceTo(controls.target) * 2 * Math.tan((camera.fov * Math.PI) / 360)) /
+      box.height;
+    raycaster.params.Points.threshold = raycaster.params.Line.threshold = 4 * pixel;
+    return raycaster.intersectObject(object);
+  }
+  const pointUnder = (ev) => under(ev, cloud).sort((a, b) => a.distanceToRay - b.distanceToRay)[0];
+
+  let down = null;
+  renderer.domElement.addEventListener("pointerdown", (ev) => {
+    down = [ev.clientX, ev.clientY];
+    tip.hidden = true;
+  });
+  renderer.domElement.addEventListener("pointerleave", () => { tip.hidden = true; });
+  renderer.domElement.addEventListener("pointerup", (ev) => {
+    if (!down || Math.hypot(ev.clientX - down[0], ev.clientY - down[1]) > 4) return;  // a drag turns the view
+    const hit = pointUnder(ev);
+    if (!hit || owner[hit.index] === state.selected) return;
+    state.selected = owner[hit.index];
+    pick.value = String(state.selected);
+    draw();
+  });
+  renderer.domElement.addEventListener("pointermove", (ev) => {
+    if (ev.buttons) return;  // turning the view
+    const point = pointUnder(ev), line = point ? null : under(ev, arrows)[0];
+    const r = line && arrows.userData.rows[line.index >> 2];  // four vertices a row
+    tip.textContent = point ? name(owner[point.index]) :
+      r ? `${name(r.s)} ${S.predicates[r.c]} ${name(r.o)} (${r.p.toFixed(3)})` : "";
+    tip.hidden = !tip.textContent;
+    tip.style.left = `${ev.offsetX + 12}px`;
+    tip.style.top = `${ev.offsetY + 12}px`;
+  });
 
   function draw() {
     const f = S.frames[state.frame];
@@ -212,22 +312,25 @@
     count.textContent = `${rows.length} shown` + (rows.length > LIST_MAX ? `, the best ${LIST_MAX} listed` : "") +
       (rows.length > ARROWS_MAX ? `, the best ${ARROWS_MAX} drawn` : "");
     showObject(rows);
-    Plotly.react(plot, traces(rows.slice(0, ARROWS_MAX)), layoutFor(), { displaylogo: false, responsive: true });
+    drawArrows(rows.slice(0, ARROWS_MAX));
+    const [hx, hy] = f.observer.heading, position = new THREE.Vector3(...f.observer.position);
+    observer.position.copy(position);
+    heading.position.copy(position).add(new THREE.Vector3(0.3 * hx, 0.3 * hy, 0));
+    heading.quaternion.copy(toward(new THREE.Vector3(hx, hy, 0)));
+    observerLabel.at.copy(position);
+    observerLabel.div.textContent = `observer ψ = ${f.yaw}°`;
+    labels.slice(0, K).forEach(({ div }, k) => {
+      div.textContent = name(k);
+      div.classList.toggle("mismatch", Boolean(f.labels[k][1]));
+    });
+    render();
   }
 
   yaw.addEventListener("input", () => { state.frame = order[Number(yaw.value)]; draw(); });
   thr.addEventListener("input", () => { state.threshold = Number(thr.value); draw(); });
   pick.addEventListener("change", () => { state.selected = pick.value === "" ? null : Number(pick.value); draw(); });
 
+  resize();
   draw();
-  plot.on("plotly_click", (ev) => {
-    // The scene emits clicks from its render loop while the button is held, and drawing renders: draw once per
-    // new selection, after the event.
-    const pt = ev.points[0];
-    if (pt.curveNumber !== 0 || pt.customdata === state.selected) return;
-    state.selected = pt.customdata;
-    pick.value = String(pt.customdata);
-    setTimeout(draw, 0);
-  });
   document.body.setAttribute("data-ready", "1");
 })();

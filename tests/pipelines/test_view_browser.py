@@ -74,9 +74,12 @@ def test_the_page_opens_offline_draws_the_scene_and_logs_no_error(browser, predi
     p = Page(browser, Path(predicted_page))
     try:
         shot = matplotlib.image.imread(io.BytesIO(p.page.locator("#plot").screenshot()), format="png")[..., :3]
-        colourful = (shot.max(axis=2) - shot.min(axis=2)) > 0.25  # the objects' points; axes and text are grey
-        assert colourful.sum() > 500, f"{int(colourful.sum())} coloured pixels: the 3D canvas looks blank"
-        assert len(np.unique((shot[colourful] * 8).astype(int), axis=0)) >= 3  # several objects' colours
+        colours = p.page.eval_on_selector_all("#object-select option[data-colour]",
+                                              "els => els.map(e => e.dataset.colour)")
+        rgb = np.array([[int(c[i:i + 2], 16) for i in (1, 3, 5)] for c in colours]) / 255
+        drawn = (np.abs(shot[:, :, None] - rgb).max(axis=3) < 0.04).sum(axis=(0, 1))  # pixels of each object's colour
+        assert drawn.sum() > 500, f"{int(drawn.sum())} pixels of the objects' colours: their points are not drawn"
+        assert (drawn > 20).sum() >= 3  # several objects' points
         assert p.requests == [] and p.errors == []
     finally:
         p.close()
@@ -178,21 +181,14 @@ def test_a_click_on_an_objects_points_lists_its_relations(browser, predicted_pag
     k = 2
     p = Page(browser, Path(predicted_page))
     try:
-        colour = p.page.evaluate(f"""() => {{ const t = document.getElementById("plot").data[0];
-                                              return t.marker.color[t.customdata.indexOf({k})]; }}""")
+        colour = p.page.get_attribute(f"#object-select option[value='{k}']", "data-colour")
         shot = matplotlib.image.imread(io.BytesIO(p.page.locator("#plot").screenshot()), format="png")[..., :3]
         rgb = np.array([int(colour[i:i + 2], 16) for i in (1, 3, 5)]) / 255
         ys, xs = np.nonzero(np.abs(shot - rgb).max(axis=2) < 0.04)
         assert len(ys), f"no pixel of object {k}'s colour {colour}"
         box = p.page.locator("#plot").bounding_box()
         for y, x in list(zip(ys.tolist(), xs.tolist()))[:10]:
-            # The 3D scene picks what is under the pointer while it renders: hover, then hold the button a moment.
-            p.page.mouse.move(box["x"] + x + 1, box["y"] + y)
-            p.page.mouse.move(box["x"] + x, box["y"] + y)
-            p.page.wait_for_timeout(400)
-            p.page.mouse.down()
-            p.page.wait_for_timeout(300)
-            p.page.mouse.up()
+            p.page.mouse.click(box["x"] + x, box["y"] + y)
             if p.page.locator("#object .selected").count():
                 break
         assert p.page.text_content("#object .selected") == scene["frames"][0]["labels"][k][0].split("\n")[0]
