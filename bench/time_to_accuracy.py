@@ -63,6 +63,8 @@ SETTINGS = {
     # the reference's warm-up in steps (0.5 epoch of ~127 batches of 8) kept at batch 32, instead of 0.5 epoch
     "b32-linear-warm63": _batch(32, "linear", "--warmup-epochs", "0", "--warmup-steps", "63"),
     "b32-sqrt-bf16": _batch(32, "sqrt", "--precision", "bf16"),
+    "bf16-threads2": Setting(("--precision", "bf16", "--threads", "2"), note="bf16 and 2 threads"),
+    "b16-linear-bf16": _batch(16, "linear", "--precision", "bf16"),
 }
 DEFAULT = ("ref", "bf16", "threads2", "ddp2", "b16-linear", "b16-sqrt", "b32-linear", "b32-sqrt", "b64-linear",
            "b64-sqrt", "b32-linear-warm63")

@@ -81,3 +81,20 @@ def test_quick_runs_end_to_end_and_a_rerun_keeps_the_results(rule_benchmark, tmp
     (work / "runs" / "ref" / "seed0" / "result.json").write_text(json.dumps(kept))
     with pytest.raises(SystemExit, match=r"result.json: a result of another command or other shards"):
         tta.main(["--work", str(work), "--shards", str(shards), "--quick"])
+
+
+def test_a_setting_that_names_no_precision_is_pinned_to_fp32_and_results_from_before_the_pin_are_kept(tmp_path):
+    ref, half = tta.SETTINGS["ref"], tta.SETTINGS["bf16"]
+    assert tta.train_options(ref, ("--epochs", "4"), 0) == ["--seed", "0", "--epochs", "4", "--precision", "fp32"]
+    assert tta.train_options(half, (), 1) == ["--seed", "1", "--precision", "bf16"]  # its own, not pinned
+    ident = {"config_hash": "h", "digest": "d", "train": 3}
+    folder = tmp_path / "ref" / "seed0"
+    folder.mkdir(parents=True)
+    kept = {"setting": "ref", "procs": 1, "options": ["--seed", "0", "--epochs", "4"], "seed": 0, "shards": ident,
+            "status": "done", "curve": []}  # written when the CLI's default was fp32
+    (folder / tta.RESULT).write_text(json.dumps(kept))
+    got, trained = tta.run_one("ref", ref, ("--epochs", "4"), tmp_path / "shards", ident, folder, 0)
+    assert not trained and got["options"][-2:] == ["--precision", "fp32"]
+    (folder / tta.RESULT).write_text(json.dumps(kept | {"options": ["--seed", "0", "--epochs", "2"]}))
+    with pytest.raises(SystemExit, match="a result of another command"):
+        tta.run_one("ref", ref, ("--epochs", "4"), tmp_path / "shards", ident, folder, 0)
