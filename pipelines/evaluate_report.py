@@ -167,6 +167,16 @@ def table_rule(result: dict) -> str:
                       [("", 2), ("angle θ", len(angles)), ("", 2)], columns, rows)
 
 
+def dense_title(result: dict) -> str:
+    """What the dense sweep shows, and at which step (a title)."""
+    angles = result["dense_angles"]
+    step = angles[1] - angles[0] if len(angles) > 1 else 360
+    if result.get("dense_labels") == "rule":
+        return (f"PredCls R@50 and directional mR@50 against the generator's rule labels, and the observer-independent "
+                f"predicates, every {step}°")
+    return f"observer-independent PredCls every {step}°"
+
+
 def dense_note(result: dict) -> str:
     """One line: what the dense sweep's directional metrics are scored against."""
     if result.get("dense_labels") == "rule":

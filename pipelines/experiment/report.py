@@ -98,9 +98,15 @@ def group_of(row: str, label: str, runs: list[dict]) -> dict:
 
 def result_for(groups: dict, runs: dict, names: list[str]) -> dict:
     """An evaluate-shaped result of the named rows (what the evaluate_report tables and plots take)."""
+    from pipelines.evaluate_report import RULE_KEYS
+
     first = next(iter(runs.values()))[0]
+    sweep = first["result"].get("dense") or {}
+    # the runs' own records say whether the sweep was scored against rule labels, as evaluate's result does
+    rule = any(key in angle for angle in sweep.values() for key, _ in RULE_KEYS)
     return {"split": first.get("split", "validation"), "n_subgraphs": first["n_subgraphs"], "shards": "shards",
             "frames": [int(f) for f in first["result"]["frames"]], "dense_angles": first.get("dense_angles", []),
+            **({"dense_labels": "rule" if rule else "none"} if sweep else {}),
             "groups": {n: groups[n] for n in names if n in groups}}
 
 
@@ -347,7 +353,17 @@ def report(work: str, out: str) -> dict:
     Writes OUT/results.md and OUT/results/{summary.json, tables.txt, table1..4.png, dense.png, runs/*.json}; the
     text of OUT/results-reading.md (the reading of the numbers, written by hand), if there, ends results.md.
     Returns {"rows", "missing", "files"}."""
-    from pipelines.evaluate_report import plot_dense, table1, table2, table3, table4, table_dense
+    from pipelines.evaluate_report import (
+        dense_note,
+        dense_title,
+        plot_dense,
+        table1,
+        table2,
+        table3,
+        table4,
+        table_dense,
+        table_rule,
+    )
 
     work_p, out_p = Path(work), Path(out)
     rec = read_record(work_p)
@@ -398,10 +414,10 @@ def report(work: str, out: str) -> dict:
     dense = [n for n in order if plan_rows[n].get("dense") and runs[n][0]["result"].get("dense")]
     if dense:
         result = result_for(groups, runs, dense)
-        texts.append(table_dense(result))
+        texts += [table_dense(result)] + ([table_rule(result)] if result["dense_labels"] == "rule" else [])
         plot_dense(result, res_dir / "dense.png")
         files.append(res_dir / "dense.png")
-        md += ["## Dense sweep: observer-independent PredCls every 30°", "",
+        md += [f"## Dense sweep: {dense_title(result)}", "", dense_note(result), "",
                "![dense sweep](results/dense.png)", ""]
     md += ["## Rows", ""] + [f"- `{n}`: {plan_rows[n].get('label', n)}; seeds {groups[n]['seeds']}" for n in order]
     if missing:

@@ -171,3 +171,21 @@ def test_a_source_trained_again_to_another_checkpoint_is_measured_as_trained_too
     again = json.loads((work / "metrics" / "baseline_fa" / "seed0.json").read_text())
     assert again["train"]["recorded_best_sgcls_mR@50"] == src["train"]["best_sgcls_mR@50"]
     assert again["source_result"] == m["source_result"] and again["result"] == m["result"]
+
+
+def test_the_report_names_the_sweeps_step_and_labels_and_tables_the_rule_sweep_where_runs_have_it(tiny_work, tmp_path):
+    md = (tiny_work[0] / "report" / "results.md").read_text()
+    assert "## Dense sweep: observer-independent PredCls every 30°" in md and "no rule labels" in md
+    work = tmp_path / "work"
+    shutil.copytree(tiny_work[0], work)
+    for path in (work / "metrics").glob("*/seed0.json"):  # as runs on a benchmark with rule labels record them
+        m = json.loads(path.read_text())
+        for angle in m["result"].get("dense", {}).values():
+            angle |= {"rule_R@50": 50.0, "rule_dep_mR@50": 40.0}
+        path.write_text(json.dumps(m))
+    ex.report(str(work), str(tmp_path / "out"))
+    md = (tmp_path / "out" / "results.md").read_text()
+    assert "## Dense sweep: PredCls R@50 and directional mR@50 against the generator's rule labels" in md
+    assert "every 30°" in md and "the generator's rule at each angle" in md
+    assert "PredCls against the generator's rule labels at each angle" in (tmp_path / "out" / "results" /
+                                                                            "tables.txt").read_text()
