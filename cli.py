@@ -293,15 +293,16 @@ def train(shards, out, epochs, seed, batch_size, lr, lr_scaling, warmup_epochs, 
     The baseline is --encoder pointnet --no-specialize --no-oage. Where the model differs from the paper:
     docs/model.md. Several processes: torchrun --standalone --nproc_per_node=2 cli.py train ... (gloo)."""
     from oar_data.errors import OARError
-    from pipelines.train import TrainConfig, model_config, run
+    from pipelines.train import TrainConfig, model_config, paper_schedule_options, run
 
     schedule = dict(epochs=epochs, batch_size=batch_size, lr=lr, lr_scaling=lr_scaling, warmup_epochs=warmup_epochs,
                     warmup_steps=warmup_steps, precision=precision)
-    if paper_schedule:
-        schedule = _paper_schedule(schedule)
-    elif warmup_steps and click.get_current_context().get_parameter_source("warmup_epochs").name == "DEFAULT":
+    given = {n for n in schedule if click.get_current_context().get_parameter_source(n).name != "DEFAULT"}
+    if warmup_steps and "warmup_epochs" not in given and not paper_schedule:
         schedule["warmup_epochs"] = 0.0  # the warm-up was given in steps; both given (> 0) is refused by TrainConfig
     try:
+        if paper_schedule:
+            schedule = paper_schedule_options(schedule, given)
         model_cfg = model_config(shards, encoder=encoder, specialize=specialize, oage=oage, lambda_orth=lambda_orth,
                                  lambda_aux=lambda_aux, shared_relation_gnn=shared_relation_gnn,
                                  bce_reduction=bce_reduction, dep_head=dep_head)
@@ -314,19 +315,6 @@ def train(shards, out, epochs, seed, batch_size, lr, lr_scaling, warmup_epochs, 
     if res["rank"] == 0:
         click.echo(f"best validation SGCls mR@50 {res['best_sgcls_mR@50']:.2f}; checkpoints, log.jsonl and "
                    f"curves.png in {res['out']}")
-
-
-def _paper_schedule(given: dict) -> dict:
-    """--paper-schedule: pipelines.train.PAPER_SCHEDULE, refusing an option of it given with another value."""
-    from pipelines.train import PAPER_SCHEDULE
-
-    ctx = click.get_current_context()
-    for name, value in given.items():
-        if ctx.get_parameter_source(name).name != "DEFAULT" and value != PAPER_SCHEDULE[name]:
-            flag = "--" + name.replace("_", "-")
-            _fail(ValueError(f"--paper-schedule sets {flag} {PAPER_SCHEDULE[name]}; got {flag} {value} (drop one "
-                             "of the two)"))
-    return dict(PAPER_SCHEDULE)
 
 
 @main.command("pretrain", cls=StageCommand, configs=("pipelines.pretrain:PretrainConfig",))

@@ -25,7 +25,7 @@ ENCODERS = ("fsoe", "pointnet")
 AUGMENTS = ("none", "cardinal", "cardinal4", "yaw")
 DEVICES = ("auto", "cpu", "cuda")
 PRECISIONS = ("fp32", "bf16")
-# auto: bf16 on a CPU with bf16 in hardware, else fp32 (pipelines.precision.resolve_precision).
+# what `oar train` resolves to one of PRECISIONS (pipelines.precision.resolve_precision)
 AUTO_PRECISION = "auto"
 LR_SCALINGS = ("none", "linear", "sqrt")
 DEP_HEADS = ("plain", "lifted", "lifted-zind")

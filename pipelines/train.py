@@ -41,7 +41,7 @@ CURVES_EVERY_S = 10.0
 ADDED_FIELD_DEFAULTS = {"precision": "fp32", "init": "", "train_fraction": 1.0, "lr_scaling": "none",
                         "warmup_steps": 0}
 # The paper's training setting (its Experiments section), which `oar train --paper-schedule` pins; TrainConfig's
-# defaults are these but for the precision, whose default (auto) is bf16 where a CPU has it in hardware.
+# defaults are these but for the precision (auto: pipelines.precision).
 PAPER_SCHEDULE = {"epochs": 100, "batch_size": 8, "lr": 1e-4, "lr_scaling": "none", "warmup_epochs": 5.0,
                   "warmup_steps": 0, "precision": "fp32"}
 # The batch the paper trains with: --lr-scaling scales --lr by the global batch relative to this one.
@@ -97,6 +97,16 @@ class TrainConfig:
         f = self.train_fraction
         if isinstance(f, bool) or not isinstance(f, (int, float)) or not 0 < f <= 1:
             raise ValueError(f"train: train_fraction = {f!r}; expected a number in (0, 1]")
+
+
+def paper_schedule_options(options: dict, given: set[str]) -> dict:
+    """`--paper-schedule`: PAPER_SCHEDULE, refusing an option of it that was ``given`` with another value."""
+    for name in sorted(given & set(PAPER_SCHEDULE)):
+        if options[name] != PAPER_SCHEDULE[name]:
+            flag = "--" + name.replace("_", "-")
+            raise ValueError(f"--paper-schedule sets {flag} {PAPER_SCHEDULE[name]}; got {flag} {options[name]} (drop "
+                             "one of the two)")
+    return dict(PAPER_SCHEDULE)
 
 
 def without_later_defaults(train_cfg: dict) -> dict:
@@ -277,7 +287,7 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
     from oar_model import build_model
     from pipelines.device import resolve_device
     from pipelines.encoder_init import init_record
-    from pipelines.precision import check_precision, resolve_precision
+    from pipelines.precision import check_precision, fast_bf16, resolve_precision
     from pipelines.threads import set_threads
 
     dist, rank, world = _dist()
@@ -302,8 +312,15 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
     resumed = check_run_folder(cfg, model_cfg, manifest, init)
     if cfg.precision == AUTO_PRECISION:  # what the run computes in, recorded as such (never "auto")
         ran = (ADDED_FIELD_DEFAULTS | resumed.get("train_cfg", {}))["precision"] if resumed is not None else None
-        cfg = replace(cfg, precision=resolve_precision(cfg.precision, device, ran))
-        check_precision(cfg.precision, device)  # a bf16 run resumed where bf16 is not fast
+        chosen = [resolve_precision(cfg.precision, device, ran)]
+        if dist:  # every rank computes in what rank 0 records, whatever its own CPU
+            dist.broadcast_object_list(chosen, src=0)
+        if ran == "bf16" and not fast_bf16(device):
+            raise ValueError(f"{cfg.out}: the run being resumed trained in bf16, and {device} has no bf16 arithmetic "
+                             "in hardware; expected a machine with AVX512-BF16 or AMX to resume it on (or start anew "
+                             "with another --out)")
+        cfg = replace(cfg, precision=chosen[0])
+        check_precision(cfg.precision, device)
     if dist:
         dist.barrier()  # every rank has checked the folder before rank 0 writes to it
     out = Path(cfg.out)

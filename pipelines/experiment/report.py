@@ -100,7 +100,7 @@ def result_for(groups: dict, runs: dict, names: list[str]) -> dict:
     """An evaluate-shaped result of the named rows (what the evaluate_report tables and plots take)."""
     from pipelines.evaluate_report import RULE_KEYS
 
-    first = next(iter(runs.values()))[0]
+    first = next(runs[n][0] for n in names if n in runs)  # the named rows' own: another row may have no sweep
     sweep = first["result"].get("dense") or {}
     # the runs' own records say whether the sweep was scored against rule labels, as evaluate's result does
     rule = any(key in angle for angle in sweep.values() for key, _ in RULE_KEYS)
@@ -414,7 +414,7 @@ def report(work: str, out: str) -> dict:
     dense = [n for n in order if plan_rows[n].get("dense") and runs[n][0]["result"].get("dense")]
     if dense:
         result = result_for(groups, runs, dense)
-        texts += [table_dense(result)] + ([table_rule(result)] if result["dense_labels"] == "rule" else [])
+        texts += [table_dense(result)] + ([table_rule(result)] if result.get("dense_labels") == "rule" else [])
         plot_dense(result, res_dir / "dense.png")
         files.append(res_dir / "dense.png")
         md += [f"## Dense sweep: {dense_title(result)}", "", dense_note(result), "",

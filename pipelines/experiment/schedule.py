@@ -30,7 +30,7 @@ def converged(curve: list, within: float = CONVERGED_WITHIN) -> bool | None:
 def _training(work: Path, spec: RunSpec, threads: int, progress: bool) -> tuple[Path, dict]:
     """Train (resuming from last.pt when there is one): (run folder, the metrics record's "train" entry). spec.train
     leaves out the later fields at the values runs had before them (their hashes stay), so those come back first:
-    an fp32 run is told fp32, not the CLI's machine-dependent default."""
+    an fp32 run is told fp32, not TrainConfig's machine-dependent default (auto)."""
     from oar_model import ModelConfig
     from pipelines.checkpoint import load
     from pipelines.train import ADDED_FIELD_DEFAULTS, TrainConfig, prepare_run_folder

@@ -258,7 +258,7 @@
   camera.near = radius / 100;
   camera.far = radius * 100;
   controls.update();
-  controls.addEventListener("change", render);
+  controls.addEventListener("change", () => { tip.hidden = true; render(); });  // the tip would point elsewhere
   window.addEventListener("resize", () => { resize(); render(); });
 
   // What is under the pointer: points and lines are drawn a few pixels wide, so the ray's threshold is a few pixels
@@ -283,6 +283,7 @@
   });
   renderer.domElement.addEventListener("pointerleave", () => { tip.hidden = true; });
   renderer.domElement.addEventListener("pointerup", (ev) => {
+    if (ev.button !== 0) return;  // the other buttons move the view
     if (!down || Math.hypot(ev.clientX - down[0], ev.clientY - down[1]) > 4) return;  // a drag turns the view
     const hit = pointUnder(ev);
     if (!hit || owner[hit.index] === state.selected) return;
@@ -303,6 +304,7 @@
 
   function draw() {
     const f = S.frames[state.frame];
+    tip.hidden = true;  // what it named may be gone
     yawLabel.textContent = `ψ = ${f.yaw}° (frame θ = ${f.theta}°)` +
       (S.has_gt && !f.judged_directional ? ": directional ground truth undefined" : "");
     thrLabel.textContent = state.threshold.toFixed(2);

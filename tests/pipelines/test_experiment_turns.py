@@ -182,6 +182,8 @@ def test_the_report_names_the_sweeps_step_and_labels_and_tables_the_rule_sweep_w
         m = json.loads(path.read_text())
         for angle in m["result"].get("dense", {}).values():
             angle |= {"rule_R@50": 50.0, "rule_dep_mR@50": 40.0}
+        if path.parent.name == "oar":  # the first row recorded has no sweep: the sweep's rows speak for it
+            del m["result"]["dense"]
         path.write_text(json.dumps(m))
     ex.report(str(work), str(tmp_path / "out"))
     md = (tmp_path / "out" / "results.md").read_text()

@@ -115,7 +115,6 @@ def test_an_experiment_trains_every_run_at_its_precision_and_a_work_folder_holds
     fp32, bf16 = spec("fp32"), spec("bf16")
     assert "precision" not in fp32.train  # fp32 hashes are those from before the option
     assert bf16.train["precision"] == "bf16" and bf16.hash != fp32.hash
-    assert TrainConfig(shards="s", out="o", **bf16.train).precision == "bf16"  # what execute() builds
     cfg = ex.ExperimentConfig(work=str(tmp_path), precision="bf16")
     assert command_line(cfg).endswith("--precision bf16")
     bench = benchmark_spec(plan, scale, cfg)
@@ -169,11 +168,11 @@ def test_a_default_run_records_what_auto_resolved_to_and_resumes_as_it_began(tin
     res = run(TrainConfig(**{**cfg.__dict__, "out": str(tmp_path / "one"), "resume": True}), SMALL)
     assert load(tmp_path / "one" / "last.pt")["train_cfg"]["precision"] == "fp32"
     assert res["steps"] == 2 * first["steps"]  # its second epoch ran
-    # ... and a bf16 run resumed with auto where bf16 is not fast is refused by name, as an explicit bf16 is.
+    # ... and a bf16 run resumed with auto where bf16 is not fast is refused, naming the run's precision.
     run(TrainConfig(**{**cfg.__dict__, "epochs": 1, "out": str(tmp_path / "half")}), SMALL)
     assert load(tmp_path / "half" / "last.pt")["train_cfg"]["precision"] == "bf16"
     monkeypatch.setattr(precision, "fast_bf16", lambda device: False)
-    with pytest.raises(ValueError, match="--precision bf16: cpu has no bf16 arithmetic in hardware"):
+    with pytest.raises(ValueError, match="the run being resumed trained in bf16, and cpu has no bf16 arithmetic"):
         run(TrainConfig(**{**cfg.__dict__, "epochs": 1, "out": str(tmp_path / "half"), "resume": True}), SMALL)
 
 
@@ -211,7 +210,6 @@ def test_an_experiment_run_is_told_its_precision_where_the_default_would_differ(
     from pipelines.experiment.plan import load_plan
     from pipelines.experiment.runs import plan_runs
 
-    monkeypatch.setattr(precision, "fast_bf16", lambda device: True)  # where auto means bf16
     plan = load_plan("paper")
     told = []
 
@@ -225,4 +223,4 @@ def test_an_experiment_run_is_told_its_precision_where_the_default_would_differ(
                          prec)[0]
         with pytest.raises(RuntimeError, match="stop"):
             schedule._training(tmp_path, spec, 1, False)
-    assert told == ["fp32", "bf16"]
+    assert told == ["fp32", "bf16"]  # never TrainConfig's default, auto, which differs between machines

@@ -1,5 +1,6 @@
 import json
 
+import pytest
 import torch
 from pictures import drawn_png
 from tiny_dataset import small_model
@@ -25,13 +26,15 @@ def test_checkpoint_and_log_contents(tiny_checkpoint):
     assert drawn_png(tiny_checkpoint.parent / "curves.png") == (440, 1210)  # 11 x 4 inches at 110 dpi
 
 
-def test_resume_after_a_kill_gives_the_uninterrupted_result(tiny_shards, tmp_path, monkeypatch):
-    import pytest
-
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])  # both, whichever the machine's default (auto) picks
+def test_resume_after_a_kill_gives_the_uninterrupted_result(tiny_shards, tmp_path, monkeypatch, precision):
+    import pipelines.precision
     import pipelines.train as tr
 
+    monkeypatch.setattr(pipelines.precision, "fast_bf16", lambda device: True)  # emulated where not: same results
     mc = small_model()
-    full = TrainConfig(shards=str(tiny_shards), out=str(tmp_path / "full"), epochs=3, warmup_epochs=1, progress=False)
+    full = TrainConfig(shards=str(tiny_shards), out=str(tmp_path / "full"), epochs=3, warmup_epochs=1, progress=False,
+                       precision=precision)
     run(full, mc)
     real = tr.end_epoch
 
