@@ -245,8 +245,7 @@ def inspect_cmd(shards, as_json):
              "cardinal frames per epoch (4x the steps, the paper's '(aug)' baselines); yaw: one random multiple "
              "of 15 degrees per item and epoch, with the rule labels of a benchmark from `oar make-samples`.")
 @option("--encoder", type=click.Choice(list(ENCODERS)))
-@option("--specialize/--no-specialize",
-        help="Two relation GNNs with L_orth and L_aux, or one.")
+@option("--specialize/--no-specialize", help="Two relation GNNs with L_orth and L_aux, or one.")
 @option("--oage/--no-oage",
         help="OAGE descriptors d_ind/d_dep, or the anchors' unified 11-d descriptor.")
 @option("--lambda-orth", type=FloatRange(min=0),
@@ -270,12 +269,10 @@ def inspect_cmd(shards, as_json):
 @option("--max-steps-per-epoch", type=COUNT,
         help="Cap steps per epoch (smoke runs; 0: no cap).")
 @option("--precision", type=click.Choice([AUTO_PRECISION, *PRECISIONS]),
-        help="bf16: the training forward under bfloat16 autocast, where bf16 is fast (AVX512-BF16/AMX CPUs, "
-             "CUDA); auto: bf16 on such a CPU, else fp32 (a resumed run keeps its own); validation and "
-             "evaluation stay fp32 (docs/model.md).")
-@click.option("--paper-schedule", is_flag=True,
-              help="The paper's training setting exactly: fp32 and the defaults of --epochs, --batch-size, --lr, "
-                   "--lr-scaling and the warm-up; any of them given otherwise is refused.")
+        help="bf16: the forward under bfloat16 autocast where bf16 is fast (AVX512-BF16/AMX CPUs, CUDA); auto: "
+             "bf16 on such a CPU, else fp32 (a resumed run keeps its own); evaluation is fp32 (docs/model.md).")
+@click.option("--paper-schedule", is_flag=True, help="The paper's setting exactly: fp32 and the defaults of "
+              "--epochs, --batch-size, --lr, --lr-scaling and the warm-up; any of them given otherwise is refused.")
 @option("--init", type=click.Path(dir_okay=False), show_default=False,
         help="Start the encoder from P/encoder.pt of `oar pretrain` (same encoder sizes and points).")
 @option("--train-fraction", type=FloatRange(0, 1, min_open=True),
@@ -293,16 +290,13 @@ def train(shards, out, epochs, seed, batch_size, lr, lr_scaling, warmup_epochs, 
     The baseline is --encoder pointnet --no-specialize --no-oage. Where the model differs from the paper:
     docs/model.md. Several processes: torchrun --standalone --nproc_per_node=2 cli.py train ... (gloo)."""
     from oar_data.errors import OARError
-    from pipelines.train import TrainConfig, model_config, paper_schedule_options, run
+    from pipelines.train import TrainConfig, model_config, run, schedule_options
 
     schedule = dict(epochs=epochs, batch_size=batch_size, lr=lr, lr_scaling=lr_scaling, warmup_epochs=warmup_epochs,
                     warmup_steps=warmup_steps, precision=precision)
     given = {n for n in schedule if click.get_current_context().get_parameter_source(n).name != "DEFAULT"}
-    if warmup_steps and "warmup_epochs" not in given and not paper_schedule:
-        schedule["warmup_epochs"] = 0.0  # the warm-up was given in steps; both given (> 0) is refused by TrainConfig
     try:
-        if paper_schedule:
-            schedule = paper_schedule_options(schedule, given)
+        schedule = schedule_options(schedule, given, paper_schedule)
         model_cfg = model_config(shards, encoder=encoder, specialize=specialize, oage=oage, lambda_orth=lambda_orth,
                                  lambda_aux=lambda_aux, shared_relation_gnn=shared_relation_gnn,
                                  bce_reduction=bce_reduction, dep_head=dep_head)
