@@ -119,6 +119,12 @@ def without_later_defaults(train_cfg: dict) -> dict:
     return {k: v for k, v in train_cfg.items() if not (k in ADDED_FIELD_DEFAULTS and v == ADDED_FIELD_DEFAULTS[k])}
 
 
+def with_later_defaults(train_cfg: dict) -> dict:
+    """The inverse of without_later_defaults: a recorded ``train_cfg`` with the fields it leaves out at the values
+    it means (never TrainConfig's current defaults, which may differ)."""
+    return ADDED_FIELD_DEFAULTS | train_cfg
+
+
 def scaled_lr(cfg: TrainConfig, world: int = 1) -> float:
     """The peak learning rate: ``cfg.lr`` times (global batch / REFERENCE_BATCH) for "linear", its square root for
     "sqrt", 1 for "none"; the global batch is ``batch_size`` x ``world`` ranks (DDP averages their gradients)."""
@@ -201,7 +207,7 @@ def check_run_folder(cfg: TrainConfig, model_cfg, manifest: dict, init: dict | N
                               "shows it): the run was trained on shards of other data, made with the same options "
                               "(resume on those, or start anew with another --out)")
     now = asdict(cfg)
-    saved = ADDED_FIELD_DEFAULTS | ck.get("train_cfg", {})
+    saved = with_later_defaults(ck.get("train_cfg", {}))
     chosen = [n for n in now if n not in FREE_ON_RESUME and not (n == "precision" and now[n] == AUTO_PRECISION)]
     diff = _differences(saved, now, chosen)
     if diff:
@@ -316,7 +322,7 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
     init_state, init = init_record(cfg.init, model_cfg) if cfg.init else (None, None)
     resumed = check_run_folder(cfg, model_cfg, manifest, init)
     if cfg.precision == AUTO_PRECISION:  # what the run computes in, recorded as such (never "auto")
-        ran = (ADDED_FIELD_DEFAULTS | resumed.get("train_cfg", {}))["precision"] if resumed is not None else None
+        ran = with_later_defaults(resumed.get("train_cfg", {}))["precision"] if resumed is not None else None
         chosen = [resolve_precision(cfg.precision, device, ran)]
         if dist:  # every rank computes in what rank 0 records, whatever its own CPU
             dist.broadcast_object_list(chosen, src=0)
