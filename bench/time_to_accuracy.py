@@ -65,6 +65,12 @@ SETTINGS = {
     "b32-sqrt-bf16": _batch(32, "sqrt", "--precision", "bf16"),
     "bf16-threads2": Setting(("--precision", "bf16", "--threads", "2"), note="bf16 and 2 threads"),
     "b16-linear-bf16": _batch(16, "linear", "--precision", "bf16"),
+    # shorter schedules: the cosine decay ends sooner, so a run may reach the targets in fewer epochs
+    "bf16-3ep": Setting(("--precision", "bf16", "--epochs", "3"), note="bf16, 3 epochs"),
+    "bf16-3ep-lr2e-3": Setting(("--precision", "bf16", "--epochs", "3", "--lr", "2e-3"),
+                               note="bf16, 3 epochs, lr 2e-3"),
+    "bf16-2ep-lr2e-3": Setting(("--precision", "bf16", "--epochs", "2", "--lr", "2e-3"),
+                               note="bf16, 2 epochs, lr 2e-3"),
 }
 DEFAULT = ("ref", "bf16", "threads2", "ddp2", "b16-linear", "b16-sqrt", "b32-linear", "b32-sqrt", "b64-linear",
            "b64-sqrt", "b32-linear-warm63")
