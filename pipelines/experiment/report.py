@@ -231,10 +231,12 @@ def published_row(plan_data: dict, table: int, row: str) -> dict | None:
 
 
 def pretraining_lead(runs: list[dict], rec: dict) -> list[str]:
-    """Table 5's first cells of a row: pretrained or not, its share of the train scans, its fine-tuning steps."""
-    fraction, steps = _same(_train_fraction(r) for r in runs), _same(_steps(r, rec) for r in runs)
+    """Table 5's first cells of a row: pretrained or not, its share of the train scans, its fine-tuning steps (their
+    range where the seeds' subsets of the scans differ in size)."""
+    fraction = _same(_train_fraction(r) for r in runs)
+    steps = sorted(set(s for s in (_steps(r, rec) for r in runs) if s is not None))
     return ["✓" if pretraining_of(runs) else "", "–" if fraction is None else f"{100 * fraction:g} %",
-            "–" if steps is None else str(steps)]
+            "–" if not steps else "–".join(map(str, dict.fromkeys([steps[0], steps[-1]])))]
 
 
 def markdown_table(table: int, groups: dict, plan_data: dict, lead: dict | None = None) -> str:

@@ -149,3 +149,14 @@ def test_the_tiny_scale_pretrains_once_for_two_rows_resumes_a_kill_and_skips_it_
     m = json.loads((work / "metrics" / "oar_pretrained" / "seed1.json").read_text())
     assert m["train"]["pretrain"] == {k: rec[k] for k in rec if k != "run_dir"}
     assert pretraining.finished(work, next(s for s in specs_of(work) if s.pretrain).pretrain) == rec
+
+
+def test_table5_gives_the_range_of_steps_where_the_seeds_subsets_differ():
+    from pipelines.experiment.report import pretraining_lead
+
+    def run(steps, fraction=0.1):
+        return {"config": {"train": {"train_fraction": fraction}}, "train": {"steps": steps}}
+
+    assert pretraining_lead([run(3120), run(2880), run(3000)], {}) == ["", "10 %", "2880–3120"]
+    assert pretraining_lead([run(3048, 1.0), run(3048, 1.0)], {}) == ["", "100 %", "3048"]
+    assert pretraining_lead([run(3048, 1.0), run(2880)], {}) == ["", "–", "2880–3048"]
