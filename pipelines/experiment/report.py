@@ -236,7 +236,7 @@ def pretraining_lead(runs: list[dict], rec: dict) -> list[str]:
     fraction = _same(_train_fraction(r) for r in runs)
     steps = sorted(set(s for s in (_steps(r, rec) for r in runs) if s is not None))
     return ["✓" if pretraining_of(runs) else "", "–" if fraction is None else f"{100 * fraction:g} %",
-            "–" if not steps else "–".join(map(str, dict.fromkeys([steps[0], steps[-1]])))]
+            "–" if not steps else str(steps[0]) if len(steps) == 1 else f"{steps[0]}–{steps[-1]}"]
 
 
 def markdown_table(table: int, groups: dict, plan_data: dict, lead: dict | None = None) -> str:
