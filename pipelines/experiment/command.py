@@ -69,14 +69,18 @@ def run_held(cfg: ExperimentConfig) -> dict:
                   "rows": {}, "commands": []}
     if cfg.precision != "fp32":  # absent means fp32
         rec["precision"] = cfg.precision
+    chosen = {}
     for row in rows:
-        rec["rows"][row.name] = sorted(set(rec["rows"].get(row.name, [])) | set(row_seeds(row, seeds)))
+        kept = rec["rows"].get(row.name, [])
+        chosen[row.name] = row_seeds(row, seeds, kept)
+        merged = sorted(set(kept) | set(chosen[row.name]))
+        rec["rows"][row.name] = merged[:row.max_seeds] if row.max_seeds else merged
     rec["rows"] = {n: v for n, v in rec["rows"].items() if n in plan.rows}
     vocab, data = manifest_vocabulary(manifest), shards_fingerprint(manifest)
     # Every recorded run's hash under the plan as it is now, so that the report shows only runs of this plan.
     recorded = plan_runs(plan, scale, [(plan.rows[n], tuple(v)) for n, v in rec["rows"].items()], vocab, points, data,
                          cfg.precision)
-    specs = plan_runs(plan, scale, [(r, row_seeds(r, seeds)) for r in rows], vocab, points, data, cfg.precision)
+    specs = plan_runs(plan, scale, [(r, chosen[r.name]) for r in rows], vocab, points, data, cfg.precision)
     rec |= {"plan_data": json_safe(plan.data), "plan_file": plan.path.name, "runs": {s.key: s.hash for s in recorded},
             "shards": {"fingerprint": data, "subgraphs": counts, "points": points},
             "make_samples": make_command(plan, bench)}

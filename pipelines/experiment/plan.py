@@ -225,8 +225,13 @@ def load_plan(plan: str) -> ExperimentPlan:
         published=_typed(path, data, "published", dict, "plan", "a [published] table", {}))
 
 
-def row_seeds(row: Row, seeds: tuple[int, ...]) -> tuple[int, ...]:
-    return seeds[:row.max_seeds] if row.max_seeds else seeds
+def row_seeds(row: Row, seeds: tuple[int, ...], recorded=()) -> tuple[int, ...]:
+    """The seeds of ``seeds`` a row runs: all of them, or for a row with max_seeds N those among the first N of the
+    seeds the work folder already ``recorded`` for it followed by ``seeds``: N in all, however the calls split them."""
+    if not row.max_seeds:
+        return seeds
+    allowed = list(dict.fromkeys([*sorted(recorded), *seeds]))[:row.max_seeds]
+    return tuple(s for s in seeds if s in allowed)
 
 
 def selected_rows(plan: ExperimentPlan, scale: Scale, only: tuple[str, ...]) -> list[Row]:

@@ -254,6 +254,13 @@ def test_bad_options_are_refused_before_anything_is_written(tiny_work, tmp_path)
     assert (work / "experiment.json").read_bytes() == record and not (tmp_path / "a").exists()
 
 
+def test_a_row_with_max_seeds_keeps_to_them_across_calls_that_split_the_seeds():
+    row = load_plan("paper").rows["no_aux"]  # max_seeds = 1
+    assert row_seeds(row, (1,), recorded=[0]) == ()  # `--seeds 0`, then `--seeds 1`: seed 1 is not a second seed
+    assert row_seeds(row, (0, 1), recorded=[0, 1]) == (0,)  # a record holding more than N: its first N
+    assert row_seeds(row, (1,), recorded=[]) == (1,) and row_seeds(row, (0,), recorded=[1]) == ()
+
+
 def test_seeds_rows_and_the_time_estimate():
     plan = load_plan("paper")
     assert row_seeds(plan.rows["oar"], (0, 1, 2)) == (0, 1, 2) and row_seeds(plan.rows["no_aux"], (4, 5)) == (4,)
