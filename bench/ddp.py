@@ -1,7 +1,7 @@
 """Where two training processes' time goes on this machine: `oar train` under torchrun (two 1-thread ranks, gloo)
 took as long per epoch as one process, though each rank computes half of each step. One run, one table:
 
-    python bench/ddp.py [--steps 30] [--rounds 2] [--batch 8]
+    python bench/ddp.py [--steps 30] [--rounds 2] [--batch 8] [--shards SHARDS]
 
 Each setting runs in fresh processes with 1 torch thread each, on batches of the paper's shape
 (``_common.paper_batch``: equal sub-graphs, so no rank waits for a larger batch), timing
@@ -17,6 +17,9 @@ Each setting runs in fresh processes with 1 torch thread each, on batches of the
     allreduce     two ranks all-reducing one flat fp32 tensor of the model's parameter count, nothing else
     alone-full-bf16, ddp-half-bf16, ddp-bf16-fp16comm
                   the same under `--precision bf16` (autocast), where the CPU has bf16 arithmetic
+
+With --shards, it first prints how unequal the two ranks' real batches are (`oar train`'s stream, epoch 0): the
+mean over steps of the larger rank's objects + edges/8, a rough cost, against the mean of the two.
 
 Reading it: pair-half / alone-half is what sharing the machine costs; ddp-half - ddp-nosync is the communication
 DDP does not hide behind backward; ddp-half against alone-full is the lever itself. Figures: docs/performance.md.
@@ -115,6 +118,22 @@ def child(args) -> None:
     print(json.dumps({"rank": rank, "median": statistics.median(ts), "mean": statistics.fmean(ts)}))
 
 
+def imbalance(shards: str, batch: int) -> str:
+    """The two ranks' batches of the train split as `oar train` streams them (seed 0, epoch 0): how much the
+    larger one costs over the mean, by objects + edges / 8 (a rough weight: most work is per object)."""
+    from oar_data.stream import StreamConfig, SubgraphStream
+
+    def costs(rank: int) -> list[float]:
+        stream = SubgraphStream(StreamConfig(shards, "train", batch // 2, 0, True, 0, rank, 2))
+        stream.set_epoch(0)
+        return [len(b["obj_batch"]) + b["edge_index"].shape[1] / 8 for b in stream]
+
+    pairs = list(zip(costs(0), costs(1)))
+    worst = statistics.fmean(max(a, b) for a, b in pairs)
+    mean = statistics.fmean((a + b) / 2 for a, b in pairs)
+    return f"{shards}: {len(pairs)} steps per rank; the larger rank's batch costs {worst / mean:.3f}x their mean"
+
+
 def run_setting(name: str, args) -> float:
     """The setting's step: the slower rank's median (a step ends when both ranks have ended it)."""
     procs = SETTINGS[name].procs
@@ -145,6 +164,7 @@ def main() -> None:
         p.add_argument("--batch", type=int, default=8, help="sub-graphs per step in all (each rank: half)")
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--settings", default=",".join(SETTINGS))
+    ap.add_argument("--shards", help="a shard folder: also measure how unequal the ranks' real batches are")
     args = ap.parse_args()
     if args.what == "child":
         return child(args)
@@ -154,6 +174,8 @@ def main() -> None:
     unknown = sorted(set(names) - set(SETTINGS))
     if unknown:
         sys.exit(f"--settings: unknown {', '.join(unknown)}; expected some of {', '.join(SETTINGS)}")
+    if args.shards:
+        print(imbalance(args.shards, args.batch))
     ms = {n: [] for n in names}
     print(f"{Path(__file__).name}: batch {args.batch} (halves of {args.batch // 2}), {args.steps} timed steps, "
           f"{args.rounds} alternating rounds, 1 thread per process; load average {os.getloadavg()[0]:.2f}")
