@@ -59,6 +59,8 @@ SETTINGS = {
     "bf16": Setting(("--precision", "bf16"), note="bf16 autocast forward"),
     "threads2": Setting(("--threads", "2"), note="one process, 2 threads"),
     "ddp2": Setting(("--batch-size", "4"), procs=2, note="two 1-thread processes, 4 sub-graphs each (global 8)"),
+    # bench/ddp.py: DDP's steps in bf16 take 0.90x bf16's alone; whether real epochs follow is this setting's question
+    "ddp2-bf16": Setting(("--batch-size", "4", "--precision", "bf16"), procs=2, note="ddp2 in bf16"),
     **{f"b{n}-{rule}": _batch(n, rule) for n in (16, 32, 64) for rule in ("linear", "sqrt")},
     # the reference's warm-up in steps (0.5 epoch of ~127 batches of 8) kept at batch 32, instead of 0.5 epoch
     "b32-linear-warm63": _batch(32, "linear", "--warmup-epochs", "0", "--warmup-steps", "63"),
