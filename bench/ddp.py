@@ -38,7 +38,7 @@ from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
-from _common import paper_batch
+from _common import PAPER_BATCH, paper_batch
 
 
 @dataclass(frozen=True)
@@ -73,7 +73,7 @@ def _free_port() -> int:
 
 
 def child(args) -> None:
-    """One rank: its median step (seconds) and its phases, as one JSON line on stdout."""
+    """One rank: its median step in seconds, as one JSON line on stdout."""
     import torch
     import torch.distributed as dist
 
@@ -115,7 +115,7 @@ def child(args) -> None:
     if s.procs > 1:
         dist.barrier()
         dist.destroy_process_group()
-    print(json.dumps({"rank": rank, "median": statistics.median(ts), "mean": statistics.fmean(ts)}))
+    print(json.dumps({"rank": rank, "median": statistics.median(ts)}))
 
 
 def imbalance(shards: str, batch: int) -> str:
@@ -161,7 +161,7 @@ def main() -> None:
     c.add_argument("--port", type=int, required=True)
     for p in (ap, c):
         p.add_argument("--steps", type=int, default=30)
-        p.add_argument("--batch", type=int, default=8, help="sub-graphs per step in all (each rank: half)")
+        p.add_argument("--batch", type=int, default=PAPER_BATCH, help="sub-graphs per step in all (each rank: half)")
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--settings", default=",".join(SETTINGS))
     ap.add_argument("--shards", help="a shard folder: also measure how unequal the ranks' real batches are")
