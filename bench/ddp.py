@@ -19,7 +19,8 @@ Each setting runs in fresh processes with 1 torch thread each, on batches of the
                   the same under `--precision bf16` (autocast), where the CPU has bf16 arithmetic
 
 With --shards, it first prints how unequal the two ranks' real batches are (`oar train`'s stream, epoch 0): the
-mean over steps of the larger rank's objects + edges/8, a rough cost, against the mean of the two.
+mean over steps of the larger rank's objects + edges/8, a rough cost, against the mean of the two; and the
+seconds the stream takes for that epoch, without the model, in one process and on each rank of two.
 
 Reading it: pair-half / alone-half is what sharing the machine costs; ddp-half - ddp-nosync is the communication
 DDP does not hide behind backward; ddp-half against alone-full is the lever itself. Figures: docs/performance.md.
@@ -120,18 +121,27 @@ def child(args) -> None:
 
 def imbalance(shards: str, batch: int) -> str:
     """The two ranks' batches of the train split as `oar train` streams them (seed 0, epoch 0): how much the
-    larger one costs over the mean, by objects + edges / 8 (a rough weight: most work is per object)."""
+    larger one costs over the mean, by objects + edges / 8 (a rough weight: most work is per object); and what
+    the stream itself costs, an epoch of batches read and collated without the model, one process against a rank
+    of two (each rank reads every shard: the epoch's entries are dealt to the ranks in turn)."""
     from oar_data.stream import StreamConfig, SubgraphStream
 
-    def costs(rank: int) -> list[float]:
-        stream = SubgraphStream(StreamConfig(shards, "train", batch // 2, 0, True, 0, rank, 2))
+    def epoch(rank: int, world: int) -> tuple[list[float], float]:
+        stream = SubgraphStream(StreamConfig(shards, "train", batch // world, 0, True, 0, rank, world))
         stream.set_epoch(0)
-        return [len(b["obj_batch"]) + b["edge_index"].shape[1] / 8 for b in stream]
+        t = time.perf_counter()
+        batches = list(stream)
+        seconds = time.perf_counter() - t
+        return [len(b["obj_batch"]) + b["edge_index"].shape[1] / 8 for b in batches], seconds
 
-    pairs = list(zip(costs(0), costs(1)))
+    epoch(0, 1)  # warm: the first read of a shard also verifies its checksum
+    (c0, s0), (c1, s1), (_, alone) = epoch(0, 2), epoch(1, 2), epoch(0, 1)
+    pairs = list(zip(c0, c1))
     worst = statistics.fmean(max(a, b) for a, b in pairs)
     mean = statistics.fmean((a + b) / 2 for a, b in pairs)
-    return f"{shards}: {len(pairs)} steps per rank; the larger rank's batch costs {worst / mean:.3f}x their mean"
+    return (f"{shards}: {len(pairs)} steps per rank; the larger rank's batch costs {worst / mean:.3f}x their mean; "
+            f"the stream's epoch: {alone:.2f} s in one process, {s0:.2f} / {s1:.2f} s on ranks 0 / 1 "
+            f"({alone / len(pairs) * 1e3:.1f} / {max(s0, s1) / len(pairs) * 1e3:.1f} ms per step)")
 
 
 def run_setting(name: str, args) -> float:

@@ -1,7 +1,8 @@
 """`oar train --shards`: stream the shards and train OAR on the CPU. A linear loop, top to bottom.
 
-Runs as one process or under ``torchrun --nproc_per_node=N`` (gloo): shards are partitioned by rank with equal
-batch counts per rank; rank 0 validates, logs and checkpoints.
+Runs as one process or under ``torchrun --nproc_per_node=N`` (gloo): each epoch's shuffled sub-graphs are dealt to
+the ranks in turn, equal batch counts per rank (``oar_data.stream.epoch_order``); rank 0 validates, logs and
+checkpoints.
 
 Run folders (checked before any step or write, see ``check_run_folder``): a folder that holds a run is never
 overwritten; ``--resume`` continues only the same run (model, shards and training options as saved in last.pt),
