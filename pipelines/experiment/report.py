@@ -117,7 +117,8 @@ def summary(scale: str, groups: dict, runs: dict, rec: dict) -> dict:
     """docs/results/summary.json: per row its seeds, epochs and optimiser steps per run and, per frame, PredCls R@50
     mean and std, Observer-Dependent and -Independent mR@50, SGCls mR@50 and R@50 and object R@1 (percent, means
     over seeds; std null for one seed); "cardinal": the mean and the worst of the first four over the cardinal
-    frames; "dense" (rows with the sweep): the sweep's values per angle and, per key, the worst angle and its value;
+    frames; "steps_by_seed" where the seeds' steps differ; "dense": the sweep's values per angle and, per key, the
+    worst angle and its value (null for a row the plan gives no sweep);
     "train_fraction" (rows on a share of the train scans) and "pretrain" (rows whose encoder starts from `oar
     pretrain`: pretraining_of)."""
     out = {}
@@ -137,9 +138,11 @@ def summary(scale: str, groups: dict, runs: dict, rec: dict) -> dict:
         pretraining = pretraining_of(runs[name])
         if pretraining is not None:
             row["pretrain"] = pretraining
-        if "dense" in g["mean"]:
-            row["dense"] = {"angles": g["mean"]["dense"],
-                            "worst": _mean_and_worst(g["mean"]["dense"], _dense_keys(g["mean"]["dense"]))["worst"]}
+        if row["steps"] is None and len(runs[name]) > 1:  # e.g. rows on a share of the scans: each seed its own
+            row["steps_by_seed"] = {str(r["seed"]): _steps(r, rec) for r in runs[name]}
+        dense = g["mean"].get("dense")
+        row["dense"] = None if dense is None else {"angles": dense,
+                                                   "worst": _mean_and_worst(dense, _dense_keys(dense))["worst"]}
         out[name] = row
     return {"scale": scale, "rows": out}
 
@@ -352,8 +355,9 @@ def report(work: str, out: str) -> dict:
     """Tables 1-4 (text and markdown beside the paper's numbers), one PNG per table, the dense sweep plot,
     summary.json and copies of the per-run metrics files, from WORK/experiment.json and WORK/metrics alone.
 
-    Writes OUT/results.md and OUT/results/{summary.json, tables.txt, table1..4.png, dense.png, runs/*.json}; the
-    text of OUT/results-reading.md (the reading of the numbers, written by hand), if there, ends results.md.
+    Writes OUT/results.md and OUT/results/{summary.json, tables.txt, table1..5.png, dense.png, curves.png (the
+    validation curves, where trainings recorded them), runs/*.json}; the text of OUT/results-reading.md (the
+    reading of the numbers, written by hand), if there, ends results.md.
     Returns {"rows", "missing", "files"}."""
     from pipelines.evaluate_report import (
         dense_note,
@@ -366,6 +370,7 @@ def report(work: str, out: str) -> dict:
         table_dense,
         table_rule,
     )
+    from pipelines.experiment.curves import curves_markdown, plot_curves, trained_curves
 
     work_p, out_p = Path(work), Path(out)
     rec = read_record(work_p)
@@ -421,6 +426,11 @@ def report(work: str, out: str) -> dict:
         files.append(res_dir / "dense.png")
         md += [f"## Dense sweep: {dense_title(result)}", "", dense_note(result), "",
                "![dense sweep](results/dense.png)", ""]
+    curves = trained_curves(runs, [n for n in order if metrics_row(plan_rows, n) == n])  # a GeoRule row: its source's
+    if curves:
+        plot_curves(curves, res_dir / "curves.png")
+        files.append(res_dir / "curves.png")
+        md += ["## Training curves", "", *curves_markdown(curves), "", "![training curves](results/curves.png)", ""]
     md += ["## Rows", ""] + [f"- `{n}`: {plan_rows[n].get('label', n)}; seeds {groups[n]['seeds']}" for n in order]
     if missing:
         md += ["", f"Not finished yet (not in the tables): {', '.join(missing)}."]

@@ -17,14 +17,21 @@ from pipelines.experiment.work import FORMAT, metrics_path, read_metrics, run_di
 CONVERGED_WITHIN = 0.3  # SGCls mR@50 points: the medium scale's convergence rule
 
 
-def converged(curve: list, within: float = CONVERGED_WITHIN) -> bool | None:
-    """Whether validation SGCls mR@50 stopped improving: its best over the last quarter of the epochs is less than
-    ``within`` points above its best before them (None for a curve of under 4 epochs)."""
+def last_quarter_gain(curve: list) -> float | None:
+    """How many points the best of the last quarter of a validation curve's epochs lies above its best before
+    them (None for a curve of under 4 validated epochs): what the convergence rule reads."""
     values = [v for v in curve if v is not None]
     if len(values) < 4:
         return None
     cut = len(values) - len(values) // 4
-    return max(values[cut:]) - max(values[:cut]) < within
+    return max(values[cut:]) - max(values[:cut])
+
+
+def converged(curve: list, within: float = CONVERGED_WITHIN) -> bool | None:
+    """Whether validation SGCls mR@50 stopped improving: its last quarter's gain (``last_quarter_gain``) is under
+    ``within`` points (None for a curve of under 4 epochs)."""
+    gain = last_quarter_gain(curve)
+    return None if gain is None else gain < within
 
 
 def _training(work: Path, spec: RunSpec, threads: int, progress: bool) -> tuple[Path, dict]:

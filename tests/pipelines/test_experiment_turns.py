@@ -79,6 +79,7 @@ def test_a_frame_average_row_runs_on_a_finished_work_folder(tiny_work, tmp_path)
     worst = summary["baseline_fa"]["cardinal"]["worst"]["predcls_R@50"]
     assert worst["value"] == summary["baseline_fa"]["frames"]["0"]["predcls_R@50"]
     assert set(summary["baseline_fa"]["dense"]["worst"]) >= {"cind_R@50"}
+    assert summary["georule_hybrid"]["dense"] is None  # the plan gives it no sweep: the key is there, null
 
 
 def test_a_second_benchmark_by_seed(tmp_path):
@@ -191,3 +192,22 @@ def test_the_report_names_the_sweeps_step_and_labels_and_tables_the_rule_sweep_w
     assert "every 30°" in md and "the generator's rule at each angle" in md
     assert "PredCls against the generator's rule labels at each angle" in (tmp_path / "out" / "results" /
                                                                             "tables.txt").read_text()
+
+
+def test_the_report_shows_each_trainings_curve_and_whether_it_passed_the_rule(tiny_work, tmp_path):
+    assert "## Training curves" not in (tiny_work[0] / "report" / "results.md").read_text()  # 2 epochs: no rule
+    work = tmp_path / "work"
+    shutil.copytree(tiny_work[0], work)
+    curves = {"oar": [10, 20, None, 30, 30.1, 30.2, 30.25, 30.45], "baseline": [10, 20, 30, 31, 32, 33, 34, 36]}
+    for row, curve in curves.items():
+        path = work / "metrics" / row / "seed0.json"
+        m = json.loads(path.read_text())
+        m["train"]["val_sgcls_mR@50"] = curve
+        path.write_text(json.dumps(m))
+    ex.report(str(work), str(tmp_path / "out"))
+    md = (tmp_path / "out" / "results.md").read_text()
+    section = md.split("## Training curves")[1].split("## Rows")[0]
+    assert "| oar | 8 | 1 of 1 | 0: +0.2 | 0: 8 |" in section  # 7 validated epochs: the last 1 against 6
+    assert "| baseline | 8 | 0 of 1 | 0: +3.0 | 0: 8 |" in section
+    assert "georule" not in section  # it evaluates the baseline's checkpoint: no training of its own
+    assert (tmp_path / "out" / "results" / "curves.png").stat().st_size > 0
