@@ -1,8 +1,8 @@
 """`oar evaluate`: the benchmark's metrics for one or more checkpoints under the cardinal observer-frame protocol.
 
-Per checkpoint: one pass over the split that predicts each batch in every frame θ together (``predict_batches``;
-the reader rotates the scene by θ and re-indexes the directional labels by Π_θ, oar_data.stream), then per θ
-``evaluate_all``, the
+Per checkpoint: one pass over the split that predicts each batch in every frame θ together (pipelines.predict_shards;
+the ShardSet of oar_data.stream rotates the scene by θ and re-indexes the directional labels by Π_θ), then per θ
+oar_eval.metrics, the
 Observer-Dependent / -Independent mR@50 and Δ against 0°. Options: GeoRule-Hybrid rows (same predictions, the
 four directional probabilities replaced by oar_eval.georule), a dense sweep every 30° (see ``dense_metrics``),
 seed groups (mean ± std over checkpoints whose configs differ only by seed). Predictions made elsewhere
