@@ -259,6 +259,10 @@ def inspect_cmd(shards, as_json):
         help="plain: the paper's observer-dependent pathway; lifted: run on the four cardinal turns of d_dep "
              "so that a 90-degree turn of the observer permutes the directional outputs exactly (C_ind from "
              "z_ind and the turns' mean; lifted-zind: z_ind alone). docs/observer.md.")
+# On by default though ModelConfig's default is off: that is what every checkpoint from before the option recorded.
+@click.option("--pair-prior/--no-pair-prior", default=True, show_default=True,
+              help="Combine the predictions with the class-pair prior of the training labels on the "
+                   "observer-independent predicates (docs/model.md).")
 @option("--val-every", type=POSITIVE,
         help="Validate every N epochs (reference frame).")
 @option("--resume", is_flag=True, help="Continue from RUN/last.pt.")
@@ -278,8 +282,8 @@ def inspect_cmd(shards, as_json):
 @option("--train-fraction", type=FloatRange(0, 1, min_open=True),
         help="Train on this seeded share of the train scans (label scarcity; docs/model.md).")
 def train(shards, out, epochs, seed, batch_size, lr, lr_scaling, warmup_epochs, warmup_steps, augment, artefacts,
-          encoder, specialize, oage, lambda_orth, lambda_aux, bce_reduction, shared_relation_gnn, dep_head, val_every,
-          resume, threads, device, max_steps_per_epoch, precision, paper_schedule, init, train_fraction):
+          encoder, specialize, oage, lambda_orth, lambda_aux, bce_reduction, shared_relation_gnn, dep_head, pair_prior,
+          val_every, resume, threads, device, max_steps_per_epoch, precision, paper_schedule, init, train_fraction):
     """Train OAR (or an ablation / baseline via the switches) on the CPU, streaming the shards.
 
     AdamW, a linear warm-up then cosine decay; the model config comes from the shards' vocabulary. RUN/best.pt is
@@ -298,7 +302,7 @@ def train(shards, out, epochs, seed, batch_size, lr, lr_scaling, warmup_epochs, 
     schedule = schedule_options(schedule, given, paper_schedule)
     model_cfg = model_config(shards, encoder=encoder, specialize=specialize, oage=oage, lambda_orth=lambda_orth,
                              lambda_aux=lambda_aux, shared_relation_gnn=shared_relation_gnn,
-                             bce_reduction=bce_reduction, dep_head=dep_head)
+                             bce_reduction=bce_reduction, dep_head=dep_head, pair_prior=pair_prior)
     cfg = TrainConfig(shards=shards, out=out, seed=seed, augment=augment, artefacts=artefacts, val_every=val_every,
                       resume=resume, threads=threads, device=device, max_steps_per_epoch=max_steps_per_epoch,
                       init=init, train_fraction=train_fraction, **schedule)
