@@ -38,7 +38,7 @@ from pipelines.paper_tables import (
     table3_value,
 )
 
-READING = "results-reading.md"  # in the report folder: a hand-written reading that results.md ends with
+READING = "results-reading.md"  # in the report folder: a hand-written reading that results.md ends with a link to
 
 # Markdown's inline punctuation that would make text of a plan into markup: emphasis, code, links, table cells.
 _MD_PUNCTUATION = re.compile(r"([\\`*_\[\]|~])")
@@ -375,7 +375,7 @@ def report(work: str, out: str) -> dict:
     summary.json and copies of the per-run metrics files, from WORK/experiment.json and WORK/metrics alone.
 
     Writes OUT/results.md and OUT/results/{summary.json, tables.txt, table1..5.png, dense.png, curves.png (the
-    validation curves, where trainings recorded them), runs/*.json}; the text of OUT/results-reading.md (the
+    validation curves, where trainings recorded them), runs/*.json}; a link to OUT/results-reading.md (the
     reading of the numbers, written by hand), if there, ends results.md.
     Returns {"rows", "missing", "files"}.
 
@@ -514,9 +514,8 @@ def _compose(work_p: Path, out_p: Path, res_dir: Path, rec: dict, runs: dict, mi
     md += ["## Rows", ""] + [f"- `{n}`: {labels[n]}; seeds {groups[n]['seeds']}" for n in order]
     if missing:
         md += ["", f"Not finished yet (not in the tables): {', '.join(missing)}."]
-    reading = out_p / READING
-    if reading.is_file():  # written by hand, kept across reports: what the numbers say
-        md += ["", reading.read_text(encoding="utf-8").strip()]
+    if (out_p / READING).is_file():  # written by hand, kept across reports; linked, so its text lives in one file
+        md += ["", "## Reading", "", f"What these numbers say, written by hand: [{READING}]({READING})."]
     write_text(res_dir / "tables.txt", "\n\n".join(texts) + "\n")
     write_text(res_dir / "summary.json",
                json.dumps(summary(rec["scale"], groups, runs, rec), indent=1, allow_nan=False))

@@ -133,10 +133,13 @@ def test_report_from_the_metrics_files_alone_and_a_full_disk(tiny_work, tmp_path
     assert (tmp_path / "docs" / "results" / "summary.json").read_bytes() == \
         (work / "report" / "results" / "summary.json").read_bytes()
     assert res["rows"] == ["oar", "baseline", "georule_hybrid"]
-    # A hand-written reading beside the report ends results.md, and survives a new report.
+    # A hand-written reading beside the report is linked where results.md ends (not copied), and survives a report.
     (tmp_path / "docs" / READING).write_text("## Reading\n\nThe numbers say this.\n")
     ex.report(str(copy), str(tmp_path / "docs"))
-    assert (tmp_path / "docs" / "results.md").read_text().endswith("## Reading\n\nThe numbers say this.\n")
+    md = (tmp_path / "docs" / "results.md").read_text()
+    assert md.endswith(f"## Reading\n\nWhat these numbers say, written by hand: [{READING}]({READING}).\n")
+    assert "The numbers say this." not in md
+    assert (tmp_path / "docs" / READING).read_text() == "## Reading\n\nThe numbers say this.\n"
 
     real_write = Path.write_text
 
