@@ -20,6 +20,7 @@ import numpy as np
 
 from oar_data.errors import MissingFileError, OARDataError
 from oar_data.frames import cos_sin
+from oar_data.jsonio import read_utf8
 
 # A heading whose floor projection is shorter than this fraction of the direction's length is vertical: its yaw
 # would be float noise (1e-3 is within 0.06° of straight up or down).
@@ -138,10 +139,9 @@ def read_pose(path: str | os.PathLike) -> np.ndarray:
     expected = "a 3RScan camera pose: 4 lines of 4 numbers, a rigid camera-to-world matrix"
     if not path.is_file():
         raise MissingFileError(path, "pose file", expected)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
-        raise PoseError(path, f"unreadable ({type(e).__name__})", expected) from None
+    # The rule of every text input (oar_data.jsonio): UTF-8, a leading byte-order mark dropped (editors on Windows
+    # write one; float() would refuse "\ufeff1"), a bad byte named by line and offset.
+    text = read_utf8(path, PoseError, expected)
     rows = [line.split() for line in text.splitlines() if line.strip()]
     if len(rows) != 4 or any(len(r) != 4 for r in rows):
         raise PoseError(path, f"{len(rows)} lines of {[len(r) for r in rows][:6]} values", expected)
