@@ -21,6 +21,7 @@ from oar_data.errors import (
     UnknownClassError,
 )
 from oar_data.ids import is_scan_id
+from oar_data.ply import check_coordinates
 from oar_data.ssg import INT32_MAX
 
 
@@ -60,15 +61,17 @@ def read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
                         "a mesh or point cloud trimesh reads (PLY, OBJ, GLB, OFF, STL, ...)") from None
     if isinstance(geom, trimesh.Scene):
         geom = geom.to_geometry() if geom.geometry else None
-    vertices = np.asarray(getattr(geom, "vertices", np.zeros((0, 3))), dtype=np.float32)
+    # trimesh's float64 as read: checked before the cast to float32, where 1e39 would become inf.
+    vertices = np.asarray(getattr(geom, "vertices", np.zeros((0, 3))), dtype=np.float64)
     if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) == 0:
         what = "no geometry" if geom is None else f"a {type(geom).__name__} without vertices"
         raise MeshError(path, what, "a mesh or point cloud with vertices")
     if not np.all(np.isfinite(vertices)):
         raise NonFiniteError(path, f"vertex {int(np.flatnonzero(~np.isfinite(vertices).all(1))[0])}",
                              "finite coordinates")
+    check_coordinates(path, vertices)  # the bound of every vertex reader (oar_data.ply): 1e20 is finite, not a shape
     faces = np.asarray(getattr(geom, "faces", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
-    return vertices, faces
+    return vertices.astype(np.float32), faces
 
 
 def read_instances(path: str | os.PathLike, mesh: Path, n_vertices: int) -> np.ndarray:

@@ -76,9 +76,7 @@ def read_ply(path: str | os.PathLike) -> PlyScan:
     with np.errstate(over="ignore"):  # beyond float32 range becomes inf, reported just below
         vertices = np.ascontiguousarray(xyz, dtype=np.float32)
     _check_finite(path, vertices)
-    i = far_vertex(vertices)
-    if i is not None:
-        raise NonFiniteError(path, f"vertex {i} coordinates {vertices[i].tolist()}", COORD_EXPECTED)
+    check_coordinates(path, vertices)
     _check_faces(path, faces, header.n_vertices)
     return PlyScan(path, vertices, np.stack(labels[:3], axis=1), *labels[3:], faces)
 
@@ -361,6 +359,22 @@ def far_vertex(vertices: np.ndarray) -> int | None:
     if not len(vertices) or np.abs(vertices).max() < MAX_COORD:  # the common case: one reduction, no row masks
         return None
     return int(np.argmax((np.abs(vertices) >= MAX_COORD).any(axis=1)))
+
+
+def check_coordinates(path: str | os.PathLike, vertices: np.ndarray, error: type = NonFiniteError,
+                      moved_by: str | None = None) -> None:
+    """The coordinate bound of every reader of vertices (3RScan PLY, any mesh, ScanNet): ``error`` (an OARDataError
+    class) naming ``path`` and the first of the finite ``vertices`` (N, 3) with a coordinate at ±MAX_COORD or
+    beyond. Check before a cast to float32 where the file holds wider floats (1e39 would become inf and lose the
+    reason). ``moved_by``: the transform that put the vertices there, named in the item (``path`` is then the file
+    holding it), so the error blames the transform and not a mesh whose own coordinates are fine."""
+    i = far_vertex(vertices)
+    if i is None:
+        return
+    xyz = np.asarray(vertices[i], np.float64).tolist()
+    if moved_by is None:
+        raise error(path, f"vertex {i} coordinates {xyz}", COORD_EXPECTED)
+    raise error(path, f"{moved_by} moves vertex {i} to {xyz}", f"a transform that keeps the scan's {COORD_EXPECTED}")
 
 
 def _check_faces(path: str, faces: np.ndarray, n_vertices: int) -> None:

@@ -15,6 +15,7 @@ import numpy as np
 
 from oar_data.errors import InstanceError, JSONFormatError, MissingFileError, NonFiniteError, PLYFormatError
 from oar_data.jsonio import load_json, read_utf8
+from oar_data.ply import COORD_EXPECTED, MAX_COORD, check_coordinates
 
 # The four files of a scene, by role; "{s}" is the scene id (the folder's name, e.g. scene0000_00).
 FILES = {"mesh": "{s}_vh_clean_2.ply", "segs": "{s}_vh_clean_2.0.010000.segs.json",
@@ -78,6 +79,8 @@ def read_scene(folder: Path, scene: str) -> ScanNetScene:
     object_ids = instance_ids(paths["aggregation"], segments, groups)
     if alignment is not None:
         v = vertices.astype(np.float64) @ alignment[:3, :3].T + alignment[:3, 3]
+        # Each within range alone, a vertex and the translation may add up beyond it: the .txt is to blame.
+        check_coordinates(paths["meta"], v, JSONFormatError, f"axisAlignment (applied to {paths['mesh'].name})")
         vertices = v.astype(np.float32)
     return ScanNetScene(str(paths["mesh"]), vertices, colors, faces, object_ids,
                         {oid: label for oid, label, _ in groups}, alignment)
@@ -170,6 +173,9 @@ def read_alignment(path: Path) -> np.ndarray | None:
         if why is not None:
             raise JSONFormatError(path, f"{item} ({why})", "a rigid transform: rotation (det +1), finite "
                                   "translation, last row 0 0 0 1 (16 numbers, row-major)")
+        if np.abs(m[:3, 3]).max() >= MAX_COORD:  # rigid, but it moves the scene where float32 loses its shape
+            raise JSONFormatError(path, f"{item}: translation {m[:3, 3].tolist()} m",
+                                  f"a translation that keeps the scene's {COORD_EXPECTED}")
         return m
     return None
 
@@ -194,10 +200,13 @@ def read_mesh_ply(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         vert, faces = _ascii_body(path, data[start:], vdtype, n, m)
     else:
         vert, faces = _binary_body(path, data, start, vdtype, n, m, elements)
-    xyz = np.stack([vert["x"], vert["y"], vert["z"]], axis=1).astype(np.float32)
+    # float64 first: a double property of 1e39 is named by the bound below, not turned into inf by the cast.
+    xyz = np.stack([vert["x"], vert["y"], vert["z"]], axis=1).astype(np.float64)
     if not np.all(np.isfinite(xyz)):
         raise NonFiniteError(path, f"vertex {int(np.flatnonzero(~np.isfinite(xyz).all(1))[0])}",
                              "finite coordinates")
+    check_coordinates(path, xyz)  # the bound of every vertex reader (oar_data.ply)
+    xyz = xyz.astype(np.float32)
     names = vert.dtype.names
     colors = (np.stack([vert[c] for c in ("red", "green", "blue")], axis=1).clip(0, 255).astype(np.uint8)
               if {"red", "green", "blue"} <= set(names) else np.full((n, 3), 160, np.uint8))
