@@ -249,8 +249,8 @@ def test_malformed_checkpoint_configs_are_named_errors(tiny_checkpoint, tiny_sha
 
 
 def test_resume_keeps_the_shards_folder_free_to_move(tiny_shards, tmp_path, monkeypatch):
-    """The shards' path is no part of a run (FREE_ON_RESUME; their content is, by digest): a run killed after its
-    first epoch resumes on a copy elsewhere and ends as the uninterrupted run on the original does."""
+    """The shards' path is no part of a run (run_folder.FREE_ON_RESUME; their content is, by digest): a run killed
+    after its first epoch resumes on a copy elsewhere and ends as the uninterrupted run on the original does."""
     import shutil
 
     import pipelines.train as tr
