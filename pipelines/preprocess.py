@@ -24,6 +24,7 @@ from oar_data.layout import MANIFEST, RECORDS_DIR, RSCAN_JSON, record_name, shar
 from oar_data.rscan import read_3rscan_json, transforms_by_scan
 from oar_data.schema import SPLITS, present
 from oar_data.vocab import read_vocabulary
+from pipelines.checkpoint import MAX_N_POINTS
 from pipelines.preprocess_folder import claim_folder, finished_record, prepare_out, remove_ours, remove_stale
 from pipelines.preprocess_plan import ShardPlan, make_plan, shard_inputs_hash
 
@@ -47,9 +48,17 @@ class PreprocessConfig:
     progress: bool = True
 
     def __post_init__(self):
-        for name, low in (("points", 1), ("seed", 0)):
-            if getattr(self, name) < low:
-                raise ValueError(f"preprocess: {name} = {getattr(self, name)}; expected an integer >= {low}")
+        # Above: the checkpoints' bound (pipelines.checkpoint.MAX_N_POINTS). The shards' points per object become
+        # the model's n_points, and every object's points, neighbourhoods and features grow with it (2,000,000 would
+        # need tens of GB for a few objects); a checkpoint asking for more is refused when loaded, so shards of more
+        # would cost a preprocess and a training whose result nothing can read.
+        if (not isinstance(self.points, int) or isinstance(self.points, bool) or self.points < 1
+                or self.points > MAX_N_POINTS):
+            raise ValueError(f"preprocess: points = {self.points!r} (--points); expected an integer from 1 to "
+                             f"{MAX_N_POINTS} points per object (the memory of every object grows with it, and a "
+                             f"checkpoint of more than {MAX_N_POINTS} is refused)")
+        if self.seed < 0:
+            raise ValueError(f"preprocess: seed = {self.seed}; expected an integer >= 0")
         if self.jobs == 0 or self.jobs < -1:
             raise ValueError(f"preprocess: jobs = {self.jobs}; expected a process count >= 1, or -1 for one per core")
         if not (isinstance(self.shard_size_mb, (int, float)) and math.isfinite(self.shard_size_mb)

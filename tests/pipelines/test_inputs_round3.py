@@ -5,9 +5,13 @@ import re
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 
+from cli import main
 from oar_data.errors import MissingFileError
+from pipelines.checkpoint import MAX_N_POINTS
 from pipelines.observer import PoseError, from_pose, read_pose
+from pipelines.preprocess import PreprocessConfig, run
 
 BOM = codecs.BOM_UTF8
 # A camera looking along +x (optical axis = third column), tilted a little down, at (1, 2, 1.5).
@@ -79,3 +83,53 @@ def test_bytes_that_are_not_utf8_are_named_by_line_and_offset(tmp_path, data, sa
 def test_a_missing_pose_file_is_named(tmp_path):
     with pytest.raises(MissingFileError, match=re.escape(str(tmp_path / "gone.pose.txt"))):
         read_pose(tmp_path / "gone.pose.txt")
+
+
+# ----------------------------------------------------------------------------------------------- preprocess --points
+def _config(tmp_path, points):
+    return PreprocessConfig(rscan=str(tmp_path / "3RScan"), ssg=str(tmp_path / "ssg"), out=str(tmp_path / "out"),
+                            points=points, progress=False)
+
+
+def test_points_bound_is_the_checkpoints():
+    # Shards of more points per object than a checkpoint may hold would train a model nothing can load.
+    assert MAX_N_POINTS == 16_384
+
+
+@pytest.mark.parametrize("points", [MAX_N_POINTS + 1, 2_000_000, 10**30])
+def test_points_above_the_bound_are_refused_naming_option_and_limit(tmp_path, points):
+    with pytest.raises(ValueError, match=re.escape(f"points = {points} (--points); expected an integer from 1 to "
+                                                   f"{MAX_N_POINTS} points per object")):
+        _config(tmp_path, points)
+
+
+@pytest.mark.parametrize("points", [0, -5, True, 128.0, "128"])
+def test_points_below_one_or_not_an_integer_are_refused(tmp_path, points):
+    with pytest.raises(ValueError, match=re.escape(f"points = {points!r} (--points)")):
+        _config(tmp_path, points)
+
+
+def test_points_at_the_bound_are_accepted(tmp_path):
+    assert _config(tmp_path, MAX_N_POINTS).points == MAX_N_POINTS and _config(tmp_path, 1).points == 1
+
+
+def test_cli_refuses_points_above_the_bound_before_any_work(tiny_dataset, tmp_path):
+    rscan, ssg = tiny_dataset
+    out = tmp_path / "shards"
+    res = CliRunner().invoke(main, ["preprocess", "--rscan", str(rscan), "--ssg", str(ssg), "--out", str(out),
+                                    "--points", str(MAX_N_POINTS + 1)])
+    assert res.exit_code == 1 and "Traceback" not in res.output, res.output
+    assert f"--points); expected an integer from 1 to {MAX_N_POINTS}" in res.output
+    assert not out.exists()  # refused before the folder is made
+
+
+def test_a_preprocess_at_the_bound_writes_that_many_points(tiny_dataset, tmp_path):
+    from oar_data.shard_io import read_array
+
+    rscan, ssg = tiny_dataset
+    cfg = PreprocessConfig(rscan=str(rscan), ssg=str(ssg), out=str(tmp_path / "shards"), points=MAX_N_POINTS,
+                           progress=False)
+    manifest = run(cfg)
+    assert manifest["config"]["points"] == MAX_N_POINTS
+    points = read_array(tmp_path / "shards" / manifest["shards"][0]["name"], "obj_points")
+    assert points.shape[1:] == (MAX_N_POINTS, 3) and np.isfinite(points).all()
