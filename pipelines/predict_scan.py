@@ -51,8 +51,13 @@ SUBGRAPH_BATCH = 64
 # The most ordered pairs one scan may make oar predict: the model holds about 12 KB per pair in one forward (measured
 # with the default model: 136 MB at 9,900 pairs, 455 MB at 39,800), so 4,000 objects (16 M pairs) would need ~190 GB
 # and end in a MemoryError. 250,000 pairs (about 500 objects, ~3 GB) is far above a 3RScan or ScanNet room's. With
-# --context subgraphs the pairs in no neighbourhood are predicted in the whole graph too, so the bound is the same.
+# --context subgraphs one forward is bounded (CONTEXT_OBJECTS), yet every pair is still predicted, held and written
+# (graph.json, graph.h5), so the bound is the same.
 MAX_PAIRS = 250_000
+# --context subgraphs: the most objects in one forward for the pairs in no neighbourhood, so that its memory stays
+# bounded whatever the scan (200 objects: 39,800 pairs, 455 MB measured, against ~3 GB for MAX_PAIRS at once). A
+# scan of at most this many objects is one graph, the whole one (every 3RScan or ScanNet room, 20-80 objects).
+CONTEXT_OBJECTS = 200
 
 
 def _object_ids(value) -> tuple[int, ...] | None:
@@ -191,8 +196,8 @@ def check_pair_count(k: int, where, context: str) -> None:
         most = int((1 + (1 + 4 * MAX_PAIRS) ** 0.5) / 2)
         raise ValueError(f"{where}: {k} objects make {k * (k - 1)} ordered pairs; expected at most {MAX_PAIRS} "
                          f"({most} objects: each pair costs about 12 KB in the model): choose the objects with "
-                         f"--objects ID,ID,... (--context {context} predicts every pair; --context subgraphs predicts "
-                         "the pairs in no neighbourhood in the whole graph too)")
+                         f"--objects ID,ID,... (--context {context} predicts every pair; --context subgraphs too, the "
+                         f"pairs in no neighbourhood in graphs of at most {CONTEXT_OBJECTS} objects)")
 
 
 def frame_item(points0: np.ndarray, theta: float) -> dict:
@@ -215,11 +220,12 @@ def forward_items(model, items: list[dict]) -> list[tuple[np.ndarray, np.ndarray
     import torch
 
     from oar_data.stream import collate
-    from pipelines.predict_shards import _items
+    from pipelines.predict_shards import _items, pair_table
 
     with torch.no_grad():
         out = model(collate(items))
-    return [(it["obj_probs"], it["rel_probs"]) for it in _items(items, out, None, keep_points=False)]
+    return [(it["obj_probs"], it["rel_probs"])
+            for it in _items(items, out, None, keep_points=False, table=pair_table(model), given=False)]
 
 
 def predict_whole(model, points0: np.ndarray, theta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -262,7 +268,8 @@ def neighbourhoods(points0: np.ndarray, size: int = SUBGRAPH_SIZE) -> list[np.nd
 def predict_subgraphs(model, points0: np.ndarray, theta: float,
                       size: int = SUBGRAPH_SIZE) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Neighbourhoods predicted separately and merged: a pair's (an object's) probabilities are the mean over the
-    neighbourhoods holding both (it). Pairs in no neighbourhood take the whole-graph prediction.
+    neighbourhoods holding both (it). Pairs in no neighbourhood take their prediction in a bounded graph holding
+    both (``predict_uncovered``: the whole graph's for a scan of at most CONTEXT_OBJECTS objects).
     Returns (obj_probs (K, C), rel_probs (E, R), edges (E, 2) all pairs, covered (E,) bool)."""
     k = len(points0)
     groups = neighbourhoods(points0, size)
@@ -285,9 +292,54 @@ def predict_subgraphs(model, points0: np.ndarray, theta: float,
     rel = np.zeros((len(edges), rel_sum.shape[1]), np.float32)
     rel[covered] = rel_sum[flat[covered]] / rel_w[flat[covered], None]
     if not covered.all():
-        _, whole, _ = predict_whole(model, points0, theta)
-        rel[~covered] = whole[~covered]
+        predict_uncovered(model, points0, theta, edges, ~covered, rel)
     return (obj_sum / obj_w[:, None]).astype(np.float32), rel, edges, covered
+
+
+def context_graph_of(k: int, edges: np.ndarray, limit: int) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The graphs in which predict_uncovered predicts pairs of ``k`` objects, each of at most ``limit`` (>= 2):
+    (which graph each of ``edges`` (E, 2) is read from (E,), the graphs as ascending object index arrays).
+
+    At most ``limit`` objects: one graph, all of them (the whole graph). More: the objects in index order are cut
+    into blocks of ``limit // 2`` (at least three) and each two blocks make one graph; a pair across two blocks is
+    read from theirs, a pair within block b from blocks b, b + 1 (the last block's from the last two). Every pair
+    has exactly one graph, which depends only on k (the same in every frame, for --frame-average), and the graphs
+    hold about twice the whole graph's pairs in all: bounded memory for at most twice the time."""
+    if k <= limit:
+        return np.zeros(len(edges), np.int64), [np.arange(k)]
+    size = limit // 2
+    n_blocks = -(-k // size)
+    block = np.arange(k) // size
+    lo, hi = np.minimum(block[edges[:, 0]], block[edges[:, 1]]), np.maximum(block[edges[:, 0]], block[edges[:, 1]])
+    inside = lo == hi
+    last = inside & (lo == n_blocks - 1)
+    lo, hi = np.where(last, lo - 1, lo), np.where(inside & ~last, hi + 1, hi)
+    key = lo * n_blocks + hi
+    keys, which = np.unique(key, return_inverse=True)
+    blocks = [np.arange(start, min(start + size, k)) for start in range(0, k, size)]
+    graphs = [np.concatenate([blocks[a], blocks[b]]) for a, b in zip(keys // n_blocks, keys % n_blocks)]
+    return which.astype(np.int64), graphs
+
+
+def predict_uncovered(model, points0: np.ndarray, theta: float, edges: np.ndarray, need: np.ndarray,
+                      rel: np.ndarray, limit: int | None = None) -> None:
+    """Fill ``rel[need]`` (rows of ``edges``, all pairs of the K objects) with each pair's prediction in its graph
+    of ``context_graph_of``: one forward per graph, so at most ``limit`` (``limit`` - 1) pairs at a time. A scan of
+    at most ``limit`` objects is one forward of the whole graph, the prediction of ``predict_whole``. ``limit``:
+    CONTEXT_OBJECTS when None (read at the call, so a test may lower it)."""
+    k, limit = len(points0), CONTEXT_OBJECTS if limit is None else limit
+    which, graphs = context_graph_of(k, edges, limit)
+    for g in np.unique(which[need]).tolist():  # graphs holding no pair to fill are not run
+        objects = graphs[g]
+        rows = np.flatnonzero(need & (which == g))
+        at = np.full(k, -1, np.int64)
+        at[objects] = np.arange(len(objects))
+        n = len(objects)
+        local = all_pairs(n)
+        row_of = np.full(n * n, -1, np.int64)
+        row_of[local[:, 0] * n + local[:, 1]] = np.arange(len(local))
+        _, part = forward_items(model, [frame_item(points0[objects], theta)])[0]
+        rel[rows] = part[row_of[at[edges[rows, 0]] * n + at[edges[rows, 1]]]]
 
 
 def predict_frame(model, points0: np.ndarray, theta: float, context: str,
