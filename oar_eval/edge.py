@@ -27,8 +27,8 @@ def object_recall(batch: ItemBatch, ks: Sequence[int] = (1, 5)) -> dict:
 def predicate_ranks(batch: ItemBatch, rank_cap: int | None = None, threshold: float = 0.5) -> np.ndarray:
     """Predicate rank entries: a none edge gives 1 + #predicates with p >= threshold; an edge with GT
     predicates gives per g: 1 + #predicates with p > p[g] (optionally capped), then sort-and-subtract.
-    O(E * R^2) comparisons on (E_gt, R) blocks."""
-    rp, gt = batch.rel_probs, batch.gt_rel
+    O(E * R^2) comparisons on (E_gt, R) blocks. The objects are given: the predicates at their GT classes."""
+    rp, gt = batch.predcls_rel_probs, batch.gt_rel
     e_gt, g = np.nonzero(gt)
     ranks = 1 + (rp[e_gt] > rp[e_gt, g][:, None]).sum(1)
     if rank_cap is not None:

@@ -5,6 +5,9 @@ An item is a dict of numpy arrays, for K objects, E directed edges, C object cla
     edges:     (E, 2) local (subject, object)     gt_obj:    (K,) class ids in [0, C)
     gt_rel:    (E, R) {0, 1} multi-hot; an all-zero row is ``none``
 Column c of ``rel_probs``/``gt_rel`` is predicate rel_idx c + 1 of relationships.txt (0 = none is not a column).
+Optional: predcls_rel_probs (E, R), the predicates given the objects' GT classes, for a model whose predicates
+depend on the classes (a class-pair prior: pipelines.predict_shards). PredCls and the predicate recall, whose
+objects are given, read it; SGCls reads rel_probs, the predicates at the model's own classes. Absent: rel_probs.
 """
 from __future__ import annotations
 
@@ -14,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 _KEYS = ("obj_probs", "rel_probs", "edges", "gt_obj", "gt_rel")
+GIVEN = "predcls_rel_probs"
 
 
 @dataclass(frozen=True)
@@ -21,7 +25,7 @@ class ItemBatch:
     """All items stacked; objects and edges of item i are contiguous, edge endpoints are global rows.
 
     obj_probs: (N, C) float64   gt_obj: (N,) int64
-    rel_probs: (E, R) float64   gt_rel: (E, R) bool
+    rel_probs: (E, R) float64   gt_rel: (E, R) bool   predcls_rel_probs: (E, R) float64 (GIVEN, else rel_probs)
     subj, obj: (E,) int64 rows of obj_probs   edge_item: (E,) int64   edge_offsets: (I + 1,) int64
     """
 
@@ -33,6 +37,7 @@ class ItemBatch:
     obj: np.ndarray
     edge_item: np.ndarray
     edge_offsets: np.ndarray
+    predcls_rel_probs: np.ndarray
 
     @property
     def n_items(self) -> int:
@@ -54,7 +59,11 @@ def _check_item(i: int, item: Mapping[str, np.ndarray], n_cls: int, n_pred: int)
         _fail(i, "obj_probs", f"finite (K, {n_cls}) probabilities", op.shape)
     if rp.shape != (e, n_pred) or not np.isfinite(rp).all():
         _fail(i, "rel_probs", f"finite (E, {n_pred}) probabilities", rp.shape)
-    for key, a in (("obj_probs", op), ("rel_probs", rp)):  # logits or log-probabilities would rank wrongly
+    given = [(GIVEN, np.asarray(item[GIVEN]))] if GIVEN in item else []
+    for key, a in given:
+        if a.shape != (e, n_pred) or not np.isfinite(a).all():
+            _fail(i, key, f"finite (E, {n_pred}) probabilities, as rel_probs", a.shape)
+    for key, a in (("obj_probs", op), ("rel_probs", rp), *given):  # logits or log-probabilities would rank wrongly
         if a.size and (a.min() < 0 or a.max() > 1):
             _fail(i, key, "probabilities in [0, 1] (softmax / sigmoid outputs, not logits)",
                   f"values in [{a.min():.4g}, {a.max():.4g}]")
@@ -89,4 +98,6 @@ def stack_items(items: Sequence[Mapping[str, np.ndarray]]) -> ItemBatch:
         obj=edges[:, 1].copy(),
         edge_item=np.repeat(np.arange(len(items), dtype=np.int64), n_edge),
         edge_offsets=np.concatenate([[0], np.cumsum(n_edge)]),
+        predcls_rel_probs=np.concatenate([np.asarray(it.get(GIVEN, it["rel_probs"]), np.float64)
+                                          for it in items]).reshape(-1, n_pred),
     )

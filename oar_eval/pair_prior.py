@@ -101,3 +101,42 @@ def prior_item(prior: PairPrior, item: dict, theta: int, predicates: tuple[str, 
     obj[np.arange(len(gt_obj)), gt_obj] = 1.0
     rel = permute_labels(edge_probs(prior, gt_obj, item["edges"]), theta, predicates)
     return {"obj_probs": obj, "rel_probs": rel, "edges": item["edges"], "gt_obj": gt_obj, "gt_rel": item["gt_rel"]}
+
+
+def shard_arrays(shardset):
+    """(classes, edges, labels in the reference frame) of each sub-graph of a ``oar_data.stream.ShardSet``, read
+    from its shards: what ``fit`` counts for the sub-graphs a model trains on."""
+    for shard, j in shardset.index:
+        a = shardset.arrays(shard)
+        k0, k1 = a["obj_ptr"][j], a["obj_ptr"][j + 1]
+        e0, e1 = a["edge_ptr"][j], a["edge_ptr"][j + 1]
+        yield a["obj_class"][k0:k1], a["edge_pairs"][e0:e1], a["edge_labels"][e0:e1]
+
+
+# ------------------------------------------------------------------ the prior as a second expert beside a model
+# A model's sigmoid reads the points; the prior reads the two classes. Taken as independent evidence about one
+# predicate, their combination (a product of experts) adds the prior's log-odds to the model's and takes away the
+# global rate's, which both already hold: logit p = logit p_model + logit p(r | s, o) - logit rate(r).
+LOGIT_CLIP = 1e-6  # probabilities kept in [LOGIT_CLIP, 1 - LOGIT_CLIP] so that a 0 or 1 stays a finite log-odds
+
+
+def _logit(p: np.ndarray) -> np.ndarray:
+    p = np.clip(np.asarray(p, np.float64), LOGIT_CLIP, 1 - LOGIT_CLIP)
+    return np.log(p) - np.log1p(-p)
+
+
+def log_odds(prior: PairPrior, columns) -> np.ndarray:
+    """(C, C, R) float32: logit p(r | s, o) - logit rate(r) on ``columns``, 0 elsewhere. A model fuses only the
+    observer-independent columns: the prior sees no geometry, so on a directional column it could not turn with the
+    observer (and the turned frames' predictions must stay exact permutations)."""
+    out = np.zeros(prior.probs.shape, np.float32)
+    cols = np.asarray(columns, np.int64)
+    out[..., cols] = _logit(prior.probs[..., cols]) - _logit(prior.rate[cols])
+    return out
+
+
+def fused(rel_probs: np.ndarray, table: np.ndarray, subj_classes: np.ndarray, obj_classes: np.ndarray) -> np.ndarray:
+    """(E, R) float64: a model's predicate probabilities (E, R) combined with the prior's ``log_odds`` ``table`` at
+    each edge's subject and object classes (E,) (the given classes in PredCls, the model's own elsewhere)."""
+    bias = np.asarray(table, np.float64)[np.asarray(subj_classes, np.int64), np.asarray(obj_classes, np.int64)]
+    return 1.0 / (1.0 + np.exp(-(_logit(rel_probs) + bias)))

@@ -22,8 +22,8 @@ _EDGE_CHUNK = 4096  # edges per block for no-graph-constraint SGCls, whose grid 
 
 def _predcls_candidates(batch: ItemBatch, k: int):
     """(E, k) scores and correctness of each edge's top-k predicates. O(E * R log R)."""
-    order = np.argsort(-batch.rel_probs, axis=1, kind="stable")[:, :k]
-    scores = np.take_along_axis(batch.rel_probs, order, 1)
+    order = np.argsort(-batch.predcls_rel_probs, axis=1, kind="stable")[:, :k]
+    scores = np.take_along_axis(batch.predcls_rel_probs, order, 1)
     return scores, np.take_along_axis(batch.gt_rel, order, 1)
 
 

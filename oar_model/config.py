@@ -29,6 +29,9 @@ class ModelConfig:
     four cardinal turns of d_dep and reads each directional logit from all four, so that a 90° turn of the observer
     permutes the directional outputs exactly; C_ind from z_ind with the turns' mean ("lifted") or z_ind alone
     ("lifted-zind"). Needs the specialised OAGE model (see ``OARModel``).
+    pair_prior: not in the paper. The model carries the class-pair prior of its training labels (a table the
+    trainer fills, oar_eval.pair_prior.log_odds) and its predictions on the observer-independent columns are combined
+    with it at the objects' classes (pipelines.predict_shards); training is unchanged. docs/model.md.
     """
 
     hidden: int = 256
@@ -57,6 +60,7 @@ class ModelConfig:
     fsoe_layers: int = 2
     fsoe_heads: int = 4
     dep_head: str = "plain"
+    pair_prior: bool = False
     device: str = "cpu"
 
     def __post_init__(self) -> None:
@@ -80,7 +84,7 @@ class ModelConfig:
             if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) \
                     or value < 0:
                 raise ValueError(f"ModelConfig.{name}: got {value!r}, expected a finite number >= 0")
-        for name in ("specialize", "oage", "shared_relation_gnn"):
+        for name in ("specialize", "oage", "shared_relation_gnn", "pair_prior"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"ModelConfig.{name}: got {getattr(self, name)!r}, expected true or false")
         if not 0.0 <= self.dropout < 1.0:

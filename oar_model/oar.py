@@ -72,7 +72,7 @@ class OARModel(nn.Module):
     def __init__(self, encoder: nn.Module, *, hidden: int, n_points: int, n_classes: int, n_predicates: int,
                  n_dep: int, dims: Mapping[str, int], node_keys: tuple[str, ...], ind_keys: tuple[str, ...],
                  dep_keys: tuple[str, ...] | None, heads: int, dropout: float, shared_gnn: bool = False,
-                 dep_head: str = "plain", dep_columns: tuple[int, ...] = ()):
+                 dep_head: str = "plain", dep_columns: tuple[int, ...] = (), pair_prior: bool = False):
         super().__init__()
         self.encoder = encoder
         self.n_points, self.dims = n_points, dict(dims)
@@ -97,6 +97,12 @@ class OARModel(nn.Module):
         self.dep_head = dep_head
         if dep_head != "plain":
             self._init_lifted(dep_columns, n_predicates)
+        # ModelConfig.pair_prior: saved with the weights, filled by the trainer from its training labels, never
+        # trained (a buffer, not a parameter: the optimiser and the training are those of the model without it).
+        if pair_prior:
+            self.register_buffer("pair_log_odds", torch.zeros(n_classes, n_classes, n_predicates))
+        else:
+            self.pair_log_odds = None
 
     def _init_lifted(self, dep_columns: tuple[int, ...], n_predicates: int) -> None:
         if "z_ind" not in self.frame_invariant or self.dep_keys != ("d_dep",) or len(dep_columns) != len(CARDINAL):
@@ -292,5 +298,6 @@ def build_model(cfg: ModelConfig) -> OARModel:
     model = OARModel(encoder, hidden=cfg.hidden, n_points=cfg.n_points, n_classes=cfg.n_classes,
                      n_predicates=cfg.n_predicates, n_dep=len(cfg.dep_columns), dims=dims, node_keys=node_keys,
                      ind_keys=ind_keys, dep_keys=dep_keys, heads=cfg.gnn_heads, dropout=cfg.dropout,
-                     shared_gnn=cfg.shared_relation_gnn, dep_head=cfg.dep_head, dep_columns=cfg.dep_columns)
+                     shared_gnn=cfg.shared_relation_gnn, dep_head=cfg.dep_head, dep_columns=cfg.dep_columns,
+                     pair_prior=cfg.pair_prior)
     return model.to(cfg.device)

@@ -262,7 +262,9 @@ def check_finite_outputs(item: dict, source: str | os.PathLike, where: str) -> N
 
     from oar_data.errors import NonFiniteError
 
-    for key in ("obj_probs", "rel_probs"):
+    for key in ("obj_probs", "rel_probs", "predcls_rel_probs"):
+        if key not in item:  # predcls_rel_probs: only a model with a class-pair prior (oar_eval.items)
+            continue
         values = np.asarray(item[key])
         if not np.isfinite(values).all():
             raise NonFiniteError(source, f"{key} of {where}: {int((~np.isfinite(values)).sum())} NaN or infinite",

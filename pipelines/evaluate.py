@@ -91,6 +91,11 @@ def _num(v) -> float | None:
     return None if v is None or not np.isfinite(v) else float(v)
 
 
+# An item's predicate probabilities: the model's, and those at the given classes of a model with a class-pair
+# prior (oar_eval.items); a change to the columns applies to both.
+PROBS = ("rel_probs", "predcls_rel_probs")
+
+
 def frame_metrics(items: list[dict], predicates: tuple[str, ...]) -> dict:
     """Every metric of one frame, in percent: the keys of a frame entry of metrics.json."""
     from oar_eval.metrics import evaluate_all, mean_recall_over
@@ -123,8 +128,8 @@ def table3_metrics(items: list[dict], predicates: tuple[str, ...]) -> dict:
 def ind_restricted_items(items: list[dict], predicates: tuple[str, ...]) -> list[dict]:
     """Items cut to the 22 C_ind columns in both rel_probs and gt_rel (objects and edges unchanged)."""
     _, ind = split_columns(predicates)
-    return [dict(it, rel_probs=np.asarray(it["rel_probs"])[:, ind], gt_rel=np.asarray(it["gt_rel"])[:, ind])
-            for it in items]
+    return [dict(it, gt_rel=np.asarray(it["gt_rel"])[:, ind],
+                 **{key: np.asarray(it[key])[:, ind] for key in PROBS if key in it}) for it in items]
 
 
 def dense_metrics(items: list[dict], predicates: tuple[str, ...], full: dict | None) -> dict:
@@ -159,8 +164,8 @@ def georule_items(items: list[dict], predicates: tuple[str, ...], margin: float)
     from oar_eval.georule import hybrid_rel_probs
 
     dep, _ = split_columns(predicates)
-    return [dict(it, rel_probs=hybrid_rel_probs(it["rel_probs"], it["points"], it["edges"], dep, margin))
-            for it in items]
+    return [dict(it, **{key: hybrid_rel_probs(it[key], it["points"], it["edges"], dep, margin)
+                        for key in PROBS if key in it}) for it in items]
 
 
 def deltas(frames: dict) -> dict:

@@ -37,6 +37,7 @@ class ItemArray:
     # checks them: a score of 7.0 would wrap in `oar view`'s uint16 encoding, an edge past K index another object.
     low: float | int | None = None
     high: float | int | str | None = None
+    optional: bool = False  # absent from the items of models that do not make it
 
 
 # In the order the writer creates them (an HDF5 file records it).
@@ -48,8 +49,16 @@ ITEM_ARRAYS = (
     ItemArray("object_ids", "int32", "K", (), "instance ids (the JSON's object keys), each once", 0),
     ItemArray("gt_obj", "int16", "K", (), "ground-truth class ids (classes.txt line; -1 where unknown)", -1, "C-1"),
     ItemArray("gt_rel", "uint8", "E", ("R",), "ground-truth multi-hot, re-indexed for the frame", 0, 1),
+    ItemArray("predcls_rel_probs", "float32", "E", ("R",), "sigmoid per predicate column at the ground-truth "
+              "classes (a model with a class-pair prior; PredCls reads it)", 0.0, 1.0, optional=True),
 )
 NAMES = tuple(a.name for a in ITEM_ARRAYS)
+REQUIRED = tuple(a.name for a in ITEM_ARRAYS if not a.optional)
+
+
+def present(arrays: dict) -> tuple[ItemArray, ...]:
+    """The specs of ITEM_ARRAYS that ``arrays`` holds (the required ones and the optional ones it has)."""
+    return tuple(a for a in ITEM_ARRAYS if a.name in arrays or not a.optional)
 
 
 def shape_of(spec: ItemArray, counts: dict[str, int]) -> tuple[int, ...]:
@@ -73,10 +82,10 @@ def mismatch(arrays: dict, classes: int | None = None, predicates: int | None = 
     """The first array of ITEM_ARRAYS that ``arrays`` lacks or holds in another dtype or shape, as (what was found,
     what was expected); None when every one follows the table."""
     for spec in ITEM_ARRAYS:
-        if spec.name not in arrays:
-            return f"array {spec.name} missing", f"the {len(ITEM_ARRAYS)} arrays {', '.join(NAMES)}"
+        if spec.name not in arrays and not spec.optional:
+            return f"array {spec.name} missing", f"the {len(REQUIRED)} arrays {', '.join(REQUIRED)}"
     counts = counts_of(arrays, classes, predicates)
-    for spec in ITEM_ARRAYS:
+    for spec in present(arrays):
         a, shape = np.asarray(arrays[spec.name]), shape_of(spec, counts)
         if a.dtype != np.dtype(spec.dtype) or a.shape != shape:
             return f"{spec.name} of dtype {a.dtype}, shape {a.shape}", f"dtype {spec.dtype}, shape {shape}"
@@ -87,7 +96,7 @@ def value_mismatch(arrays: dict, classes: int | None = None, predicates: int | N
     """For arrays that pass ``mismatch``: the first value outside its array's bounds (or not finite, or an object id
     given twice), as (what was found, what was expected); None when every value is in bounds."""
     counts = counts_of(arrays, classes, predicates)
-    for spec in ITEM_ARRAYS:
+    for spec in present(arrays):
         a = np.asarray(arrays[spec.name])
         high = counts[spec.high[0]] - 1 if isinstance(spec.high, str) else spec.high
         bad = ~np.isfinite(a) if a.dtype.kind == "f" else np.zeros(a.shape, bool)
@@ -218,7 +227,7 @@ def file_attrs(classes, relationships, split: str, threshold: float, frames, che
 
 def write_h5_item(frame_group, item: dict, index: int, name: str | None = None) -> None:
     """One sub-graph's dense arrays and attributes under ``frame_group/<name>`` (default ``<scan>_<sg_number>``)."""
-    arrays = {a.name: np.asarray(item[a.name]).astype(a.dtype, copy=False) for a in ITEM_ARRAYS}
+    arrays = {a.name: np.asarray(item[a.name]).astype(a.dtype, copy=False) for a in present(item)}
     assert mismatch(arrays) is None, mismatch(arrays)  # internal invariant: the writers' items follow the table
     g = frame_group.create_group(sg_name(item) if name is None else name)
     for key, data in arrays.items():

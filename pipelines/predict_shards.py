@@ -1,4 +1,9 @@
-"""Run a model over a split in one or more frames: per-sub-graph predictions (what metrics and export read)."""
+"""Run a model over a split in one or more frames: per-sub-graph predictions (what metrics and export read).
+
+A model with a class-pair prior (ModelConfig.pair_prior) gives two sets of predicate probabilities per sub-graph:
+``rel_probs``, combined with the prior at its own predicted classes (the graph it makes, SGCls), and
+``predcls_rel_probs``, at the sub-graph's given classes (PredCls, whose objects are given; oar_eval.items).
+"""
 from __future__ import annotations
 
 from collections.abc import Iterator
@@ -33,12 +38,36 @@ def average_turns(turns: list[tuple[np.ndarray, np.ndarray]], predicates: tuple[
     return obj, rel
 
 
-def _items(raw: list[dict], res: dict, theta, keep_points: bool) -> list[dict]:
+def pair_table(model) -> np.ndarray | None:
+    """The model's class-pair prior table (C, C, R) as numpy, None for a model without one."""
+    table = getattr(model, "pair_log_odds", None)
+    return None if table is None else table.detach().cpu().numpy()
+
+
+def _items(raw: list[dict], res: dict, theta, keep_points: bool, table: np.ndarray | None = None,
+           given: bool = True) -> list[dict]:
     """Split one batch's outputs back into per-sub-graph dicts (see ``predict_items``)."""
-    return _split(raw, *probabilities(res), theta, keep_points)
+    return _split(raw, *probabilities(res), theta, keep_points, table, given)
 
 
-def _split(raw: list[dict], obj: np.ndarray, rel: np.ndarray, theta, keep_points: bool) -> list[dict]:
+def _with_prior(obj: np.ndarray, rel: np.ndarray, edges: np.ndarray, gt_obj: np.ndarray, table: np.ndarray,
+                given: bool) -> dict:
+    """A sub-graph's predicate probabilities combined with the prior ``table``: at its predicted classes, and at its
+    given ones unless there are none (``given`` False: a scan of a user's, its classes unknown)."""
+    from oar_eval.pair_prior import fused
+
+    s, o = np.asarray(edges, np.int64).reshape(-1, 2).T
+    predicted = obj.argmax(1) if len(obj) else np.zeros(0, np.int64)
+    # In the model's dtype: an export of them (float32) is then scored as the checkpoint is, to the bit.
+    out = {"rel_probs": fused(rel, table, predicted[s], predicted[o]).astype(rel.dtype)}
+    if given:
+        gt = np.asarray(gt_obj, np.int64)
+        out["predcls_rel_probs"] = fused(rel, table, gt[s], gt[o]).astype(rel.dtype)
+    return out
+
+
+def _split(raw: list[dict], obj: np.ndarray, rel: np.ndarray, theta, keep_points: bool,
+           table: np.ndarray | None = None, given: bool = True) -> list[dict]:
     out, k, e = [], 0, 0
     for it in raw:
         nk, ne = len(it["obj_labels"]), len(it["edges"])
@@ -46,6 +75,8 @@ def _split(raw: list[dict], obj: np.ndarray, rel: np.ndarray, theta, keep_points
                 "gt_obj": it["obj_labels"], "gt_rel": it["rel_labels"].astype(np.int64),
                 "object_ids": it["object_ids"], "scan": it["scan"], "sg_number": it["sg_number"],
                 "split": it["split"], "theta": theta, "cardinal": it["cardinal"]}
+        if table is not None:
+            item |= _with_prior(item["obj_probs"], item["rel_probs"], it["edges"], it["obj_labels"], table, given)
         if "rule_labels" in it:  # a generated benchmark's rule labels at θ (oar_data.stream.ShardSet.item)
             item["gt_rel_rule"] = it["rule_labels"].astype(np.int64)
         if keep_points:
@@ -67,6 +98,7 @@ def predict_batches(model, shardset: ShardSet, thetas, batch_size: int = 8, keep
     import torch
 
     thetas = tuple(thetas)
+    table = pair_table(model)
     angles = tuple(dict.fromkeys(a for t in thetas for a in turns_of(t))) if frame_average else thetas
     model.eval()
     with torch.no_grad():
@@ -78,11 +110,11 @@ def predict_batches(model, shardset: ShardSet, thetas, batch_size: int = 8, keep
             outs = model.forward_frames(batches, angles) if hasattr(model, "forward_frames") \
                 else [model(b) for b in batches]
             if not frame_average:
-                yield {t: _items(raws[t], o, t, keep_points) for t, o in zip(thetas, outs)}
+                yield {t: _items(raws[t], o, t, keep_points, table) for t, o in zip(thetas, outs)}
                 continue
             probs = {a: probabilities(o) for a, o in zip(angles, outs)}
             averaged = {t: average_turns([probs[a] for a in turns_of(t)], shardset.predicates) for t in thetas}
-            yield {t: _split(raws[turns_of(t)[0]], *averaged[t], t, keep_points) for t in thetas}
+            yield {t: _split(raws[turns_of(t)[0]], *averaged[t], t, keep_points, table) for t in thetas}
 
 
 def predict_items(model, shardset: ShardSet, theta: float = 0, batch_size: int = 8,

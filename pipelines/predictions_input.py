@@ -3,10 +3,12 @@ shards' sub-graphs, which give the ground truth (the labels at frame θ from the
 
 A predictions file holds, per frame θ and sub-graph ``<scan>_<split>``, four arrays of ITEM_ARRAYS
 (pipelines.graph_format): object_ids (K,), obj_probs (K, C), edges (E, 2) local indices into object_ids, rel_probs
-(E, R). HDF5 in the layout of graphs.h5 (an `oar export-graphs` file is one: its ground-truth arrays are ignored),
-or JSON with the same arrays as nested lists; docs/export-format.md, "Predictions made elsewhere". Objects and pairs
-may come in any order: they are matched to the shards' by instance id, so the items scored are in the shards' order,
-as a checkpoint's are. Every fault is a PredictionsError naming the file, the item and what was expected.
+(E, R), and optionally predcls_rel_probs (E, R), the predicates at the given classes, for a model whose predicates
+depend on the classes (PredCls reads it; oar_eval.items). HDF5 in the layout of graphs.h5 (an `oar export-graphs`
+file is one: its ground-truth arrays are ignored), or JSON with the same arrays as nested lists; docs/export-format.md,
+"Predictions made elsewhere". Objects and pairs may come in any order: they are matched to the shards' by instance
+id, so the items scored are in the shards' order, as a checkpoint's are. Every fault is a PredictionsError naming
+the file, the item and what was expected.
 """
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ from oar_data.errors import OARError
 from pipelines.graph_format import FORMAT_VERSION, ITEM_ARRAYS, frame_tag
 
 PREDICTED = ("object_ids", "obj_probs", "edges", "rel_probs")  # what a file must hold per sub-graph
+GIVEN = "predcls_rel_probs"  # what it may hold besides
 SPECS = {a.name: a for a in ITEM_ARRAYS}
 SWITCHES = ("encoder", "specialize", "oage", "augment")  # metrics.json's "model" keys (a checkpoint's switches)
 DOC = "docs/export-format.md"
@@ -77,28 +80,31 @@ def check_arrays(path, where: str, raw: dict, n_classes: int, n_predicates: int)
     missing = [n for n in PREDICTED if n not in raw]
     if missing:
         _fail(path, f"{where}: {', '.join(missing)} missing", f"the arrays {', '.join(PREDICTED)}")
-    a = {n: _array(path, where, n, raw[n], "int" if n in ("object_ids", "edges") else "float") for n in PREDICTED}
+    names = PREDICTED + ((GIVEN,) if GIVEN in raw else ())
+    a = {n: _array(path, where, n, raw[n], "int" if n in ("object_ids", "edges") else "float") for n in names}
     ids, edges = a["object_ids"], a["edges"]
     k = len(ids) if ids.ndim == 1 else -1
     e = len(edges) if edges.ndim == 2 and edges.shape[1] == 2 else -1
     counts = {"K": k, "E": e, "C": n_classes, "R": n_predicates}
     if edges.size == 0 and edges.ndim == 1:  # no pairs (JSON []): E = 0 and its arrays of that length
         e, counts["E"] = 0, 0
-        a["edges"], a["rel_probs"] = edges.reshape(0, 2), a["rel_probs"].reshape(-1, n_predicates)
+        a["edges"] = edges.reshape(0, 2)
+        for name in names[3:]:
+            a[name] = a[name].reshape(-1, n_predicates)
         edges = a["edges"]
-    for name in PREDICTED:
+    for name in names:
         spec = SPECS[name]
         shape = (counts[spec.axis],) + tuple(counts[t] if isinstance(t, str) else t for t in spec.tail)
         if a[name].shape != shape:
             shape = tuple(spec.axis if i == 0 and n < 0 else n for i, n in enumerate(shape))  # K or E unknown
             hint = {"obj_probs": f" (K = {k} objects by the shards' {n_classes} classes)",
                     "rel_probs": f" (E = {e} pairs by the shards' {n_predicates} predicate columns: "
-                                 "relationships.txt less none)"}.get(name, "")
+                                 "relationships.txt less none)"}.get(name.removeprefix("predcls_"), "")
             _fail(path, f"{where}: {name} of shape {a[name].shape}", f"shape {shape}{hint}: {spec.doc}")
     if len(np.unique(ids)) != k:
         dup = next(int(i) for i in ids if (ids == i).sum() > 1)
         _fail(path, f"{where}: object id {dup} more than once", "distinct instance ids")
-    for name in ("obj_probs", "rel_probs"):
+    for name in names[1:2] + names[3:]:
         p = a[name]
         bad = np.argwhere(~np.isfinite(p))
         if len(bad):
@@ -171,7 +177,7 @@ def _read_h5(path, angles, counts) -> tuple[dict, dict]:
                 where = f"/{tag}/{name}"
                 if not isinstance(g, h5py.Group):
                     _fail(path, f"{where}, not a group", "one group per sub-graph, named <scan>_<split>")
-                raw = {k: g[k][()] for k in PREDICTED if isinstance(g.get(k), h5py.Dataset)}
+                raw = {k: g[k][()] for k in (*PREDICTED, GIVEN) if isinstance(g.get(k), h5py.Dataset)}
                 subgraphs[theta][name] = (where, check_arrays(path, where, raw, *counts))
     return attrs, subgraphs
 
@@ -254,8 +260,9 @@ def matched_items(pred: Predictions, theta, truth: list[dict]) -> list[dict]:
                 else f"pair {_first(lacking)} (subject, object ids) missing"
             _fail(pred.path, f"{where}: {got}", f"the shards' {len(gt_pairs)} ordered pairs of {name}, in any order")
         pos = {i: k for k, i in enumerate(ids)}
-        out.append(dict(it, obj_probs=a["obj_probs"][[pos[i] for i in gt_ids]],
-                        rel_probs=a["rel_probs"][[pairs[p] for p in gt_pairs]]))
+        rows = [pairs[p] for p in gt_pairs]
+        out.append(dict(it, obj_probs=a["obj_probs"][[pos[i] for i in gt_ids]], rel_probs=a["rel_probs"][rows],
+                        **({GIVEN: a[GIVEN][rows]} if GIVEN in a else {})))
     return out
 
 

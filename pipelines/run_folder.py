@@ -41,6 +41,7 @@ MIGRATIONS = (
     (4, "checkpoint", {"shards_digest": None}),               # the shards' data digest
     (5, "train", {"lr_scaling": "none", "warmup_steps": 0}),  # --lr-scaling, --warmup-steps
     (6, "train", {"artefacts": False}),                       # --artefacts
+    (7, "model", {"pair_prior": False}),                      # --pair-prior
 )
 VERSION = MIGRATIONS[-1][0]
 LATER = {record: {k: v for _, r, fields in MIGRATIONS if r == record for k, v in fields.items()}

@@ -85,6 +85,17 @@ def model_config(shards: str | os.PathLike, **switches):
     return ModelConfig.from_manifest(read_manifest(shards), **switches)
 
 
+def fill_pair_prior(model, train_set, model_cfg) -> None:
+    """ModelConfig.pair_prior: the class-pair prior of the sub-graphs the model trains on (``train_set``, their
+    reference-frame labels) into the model's table, on the observer-independent columns."""
+    import torch
+
+    from oar_eval.pair_prior import fit, log_odds, shard_arrays
+
+    prior = fit(shard_arrays(train_set), model_cfg.n_classes, model_cfg.n_predicates)
+    model.pair_log_odds.copy_(torch.from_numpy(log_odds(prior, model_cfg.ind_columns)))
+
+
 def _dist():
     import torch.distributed as dist
 
@@ -155,6 +166,8 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(cfg.seed)
     model = build_model(model_cfg).to(device)
+    if model_cfg.pair_prior and resumed is None:  # a resumed run restores it with the weights
+        fill_pair_prior(model, stream.set, model_cfg)
     if init_state is not None:
         load_weights(model.encoder, init_state, cfg.init)
     steps_per_epoch = len(stream) if not cfg.max_steps_per_epoch else min(len(stream), cfg.max_steps_per_epoch)

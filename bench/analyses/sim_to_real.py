@@ -137,18 +137,9 @@ def load_models(paths: list[str], sets: dict[str, ShardSet], device) -> dict[str
     return out
 
 
-def shard_arrays(shardset: ShardSet):
-    """(classes, edges, labels in the reference frame) of each sub-graph of the set, read from its shards."""
-    for shard, j in shardset.index:
-        a = shardset.arrays(shard)
-        k0, k1 = a["obj_ptr"][j], a["obj_ptr"][j + 1]
-        e0, e1 = a["edge_ptr"][j], a["edge_ptr"][j + 1]
-        yield a["obj_class"][k0:k1], a["edge_pairs"][e0:e1], a["edge_labels"][e0:e1]
-
-
 def fit_generated_prior(shards: str, vocab: Vocabulary):
     """The class-pair prior of the generated set's training labels."""
-    from oar_eval.pair_prior import fit
+    from oar_eval.pair_prior import fit, shard_arrays
 
     train = ShardSet(shards, "train")
     if not len(train):

@@ -96,3 +96,30 @@ def test_in_a_turned_frame_the_directional_columns_move_as_the_labels_do():
 def test_no_pair_to_count_is_refused():
     with pytest.raises(ValueError, match="no ordered pair in 1 sub-graphs"):
         fit([(np.array([0]), np.zeros((0, 2), np.int64), np.zeros((0, 2)))], 2, 2)
+
+
+def test_log_odds_are_those_of_the_prior_against_the_rate_on_the_given_columns_only():
+    from oar_eval.pair_prior import log_odds
+
+    prior = fit(two_subgraphs(), n_classes=3, n_predicates=2)
+    table = log_odds(prior, [1])
+    assert table.shape == (3, 3, 2) and table.dtype == np.float32
+    assert (table[..., 0] == 0).all()  # a column left out (a directional one) is the model's alone
+    logit = lambda p: np.log(p / (1 - p))  # noqa: E731
+    np.testing.assert_allclose(table[1, 0, 1], logit(prior.probs[1, 0, 1]) - logit(prior.rate[1]), rtol=1e-6)
+    assert table[1, 0, 1] > 0 > table[1, 1, 1]  # (1, 0) has predicate 1 above its rate, (1, 1) never
+
+
+def test_a_model_at_the_rate_gets_the_prior_and_a_zero_table_leaves_the_model():
+    from oar_eval.pair_prior import fused, log_odds
+
+    prior = fit(two_subgraphs(), n_classes=3, n_predicates=2)
+    table = log_odds(prior, [0, 1])
+    s, o = np.array([0, 1, 1, 2]), np.array([1, 0, 1, 2])
+    at_rate = np.tile(prior.rate, (4, 1))
+    np.testing.assert_allclose(fused(at_rate, table, s, o), prior.probs[s, o], rtol=1e-6)
+    model = np.array([[0.9, 0.1], [0.2, 0.7], [0.5, 0.5], [0.0, 1.0]])
+    np.testing.assert_allclose(fused(model, np.zeros_like(table), s, o), np.clip(model, 1e-6, 1 - 1e-6), rtol=1e-9)
+    more = fused(model, table, s, o)
+    assert np.isfinite(more).all() and ((more > 0) & (more < 1)).all()
+    assert more[1, 1] > model[1, 1] and more[2, 1] < model[2, 1]  # moved towards what the classes say

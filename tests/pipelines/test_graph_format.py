@@ -13,6 +13,7 @@ from pipelines.graph_format import (
     mismatch,
     read_h5_items,
     shape_of,
+    value_mismatch,
     write_h5_item,
 )
 
@@ -26,7 +27,8 @@ def item(k: int = 3) -> dict:
     rng = np.random.default_rng(0)
     return {"obj_probs": rng.random((k, c)), "rel_probs": rng.random((e, r)), "edges": edges,
             "object_ids": np.arange(1, k + 1), "gt_obj": np.arange(k) % c, "gt_rel": np.zeros((e, r), bool),
-            "scan": "scan-a", "sg_number": 4, "split": "validation", "theta": 22.5, "cardinal": False}
+            "predcls_rel_probs": rng.random((e, r)), "scan": "scan-a", "sg_number": 4, "split": "validation",
+            "theta": 22.5, "cardinal": False}
 
 
 def write(path, items, frame=22.5):
@@ -53,6 +55,21 @@ def test_the_writer_writes_exactly_the_table_and_the_reader_gives_it_back(tmp_pa
         np.testing.assert_array_equal(back[1][spec.name], item(4)[spec.name].astype(spec.dtype))
     assert (back[0]["scan"], back[0]["sg_number"], back[0]["split"], back[0]["cardinal"]) == \
         ("scan-a", 4, "validation", False)
+
+
+def test_the_optional_array_may_be_absent_and_is_checked_when_present(tmp_path):
+    plain = item(3)
+    del plain["predcls_rel_probs"]  # a model without a class-pair prior makes none
+    write(tmp_path / "g.h5", [plain])
+    with h5py.File(tmp_path / "g.h5", "r") as f:
+        assert "predcls_rel_probs" not in f["22.5"]["sg0"]
+    assert "predcls_rel_probs" not in read_h5_items(tmp_path / "g.h5", 22.5)[0]
+    good = {a.name: np.asarray(item()[a.name]).astype(a.dtype) for a in ITEM_ARRAYS}
+    narrow = dict(good, predcls_rel_probs=good["predcls_rel_probs"][:, :2])
+    assert mismatch(narrow)[0].startswith("predcls_rel_probs of dtype float32, shape (")
+    high = dict(good, predcls_rel_probs=good["predcls_rel_probs"] + np.float32(2))
+    assert value_mismatch(high)[0].startswith("predcls_rel_probs[0, 0] = ")
+    assert mismatch({k: v for k, v in good.items() if k != "rel_probs"})[1].startswith("the 6 arrays ")
 
 
 def test_mismatch_names_a_missing_array_a_wrong_dtype_and_a_wrong_shape():
