@@ -74,13 +74,31 @@ class StageCommand(click.Command):
 
     def invoke(self, ctx: click.Context):
         """The command, its bad inputs reported in one line (``_fail``): every stage raises OARError or ValueError
-        naming the file, the item and what was expected."""
-        from oar_data.errors import OARError
+        naming the file, the item and what was expected. So are a machine out of a resource (disk, file size
+        limit, open files, memory: oar_data.errors.resource_error) and a stop by Ctrl-C or SIGTERM
+        (oar_data.signals: one line, exit 130 or 143, after the stage's temporaries and lock went)."""
+        from oar_data import signals
+        from oar_data.errors import OARError, resource_error
 
+        signals.install()
         try:
             return super().invoke(ctx)
-        except (OARError, ValueError, FileExistsError) as e:
-            _fail(e)
+        except BaseException as e:
+            signum = signals.received()
+            if signum is None and isinstance(e, KeyboardInterrupt):  # raised, not signalled: a Ctrl-C still
+                signum = getattr(e, "signum", 2)
+            if signum is not None and not isinstance(e, click.exceptions.Exit):
+                # Whatever the stop unwound into (a worker pool broken by the same Ctrl-C included) is the stop.
+                click.echo(f"\n{ctx.command_path}: {signals.stopped_message(signum, 'resume' in ctx.params)}", err=True)
+                raise click.exceptions.Exit(128 + signum) from None
+            if isinstance(e, (OARError, ValueError, FileExistsError)):
+                _fail(e)
+            if isinstance(e, Exception):
+                where = getattr(e, "filename", None) or ctx.params.get("out") or ctx.command_path
+                mapped = resource_error(where, e, "running " + ctx.command_path)
+                if mapped is not None:  # out of open files (starting a worker) or memory: no file to blame
+                    _fail(mapped)
+            raise
 
     def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
         import dataclasses

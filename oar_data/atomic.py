@@ -7,8 +7,11 @@ replaces it.
 
 Inside a folder a command holds (``held``, taken by oar_data.folders.owned_folder) no write goes through a link:
 a target, its temporary or a folder between the held one and it that is a symbolic link raises FolderError
-before anything is opened. A folder that cannot be written (read-only, no permission) is a FolderError too.
-JSON is written strictly (``dumps``): NaN and infinities, which JSON does not have, are refused.
+before anything is opened. A folder that cannot be written (read-only, no permission) is a FolderError too, and
+a machine that runs out of something while oar writes (disk space, the file size limit, open files, memory) a
+ResourceError naming the resource and the path (``oar_data.errors.resource_error``). A signal that stops the
+command (Ctrl-C, SIGTERM: oar_data.signals) unwinds through the same ``except BaseException``, so its temporary
+goes too. JSON is written strictly (``dumps``): NaN and infinities, which JSON does not have, are refused.
 """
 from __future__ import annotations
 
@@ -20,12 +23,7 @@ import uuid
 from contextlib import contextmanager
 from pathlib import Path
 
-from oar_data.errors import DiskFullError, FolderError, NonFiniteError
-
-_FULL = (errno.ENOSPC, errno.EDQUOT)
-# torch.save reports a full disk as a RuntimeError from its zip writer, with no errno: "file write failed", or,
-# when the disk fills while the archive is closed, "unexpected pos" (the bytes written fell short).
-_FULL_TEXT = ("No space left on device", "file write failed", "Disk quota exceeded", "unexpected pos")
+from oar_data.errors import DiskFullError, FolderError, NonFiniteError, ResourceError, resource_error
 
 
 def temp_name(path: str | os.PathLike, unique: bool = False) -> Path:
@@ -42,10 +40,42 @@ def remove(path: Path) -> None:
         path.unlink(missing_ok=True)
 
 
+# Descriptors kept in reserve while a folder is held: at the open-file limit (`ulimit -n`) removing a temporary
+# folder fails too (listing it takes a descriptor), so ``_discard`` frees these first and tries again.
+_SPARE: list[int] = []
+
+
+def _reserve() -> None:
+    while len(_SPARE) < 2:
+        try:
+            _SPARE.append(os.open(os.devnull, os.O_RDONLY | getattr(os, "O_CLOEXEC", 0)))
+        except OSError:
+            return
+
+
+def _release_reserve() -> None:
+    while _SPARE:
+        os.close(_SPARE.pop())
+
+
+def _discard(path: Path) -> None:
+    """``remove`` while unwinding an error: a temporary that cannot be removed (a read-only folder, where it was
+    never made) must not replace the error being reported. One left by the open-file limit is removed with the
+    reserved descriptors."""
+    for last in (False, True):
+        try:
+            remove(path)
+        except OSError:
+            pass
+        if last or not (path.exists() or path.is_symlink()) or not _SPARE:
+            break
+        _release_reserve()
+    if _HELD:
+        _reserve()
+
+
 def is_disk_full(e: BaseException) -> bool:
-    if isinstance(e, OSError) and e.errno in _FULL:
-        return True
-    return isinstance(e, (OSError, RuntimeError)) and any(t in str(e) for t in _FULL_TEXT)
+    return isinstance(resource_error("", e), DiskFullError)
 
 
 _NOT_WRITABLE = (errno.EROFS, errno.EACCES, errno.EPERM)
@@ -56,10 +86,13 @@ _HELD: list[str] = []  # absolute paths of the folders this process holds (oar_d
 def held(root: str | os.PathLike):
     """For the block, ``root`` is a folder this process writes: ``check_target`` refuses links under it."""
     _HELD.append(os.path.abspath(root))
+    _reserve()
     try:
         yield
     finally:
         _HELD.remove(os.path.abspath(root))
+        if not _HELD:
+            _release_reserve()
 
 
 def check_target(path: str | os.PathLike) -> None:
@@ -89,10 +122,12 @@ def check_file_targets(paths) -> None:
 
 
 def writable_error(path: str | os.PathLike, e: OSError) -> OSError:
-    """The error to raise for an OSError writing ``path``: DiskFullError for a full disk, FolderError for a folder
-    that is read-only or not ours to write, else ``e`` itself."""
-    if is_disk_full(e):
-        return DiskFullError(path, "writing", "free disk space (the disk is full; the partial file was removed)")
+    """The error to raise for an OSError writing ``path``: a ResourceError when the machine ran out of something
+    (DiskFullError for a full disk, FileSizeLimitError, OpenFileLimitError, OutOfMemoryError), FolderError for a
+    folder that is read-only or not ours to write, else ``e`` itself."""
+    mapped = resource_error(path, e)
+    if mapped is not None:
+        return mapped
     if isinstance(e, OSError) and e.errno in _NOT_WRITABLE:
         return FolderError(path, f"not writable ({e.strerror})",
                            "a folder oar may write in: make it writable, or choose another one")
@@ -121,8 +156,8 @@ def atomic_path(path: str | os.PathLike, unique: bool = False):
     tmp = temp_name(path, unique)
     check_target(path)
     check_target(tmp)
-    remove(tmp)
     try:
+        remove(tmp)  # a kill -9's leftover; inside the try: in a read-only folder this fails, named below
         yield tmp
         if tmp.is_dir() and path.is_dir():
             shutil.rmtree(path)
@@ -130,32 +165,33 @@ def atomic_path(path: str | os.PathLike, unique: bool = False):
             check_file_targets([path])
         os.replace(tmp, path)
     except BaseException as e:
-        remove(tmp)
-        if isinstance(e, OSError) and not isinstance(e, (DiskFullError, FolderError)):
+        # Told before the temporary goes: a write cut short at the file size limit is seen in the partial file.
+        mapped = resource_error(path, e, partial=tmp)
+        _discard(tmp)
+        if mapped is not None and mapped is not e:
+            raise mapped from e
+        if isinstance(e, OSError) and not isinstance(e, (ResourceError, FolderError)):
             mapped = writable_error(path, e)
             if mapped is not e:
                 raise mapped from e
-        elif is_disk_full(e):
-            raise DiskFullError(path, "writing",
-                                "free disk space (the disk is full; the partial file was removed)") from e
         raise
 
 
 @contextmanager
 def names_full_disk(path: str | os.PathLike):
-    """A full disk inside the block becomes DiskFullError naming ``path``: for writers that keep several
-    temporaries open at once (all renamed together at the end), where the innermost ``atomic_path`` is not
-    always the file being written."""
+    """A machine out of a resource inside the block (a full disk, the file size limit, open files, memory) becomes
+    the ResourceError naming ``path``: for writers that keep several temporaries open at once (all renamed
+    together at the end), where the innermost ``atomic_path`` is not always the file being written."""
     try:
         yield
-    except DiskFullError as e:
+    except ResourceError as e:
         if e.path.startswith(os.fspath(path) + ".tmp"):  # a temporary of ``path`` itself: name the file meant
-            raise DiskFullError(path, e.item, e.expected) from e
+            raise type(e)(path, e.item, e.expected) from e
         raise
     except BaseException as e:
-        if is_disk_full(e):
-            raise DiskFullError(path, "writing", "free disk space (the disk is full; nothing of this run's output "
-                                "was kept)") from e
+        mapped = resource_error(path, e, partial=temp_name(path))
+        if mapped is not None:
+            raise mapped from e
         raise
 
 
@@ -185,9 +221,8 @@ def append_line(path: str | os.PathLike, line: str) -> None:
         with open(fd, "a", encoding="utf-8") as f:
             f.write(line + "\n")
     except OSError as e:
-        if is_disk_full(e):
-            raise DiskFullError(path, "appending", "free disk space (the disk is full)") from e
-        raise writable_error(path, e) from e
+        mapped = resource_error(path, e, "appending")
+        raise (mapped or writable_error(path, e)) from e
 
 
 def make_dirs(folders: list[Path]) -> list[Path]:

@@ -23,6 +23,7 @@ from oar_data.hashing import digest
 from oar_data.layout import MANIFEST, RECORDS_DIR, RSCAN_JSON, record_name, shard_name
 from oar_data.rscan import read_3rscan_json, transforms_by_scan
 from oar_data.schema import SPLITS, present
+from oar_data.signals import workers_ignore_sigint
 from oar_data.vocab import read_vocabulary
 from pipelines.checkpoint import MAX_N_POINTS
 from pipelines.preprocess_folder import claim_folder, finished_record, prepare_out, remove_ours, remove_stale
@@ -115,7 +116,11 @@ def run_shard(cfg, plan, s, vocab, transforms, parallel, bar) -> dict:
     results = []
     tasks = (delayed(convert_scan)(cfg.rscan, plan.jobs[k], vocab, transforms, cfg.points, cfg.seed)
              for k in plan.shards[s])
-    for res in parallel(tasks):
+    # The first tasks are sent here, which starts the workers (loky starts them on a submit): Ctrl-C stops the
+    # main process, which ends them, so they ignore it (none prints a traceback or dies leaving the pool waiting).
+    with workers_ignore_sigint():
+        outputs = parallel(tasks)
+    for res in outputs:
         results.append(res)
         bar.update(1)
     ok = [r for r in results if r.error is None and r.subgraphs]
