@@ -6,7 +6,7 @@ import json
 import os
 from pathlib import Path
 
-from oar_data.errors import JSONFormatError, MissingFileError
+from oar_data.errors import JSONFormatError, MissingFileError, resource_error
 
 
 def decode_utf8(path: Path, data: bytes, error: type, what: str) -> str:
@@ -27,8 +27,8 @@ def read_utf8(path: Path, error: type, what: str) -> str:
         raise MissingFileError(path, "file", what)
     try:
         data = path.read_bytes()
-    except OSError as e:
-        raise MissingFileError(path, f"file ({e.strerror})", what) from None
+    except OSError as e:  # out of open files or memory is not the file's fault: named as such
+        raise resource_error(path, e, "reading") or MissingFileError(path, f"file ({e.strerror})", what) from None
     return decode_utf8(path, data, error, what)
 
 

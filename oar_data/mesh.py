@@ -19,6 +19,7 @@ from oar_data.errors import (
     MissingFileError,
     NonFiniteError,
     UnknownClassError,
+    resource_error,
 )
 from oar_data.ids import is_scan_id
 from oar_data.ply import check_coordinates
@@ -57,6 +58,8 @@ def read_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
     try:
         geom = trimesh.load(path, process=False, maintain_order=True)
     except Exception as e:  # trimesh raises many kinds for a file it cannot read
+        if resource_error(path, e, "reading") is not None:  # out of open files or memory: not the mesh's fault
+            raise resource_error(path, e, "reading") from None
         raise MeshError(path, f"unreadable ({type(e).__name__}: {str(e)[:100]})",
                         "a mesh or point cloud trimesh reads (PLY, OBJ, GLB, OFF, STL, ...)") from None
     if isinstance(geom, trimesh.Scene):

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from oar_data.atomic import atomic_path
-from oar_data.errors import ShardError
+from oar_data.errors import OARDataError, ShardError, resource_error
 from oar_data.registry import COMPRESSORS
 from oar_data.schema import SCHEMA_VERSION, check_arrays, present, shape_of
 
@@ -145,7 +145,10 @@ def _open(path: Path, files: dict | None = None):
     return group
 
 
-def _unreadable(path: Path, e: Exception) -> ShardError:
+def _unreadable(path: Path, e: Exception) -> OARDataError:
+    resource = resource_error(path, e, "reading")  # out of open files or memory: the shard is not to blame
+    if resource is not None:
+        return resource
     return ShardError(path, f"unreadable ({type(e).__name__}: {e})",
                       "a readable zarr v3 shard (rerun `oar preprocess` with the same --out to rewrite it)")
 

@@ -156,12 +156,16 @@ def _write_json(path: Path, tmp: Path, entries: list[dict]) -> None:
 
 
 def _open_h5(stack: ExitStack, path: Path, cfg: ExportConfig, ck: dict):
-    """graphs.h5 open at its temporary name; ``stack`` closes it (before the rename or removal) when it unwinds."""
+    """graphs.h5, built in memory (HDF5's core driver, no backing file) and written to its temporary name by
+    ``_save_h5`` at the end; ``stack`` closes it when it unwinds. HDF5 writing to a disk that fills up (or past
+    ``ulimit -f``) crashes the process, a segfault that leaves the temporary and the lock; the one plain write of
+    ``_save_h5`` fails as an OSError instead, which atomic_path names (DiskFullError, FileSizeLimitError) and
+    cleans up. The cost: the file's size in memory (a few kB per sub-graph and frame) until the end."""
     import h5py
 
     tmp = stack.enter_context(atomic_path(path))
     with names_full_disk(path):
-        f = h5py.File(tmp, "w", track_order=True)
+        f = h5py.File(str(tmp), "w", driver="core", backing_store=False, track_order=True)
 
         def close(exc_type, exc, tb) -> bool:
             try:
@@ -176,7 +180,17 @@ def _open_h5(stack: ExitStack, path: Path, cfg: ExportConfig, ck: dict):
                                      cfg.checkpoint),
                         "shards": str(cfg.shards), "model_cfg": dumps(ck["model_cfg"], path),
                         "frame_average": bool(cfg.frame_average)})
-    return f
+    return f, tmp
+
+
+def _save_h5(f, tmp: Path, path: Path) -> None:
+    """The in-memory graphs.h5 (``_open_h5``) written to ``tmp`` in one plain write, then closed."""
+    with names_full_disk(path):
+        f.flush()
+        image = f.id.get_file_image()
+        f.close()
+        with open(tmp, "wb") as out:
+            out.write(image)
 
 
 def _export_items(model, shardset, names: list[str], cfg: ExportConfig, ck: dict, h5, h5_path: Path | None,
@@ -279,7 +293,7 @@ def run(cfg: ExportConfig) -> dict:
             with ExitStack() as stack:
                 made = make_dirs([out / "pictures"] if cfg.pictures else [])
                 stack.callback(remove_empty, made)
-                h5 = _open_h5(stack, paths["h5"], cfg, ck) if paths["h5"] is not None else None
+                h5, h5_tmp = _open_h5(stack, paths["h5"], cfg, ck) if paths["h5"] is not None else (None, None)
                 picture_dirs = {}
                 for tag, final in (paths["pictures"].items() if cfg.pictures else ()):
                     picture_dirs[tag] = stack.enter_context(atomic_path(final))
@@ -290,8 +304,7 @@ def run(cfg: ExportConfig) -> dict:
                     _write_json(path, stack.enter_context(atomic_path(path)), entries[tag])
                     written["json"][tag] = str(path)
                 if h5 is not None:
-                    with names_full_disk(paths["h5"]):
-                        h5.close()
+                    _save_h5(h5, h5_tmp, paths["h5"])
                     written["h5"] = str(paths["h5"])
             for path in stale:
                 remove(path)
