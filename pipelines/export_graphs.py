@@ -26,7 +26,7 @@ from oar_data.frames import CARDINAL
 from oar_data.ids import check_scan_id
 from oar_data.layout import MANIFEST
 from oar_data.schema import SPLITS
-from pipelines.graph_format import file_attrs, frame_tag, json_entry, write_h5_item
+from pipelines.graph_format import file_attrs, frame_tag, json_entry, open_memory_h5, save_memory_h5, write_h5_item
 
 FORMATS = ("json", "h5")
 
@@ -156,41 +156,16 @@ def _write_json(path: Path, tmp: Path, entries: list[dict]) -> None:
 
 
 def _open_h5(stack: ExitStack, path: Path, cfg: ExportConfig, ck: dict):
-    """graphs.h5, built in memory (HDF5's core driver, no backing file) and written to its temporary name by
-    ``_save_h5`` at the end; ``stack`` closes it when it unwinds. HDF5 writing to a disk that fills up (or past
-    ``ulimit -f``) crashes the process, a segfault that leaves the temporary and the lock; the one plain write of
-    ``_save_h5`` fails as an OSError instead, which atomic_path names (DiskFullError, FileSizeLimitError) and
-    cleans up. The cost: the file's size in memory (a few kB per sub-graph and frame) until the end."""
-    import h5py
-
+    """graphs.h5 at its temporary name, built in memory and written in one plain write by ``save_memory_h5`` at
+    the end (graph_format.open_memory_h5: a full disk or ``ulimit -f`` is then named, not a segfault)."""
     tmp = stack.enter_context(atomic_path(path))
+    f = open_memory_h5(stack, tmp, path)
     with names_full_disk(path):
-        f = h5py.File(str(tmp), "w", driver="core", backing_store=False, track_order=True)
-
-        def close(exc_type, exc, tb) -> bool:
-            try:
-                f.close()
-            except Exception:
-                if exc_type is None:
-                    raise  # a failing close on a failed export must not hide the first error
-            return False
-
-        stack.push(close)
         f.attrs.update({**file_attrs(ck["classes"], ck["relationships"], cfg.split, cfg.threshold, cfg.frames,
                                      cfg.checkpoint),
                         "shards": str(cfg.shards), "model_cfg": dumps(ck["model_cfg"], path),
                         "frame_average": bool(cfg.frame_average)})
     return f, tmp
-
-
-def _save_h5(f, tmp: Path, path: Path) -> None:
-    """The in-memory graphs.h5 (``_open_h5``) written to ``tmp`` in one plain write, then closed."""
-    with names_full_disk(path):
-        f.flush()
-        image = f.id.get_file_image()
-        f.close()
-        with open(tmp, "wb") as out:
-            out.write(image)
 
 
 def _export_items(model, shardset, names: list[str], cfg: ExportConfig, ck: dict, h5, h5_path: Path | None,
@@ -304,7 +279,7 @@ def run(cfg: ExportConfig) -> dict:
                     _write_json(path, stack.enter_context(atomic_path(path)), entries[tag])
                     written["json"][tag] = str(path)
                 if h5 is not None:
-                    _save_h5(h5, h5_tmp, paths["h5"])
+                    save_memory_h5(h5, h5_tmp, paths["h5"])
                     written["h5"] = str(paths["h5"])
             for path in stale:
                 remove(path)

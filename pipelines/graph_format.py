@@ -236,6 +236,45 @@ def write_h5_item(frame_group, item: dict, index: int, name: str | None = None) 
                     "frame": float(item["theta"]), "cardinal": bool(item["cardinal"]), "index": index})
 
 
+def open_memory_h5(stack, tmp: str | os.PathLike, path: str | os.PathLike):
+    """An HDF5 file to be written at ``tmp`` (the temporary of ``path``), built in memory (HDF5's core driver, no
+    backing file) and written there by ``save_memory_h5`` at the end; ``stack`` (an ExitStack) closes it when it
+    unwinds. HDF5 writing to a disk that fills up (or past ``ulimit -f``) crashes the process, a segfault that
+    leaves the temporary and the lock; the one plain write of ``save_memory_h5`` fails as an OSError instead,
+    which oar_data.atomic names (DiskFullError, FileSizeLimitError) and cleans up. The cost: the file's size in
+    memory until the end. Shared by `oar export-graphs` (graphs.h5) and `oar predict` (graph.h5)."""
+    import h5py
+
+    from oar_data.atomic import names_full_disk
+
+    with names_full_disk(path):
+        f = h5py.File(str(tmp), "w", driver="core", backing_store=False, track_order=True)
+
+    def close(exc_type, exc, tb) -> bool:
+        try:
+            f.close()
+        except Exception:
+            if exc_type is None:
+                raise  # a failing close on a failed write must not hide the first error
+        return False
+
+    stack.push(close)
+    return f
+
+
+def save_memory_h5(f, tmp: str | os.PathLike, path: str | os.PathLike) -> None:
+    """The in-memory file of ``open_memory_h5`` written to ``tmp`` in one plain write, then closed; running out of
+    a resource there is the ResourceError naming ``path``."""
+    from oar_data.atomic import names_full_disk
+
+    with names_full_disk(path):
+        f.flush()
+        image = f.id.get_file_image()
+        f.close()
+        with open(tmp, "wb") as out:
+            out.write(image)
+
+
 def read_h5_items(path: str | os.PathLike, frame) -> list[dict]:
     """The items of one frame of graphs.h5, in export order, as predict_items returns them (minus points), each
     with its group's ``index``. A sub-graph whose arrays break ITEM_ARRAYS (shape, dtype or values, for the file's
