@@ -8,8 +8,9 @@ from oar_data.registry import HEADINGS
 # Vertices per square metre of surface at density 1.0: puts a furnished room at the 50k-150k vertices of real scans.
 BASE_VERTICES_PER_M2 = 650.0
 # Generator versions: 1 writes every face of every object (the benchmarks published before 2); 2 writes only what
-# a scanner carried through the room sees (oar_samplegen.visibility). A version's output never changes.
-GENERATORS = (1, 2)
+# a scanner carried through the room sees (oar_samplegen.visibility); 3 also gives floors, walls and ceilings the
+# thickness of real reconstructed surfaces (oar_samplegen.surfaces). A version's output never changes.
+GENERATORS = (1, 2, 3)
 
 
 @dataclass(frozen=True)
@@ -36,7 +37,7 @@ class SampleConfig:
     rule_labels: bool = True
     overwrite: bool = False
     progress: bool = True
-    generator: int = GENERATORS[-1]
+    generator: int = 2
 
     def __post_init__(self):
         if self.scans < 1:

@@ -25,6 +25,7 @@ from oar_samplegen.relations import object_geometry, scan_relationships, turned_
 from oar_samplegen.rescan import rescan_objects, rescan_transform
 from oar_samplegen.rooms import Obj, Scene
 from oar_samplegen.subgraphs import sample_subgraphs, subgraph_rows
+from oar_samplegen.surfaces import SURFACE_STREAM
 from oar_samplegen.visibility import scanned
 
 # What made a sample set (the generator version and the options that shape its scans), an OAR extension beside
@@ -69,13 +70,14 @@ def fragments(rng: np.random.Generator, scene: Scene) -> list[tuple]:
 
 
 def _scan(folder: Path, scan_id: str, objects: list[Obj], unlabelled: list, frames: tuple, spacing: float,
-          rng: np.random.Generator, reference: bool, rel_index: dict,
-          room: tuple[float, float] | None) -> tuple[list[dict], int, list]:
+          rng: np.random.Generator, reference: bool, rel_index: dict, room: tuple[float, float] | None,
+          surface_rng: np.random.Generator | None = None) -> tuple[list[dict], int, list]:
     """Mesh, write and annotate one scan; returns its sub-graph entries, vertex count and rule rows at every 15°.
     room: (width, depth) to write only what a scanner sees of it (generator 2, oar_samplegen.visibility), None to
-    write every face (generator 1). The annotation reads the whole objects either way."""
+    write every face (generator 1). The annotation reads the whole objects either way. surface_rng: structure
+    surfaces roughened (generator 3), None: planes."""
     room_to_ref, room_to_own = frames
-    mesh = mesh_scene(objects, unlabelled, spacing, rng)
+    mesh = mesh_scene(objects, unlabelled, spacing, rng, surface_rng)
     written = mesh if room is None else scanned(mesh, scan_id, *room, objects, spacing)
     dataset_files.write_scan(folder / scan_id, scan_id, written, objects, room_to_ref, room_to_own, reference)
     ref_vertices = dataset_files.apply(room_to_ref, mesh.vertices)
@@ -111,8 +113,9 @@ def _environment(cfg: SampleConfig, env: EnvPlan, rscan: Path, rel_index: dict, 
             transform = rescan_transform(r, ref_yaw - scan_yaw(r, scene, cfg), tilted=not cfg.axis_aligned)
             room_to_own = np.linalg.inv(transform) @ room_to_ref
             rescans.append(dataset_files.rescan_entry(scan_id, transform, changes.removed, changes.moved, room_to_ref))
+        surfaces = env_rng(cfg.seed, env.index, SURFACE_STREAM + j) if cfg.generator >= 3 else None
         e, n, rule[scan_id] = _scan(rscan, scan_id, objects, lumps, (room_to_ref, room_to_own), spacing, r, j == 0,
-                                    rel_index, room)
+                                    rel_index, room, surfaces)
         entries += e
         counts.append(n)
         if on_scan is not None:

@@ -8,6 +8,7 @@ import numpy as np
 from oar_samplegen.catalog import label_mapping
 from oar_samplegen.rooms import Obj
 from oar_samplegen.shapes import parts_mesh
+from oar_samplegen.surfaces import roughen
 
 NOISE_STD = 0.002  # metres of reconstruction noise on every vertex
 ORDER_CELL = 0.5  # vertices are ordered by coarse spatial cell, interleaving objects as real meshes do
@@ -27,8 +28,10 @@ class ScanMesh:
     parts: np.ndarray
 
 
-def mesh_scene(objects: list[Obj], unlabelled: list[tuple], spacing: float, rng: np.random.Generator) -> ScanMesh:
-    """All objects' parts meshed at ``spacing``, posed in the room frame; unlabelled: room-frame parts of objectId 0."""
+def mesh_scene(objects: list[Obj], unlabelled: list[tuple], spacing: float, rng: np.random.Generator,
+               surface_rng: np.random.Generator | None = None) -> ScanMesh:
+    """All objects' parts meshed at ``spacing``, posed in the room frame; unlabelled: room-frame parts of objectId 0.
+    surface_rng: floors, walls and ceilings roughened from it (generator 3, oar_samplegen.surfaces); None: planes."""
     verts, faces, segs, ids, base = [], [], [], [], 0
     pieces = [(o.oid, o.parts, o) for o in objects] + [(0, [p], None) for p in unlabelled]
     for oid, parts, obj in pieces:
@@ -40,9 +43,11 @@ def mesh_scene(objects: list[Obj], unlabelled: list[tuple], spacing: float, rng:
         segs.append(s + (len(ids) << 40))  # pieces apart, parts and tiles apart inside
         ids.append(np.full(len(v), oid, np.int64))
         base += len(v)
-    v = np.concatenate(verts)
+    v, object_ids = np.concatenate(verts), np.concatenate(ids)
+    if surface_rng is not None:
+        v = roughen(v, object_ids, {o.oid: o.label for o in objects}, surface_rng)
     v = v + rng.normal(0.0, NOISE_STD, v.shape)
-    object_ids, faces_all, seg_keys = np.concatenate(ids), np.concatenate(faces), np.concatenate(segs)
+    faces_all, seg_keys = np.concatenate(faces), np.concatenate(segs)
     order = _spatial_order(v)
     inverse = np.empty_like(order)
     inverse[order] = np.arange(len(order))

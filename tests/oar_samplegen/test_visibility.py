@@ -10,6 +10,7 @@ from oar_data.ply import read_ply
 from oar_samplegen import SampleConfig, make_samples
 from oar_samplegen.meshing import mesh_scene
 from oar_samplegen.rooms import Obj
+from oar_samplegen.surfaces import STRUCTURE
 from oar_samplegen.visibility import EYE_Z, WALL_CLEAR, keep_vertices, viewpoints, visible_vertices
 
 SPACING = 0.05
@@ -84,7 +85,7 @@ def test_viewpoints_stand_clear_of_walls_and_tall_objects():
 @pytest.fixture(scope="module")
 def both_generators(tmp_path_factory):
     out = {}
-    for g in (1, 2):
+    for g in (1, 2, 3):
         root = tmp_path_factory.mktemp(f"gen{g}")
         make_samples(SampleConfig(out=str(root), scans=3, seed=4, density=0.2, generator=g, progress=False))
         out[g] = root
@@ -103,9 +104,51 @@ def test_generator_2_writes_fewer_vertices_and_the_same_annotation(both_generato
         assert json.loads((root / "3DSSG_subset" / "oar_samples.json").read_text())["generator"] == g
 
 
+def test_generator_3_moves_only_floors_walls_and_ceilings(both_generators):
+    """Its own random stream: the annotation is generator 2's byte for byte, and so is every vertex of the scans'
+    other objects; a structure object's points get the real thickness (oar_samplegen.surfaces)."""
+    g2, g3 = both_generators[2], both_generators[3]
+    for name in ("relationships_train.json", "relationships_validation.json", "oar_directional_rule.json"):
+        assert (g2 / "3DSSG_subset" / name).read_bytes() == (g3 / "3DSSG_subset" / name).read_bytes()
+    moved = kept = 0
+    for scan in sorted(p.name for p in (g2 / "3RScan").iterdir() if p.is_dir()):
+        a, b = read_ply(g2 / "3RScan" / scan / ALIGNED), read_ply(g3 / "3RScan" / scan / ALIGNED)
+        labels = {o["objectId"]: o["label"] for o in
+                  json.loads((g2 / "3RScan" / scan / "semseg.v2.json").read_text())["segGroups"]}
+        structure = np.isin(np.vectorize(lambda i: labels.get(int(i), ""))(a.object_ids), STRUCTURE)
+        other_a = {tuple(v) for v in np.round(a.vertices[~structure], 5)}
+        other_b = {tuple(v) for v, i in zip(np.round(b.vertices, 5), b.object_ids)
+                   if labels.get(int(i), "") not in STRUCTURE}
+        kept += len(other_a & other_b)
+        moved += len(other_a ^ other_b)
+        for oid in (i for i, label in labels.items() if label in STRUCTURE):
+            pts = b.vertices[b.object_ids == oid].astype(np.float64)
+            if len(pts) > 100:
+                c = pts - pts.mean(0)
+                assert 0.01 < np.sqrt(np.linalg.eigvalsh(c.T @ c / len(c))[0]) < 0.05, (scan, oid)
+    assert kept > 1000 and moved <= 0.05 * kept  # occlusion by a moved wall may show or hide a few others
+
+
+def test_roughen_moves_structure_along_its_normal_by_the_thickness():
+    from oar_samplegen.surfaces import THICKNESS, roughen
+
+    rng = np.random.default_rng(0)
+    floor = np.c_[rng.uniform(0, 4, (4000, 2)), np.zeros(4000)]
+    wall = np.c_[rng.uniform(0, 4, 4000), np.full(4000, 2.0), rng.uniform(0, 2.5, 4000)]
+    chair = rng.uniform(0, 1, (500, 3))
+    v, ids = np.concatenate([floor, wall, chair]), np.repeat([1, 2, 3], [4000, 4000, 500])
+    out = roughen(v, ids, {1: "floor", 2: "wall", 3: "chair"}, np.random.default_rng(1))
+    d = out - v
+    np.testing.assert_array_equal(d[ids == 3], 0)
+    assert np.abs(d[ids == 1][:, :2]).max() < 1e-12 and np.abs(d[ids == 2][:, [0, 2]]).max() < 1e-12
+    for k, axis in ((1, 2), (2, 1)):  # signed, along the floor's z and the wall's y
+        assert 0.6 * THICKNESS < d[ids == k][:, axis].std() < 1.4 * THICKNESS
+    np.testing.assert_array_equal(out, roughen(v, ids, {1: "floor", 2: "wall", 3: "chair"}, np.random.default_rng(1)))
+
+
 def test_an_unknown_generator_is_refused():
     with pytest.raises(ValueError, match="generator"):
-        SampleConfig(out="x", generator=3)
+        SampleConfig(out="x", generator=4)
 
 
 def test_generator_1_still_writes_the_shipped_samples_byte_for_byte(tmp_path):
