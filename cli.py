@@ -104,15 +104,25 @@ class StageCommand(click.Command):
         import dataclasses
         import importlib
 
-        defaults: dict = {}
-        for path in reversed(self.configs):
-            module, name = path.split(":")
-            fields = dataclasses.fields(getattr(importlib.import_module(module), name))
-            defaults.update({f.name: f.default for f in fields if f.default is not dataclasses.MISSING})
-        for param in self.params:
-            if isinstance(param, ConfigOption):
-                param.default = defaults[param.name]
-        return super().parse_args(ctx, args)
+        from oar_data import signals
+
+        # The stages' imports take seconds (torch): a signal then ends as in the command (one line, exit 130 /
+        # 143), not as click's "Aborted!" (exit 1) or a kill (-15). Nothing is written yet.
+        signals.install()
+        try:
+            defaults: dict = {}
+            for path in reversed(self.configs):
+                module, name = path.split(":")
+                fields = dataclasses.fields(getattr(importlib.import_module(module), name))
+                defaults.update({f.name: f.default for f in fields if f.default is not dataclasses.MISSING})
+            for param in self.params:
+                if isinstance(param, ConfigOption):
+                    param.default = defaults[param.name]
+            return super().parse_args(ctx, args)
+        except KeyboardInterrupt as e:
+            signum = signals.received() or getattr(e, "signum", 2)  # raised, not signalled: a Ctrl-C still
+            click.echo(f"\n{ctx.command_path}: {signals.stopped_message(signum, '--resume' in args)}", err=True)
+            raise click.exceptions.Exit(128 + signum) from None
 
 
 class FloatRange(click.FloatRange):
@@ -171,7 +181,9 @@ def main() -> None:
         help="Also write the rule's directional labels at every 15 degrees (3DSSG_subset/"
              "oar_directional_rule.json, an OAR extension: docs/formats.md), for `oar evaluate --dense`.")
 @option("--overwrite", is_flag=True, help="Replace an existing sample set in OUT.")
-@option("--generator", type=click.IntRange(1, 2), help="2: what a scanner sees; 1: every face (published benchmarks).")
+@option("--generator", type=click.IntRange(1, 3),
+        help="3: what a scanner sees, floors and walls as rough as real ones; 2: what a scanner sees; 1: every "
+             "face (published benchmarks).")
 def make_samples(out, scans, seed, density, axis_aligned, heading, val_fraction, rule_labels, overwrite, generator):
     """Write synthetic scans in the real 3RScan v2 + 3DSSG layout (for demos, tests and benchmarks).
 

@@ -55,9 +55,15 @@ def _unsafe_globals(path: Path) -> list[str]:
 
 
 def _refused(path: Path, e: Exception) -> Exception:
-    """The CheckpointError for a file torch.load(weights_only=True) refused or could not read."""
+    """The CheckpointError for a file torch.load(weights_only=True) refused or could not read; first the
+    ResourceError when the machine ran out of something while reading (memory, open files): the file is fine
+    then, and calling it "unreadable" would send the user to retrain a good checkpoint."""
+    from oar_data.errors import resource_error
     from pipelines.errors import CheckpointError
 
+    mapped = resource_error(path, e, "reading")
+    if mapped is not None:
+        return mapped
     found = _unsafe_globals(path) if zipfile.is_zipfile(path) else []
     if not found:
         m = re.search(r"Unsupported global: GLOBAL (\S+)", str(e))

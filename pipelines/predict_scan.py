@@ -39,6 +39,8 @@ from pipelines.graph_format import (
     file_attrs,
     frame_tag,
     json_entry,
+    open_memory_h5,
+    save_memory_h5,
     write_h5_item,
 )
 from pipelines.graph_pictures import draw_view
@@ -384,15 +386,19 @@ def graph_entry(item: dict, given: dict[int, str | None], classes, relationships
 
 
 def write_h5(tmp: Path, frames: list[tuple[Observer, dict]], points0: np.ndarray, ck: dict, cfg: PredictConfig,
-             src: ScanSource, scan=None) -> None:
+             src: ScanSource, scan=None, path: Path | None = None) -> None:
     """graph.h5 in the export's dense layout: /<θ>/<scan>_0/ holds the arrays of each frame (the group's attrs
     its observer); gt_obj is the given class (-1 where unknown), gt_rel all zeros (a user's scan has no
     ground-truth relationships). /points holds the sampled points in the reference frame; /scan_vertices the
     scan's own vertices (at most SCAN_VERTICES_MAX, evenly strided) with their colours and instance ids (what
-    `oar view` draws); the root's ``observer`` is the first frame's."""
-    import h5py
+    `oar view` draws); the root's ``observer`` is the first frame's.
 
-    with h5py.File(tmp, "w", track_order=True) as f:
+    Built in memory and written to ``tmp`` in one plain write (graph_format.open_memory_h5, as the export does):
+    HDF5 writing past ``ulimit -f`` or onto a full disk itself crashes, leaving the temporaries and the lock.
+    ``path``: the final name the errors give (default ``tmp``)."""
+    path = tmp if path is None else path
+    with ExitStack() as stack:
+        f = open_memory_h5(stack, tmp, path)
         f.attrs.update({**file_attrs(ck["classes"], ck["relationships"], "predict", cfg.threshold,
                                      [o.theta for o, _ in frames], cfg.checkpoint),
                         "scan": str(src.path), "model_cfg": dumps(ck.get("model_cfg", {})),
@@ -406,6 +412,7 @@ def write_h5(tmp: Path, frames: list[tuple[Observer, dict]], points0: np.ndarray
         f[POINTS].attrs["frame"] = "reference (θ = 0): (K, P, 3), objects in the order of object_ids"
         if scan is not None:
             write_scan_vertices(f, scan)
+        save_memory_h5(f, tmp, path)
 
 
 def write_scan_vertices(f, scan) -> None:
@@ -574,7 +581,8 @@ def write_outputs(cfg: PredictConfig, paths: dict[str, Path], frames: list[tuple
         with names_full_disk(paths["graph.json"]), open(tmp["graph.json"], "w", encoding="utf-8") as f:
             json.dump({"scans": [entry for _, _, entry in frames]}, f, allow_nan=False)  # strict JSON
         with names_full_disk(paths["graph.h5"]):
-            write_h5(tmp["graph.h5"], [(o, item) for o, item, _ in frames], points0, ck, cfg, src, scan)
+            write_h5(tmp["graph.h5"], [(o, item) for o, item, _ in frames], points0, ck, cfg, src, scan,
+                     paths["graph.h5"])
         for name, (observer, item, entry) in zip(pictures, frames):
             with names_full_disk(paths[name]):
                 draw_view(item, entry, tuple(ck["relationships"])[1:], observer, cfg.threshold, cfg.max_arrows,
