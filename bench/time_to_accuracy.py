@@ -33,7 +33,7 @@ from pathlib import Path
 
 from _common import EPOCH_SUBGRAPHS
 
-from oar_data.layout import MANIFEST
+from oar_data.layout import MANIFEST, RSCAN_DIR, SSG_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
 METRICS = ("sgcls_mR@50", "predcls_R@50")
@@ -103,7 +103,7 @@ def make_benchmark(work: Path) -> Path:
     if shards.exists():
         shutil.rmtree(shards)
     say(f"preprocessing into {shards}")
-    _check_call([*oar, "preprocess", "--rscan", str(bench / "3RScan"), "--ssg", str(bench / "3DSSG_subset"),
+    _check_call([*oar, "preprocess", "--rscan", str(bench / RSCAN_DIR), "--ssg", str(bench / SSG_DIR),
                  "--out", str(shards)])
     write_text(stamp, json.dumps(list(BENCHMARK)))
     return shards
@@ -167,7 +167,7 @@ def run_one(name: str, setting: Setting, common: tuple[str, ...], shards: Path, 
     """The result of one (setting, seed), and whether it was trained now: kept from folder/result.json when that is
     this run's, else trained (resumed where an earlier call left a checkpoint)."""
     from oar_data.atomic import dumps, write_text
-    from pipelines.run_folder import prepare_run_folder
+    from pipelines.run_folder import LOG, prepare_run_folder
 
     want = {"setting": name, "procs": setting.procs, "options": train_options(setting, common, seed), "seed": seed,
             "shards": ident}
@@ -191,7 +191,7 @@ def run_one(name: str, setting: Setting, common: tuple[str, ...], shards: Path, 
     if res.returncode != 0 and "the run diverged" not in res.stderr:
         sys.exit(f"{name} seed {seed}: `oar train` exit {res.returncode}\n{res.stderr[-3000:]}")
     result = want | {"status": "done" if res.returncode == 0 else "diverged", "process_s": process_s,
-                     "resumed": resume, "curve": curve(out / "log.jsonl") if (out / "log.jsonl").is_file() else []}
+                     "resumed": resume, "curve": curve(out / LOG) if (out / LOG).is_file() else []}
     write_text(result_path, dumps(result, result_path, indent=1) + "\n")
     return result, True
 

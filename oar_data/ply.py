@@ -64,10 +64,14 @@ class _Header:
     data_start: int
 
 
-def read_ply(path: str | os.PathLike) -> PlyScan:
-    """Read one ``labels.instances[.align].annotated.v2.ply``; faces: (M, 3) int64, M may be 0."""
+def read_ply(path: str | os.PathLike, data: bytes | None = None) -> PlyScan:
+    """Read one ``labels.instances[.align].annotated.v2.ply``; faces: (M, 3) int64, M may be 0.
+
+    data: the file's bytes where the caller has read them already (`oar turn-dataset` checks the very bytes it
+    then turns: one read, and nothing can change in between); read from ``path`` when None. Errors name ``path``.
+    """
     path = os.fspath(path)
-    data = _read_bytes(path)
+    data = _read_bytes(path) if data is None else data
     header = _parse_header(path, data)
     if header.fmt == "ascii":
         xyz, labels, faces = _read_ascii(path, data, header)

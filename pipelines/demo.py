@@ -46,7 +46,8 @@ def observer_view(ckpt: Path, samples: Path, out: Path, progress: bool) -> dict:
 def run(cfg: DemoConfig) -> dict:
     from oar_data.errors import MissingFileError
     from pipelines import evaluate, export_graphs, preprocess, train
-    from pipelines.run_folder import prepare_run_folder
+    from pipelines.evaluate_report import METRICS_JSON, TABLES_TXT
+    from pipelines.run_folder import BEST, CURVES, LOG, prepare_run_folder
 
     samples, out = Path(cfg.samples), Path(cfg.out)
     if not (samples / RSCAN_DIR / RSCAN_JSON).is_file():
@@ -64,7 +65,7 @@ def run(cfg: DemoConfig) -> dict:
     train.run(train.TrainConfig(shards=str(shards), out=str(run_dir), epochs=cfg.epochs, seed=cfg.seed, resume=resume,
                                 lr=cfg.lr, warmup_epochs=1, progress=cfg.progress), train.model_config(shards))
     _step("train", t0)
-    ckpt = run_dir / "best.pt"
+    ckpt = run_dir / BEST
     from pipelines.evaluate_report import render_tables
 
     res = evaluate.run(evaluate.EvaluateConfig(checkpoints=(str(ckpt),), shards=str(shards), out=str(out / "eval"),
@@ -83,9 +84,8 @@ def run(cfg: DemoConfig) -> dict:
     page = write_view(ViewConfig(input=str(out / "observer"), out=str(out / "view.html")))["html"]
     _step("view", t0)
     where = {"shards": shards, "inspect": f"oar inspect {shards}", "checkpoint": ckpt,
-             "training log": run_dir / "log.jsonl",
-             "training curves": run_dir / "curves.png", "metrics": out / "eval" / "metrics.json",
-             "tables": out / "eval" / "tables.txt",
+             "training log": run_dir / LOG, "training curves": run_dir / CURVES,
+             "metrics": out / "eval" / METRICS_JSON, "tables": out / "eval" / TABLES_TXT,
              "graphs": out / "graphs", "observer view": view["picture"], "observer graph": view["json"],
              "view page": page}
     print(f"[demo] finished in {time.perf_counter() - t0:.0f} s. Results:")

@@ -27,8 +27,13 @@ from pipelines.paper_tables import (
     table3_value,
 )
 
-OUTPUTS = ("metrics.json", "metrics.csv", "tables.txt", "overall_r50.png", "per_predicate_r50.png")
-DENSE_OUTPUTS = ("dense.csv", "dense.png")
+# The files of `oar evaluate --out`: every figure, one CSV row per checkpoint × frame, the paper's tables and two
+# plots; with a dense sweep also its CSV and plot.
+METRICS_JSON, METRICS_CSV, TABLES_TXT = "metrics.json", "metrics.csv", "tables.txt"
+OVERALL_PNG, PER_PREDICATE_PNG = "overall_r50.png", "per_predicate_r50.png"
+DENSE_CSV, DENSE_PNG = "dense.csv", "dense.png"
+OUTPUTS = (METRICS_JSON, METRICS_CSV, TABLES_TXT, OVERALL_PNG, PER_PREDICATE_PNG)
+DENSE_OUTPUTS = (DENSE_CSV, DENSE_PNG)
 
 _FAMILIES = (("predcls", SCENE_KEYS), ("sgcls", SCENE_KEYS), ("object", ("R@1", "R@5")),
              ("predicate", ("R@1", "R@3")), ("triplet", ("R@50", "R@100")))
@@ -404,13 +409,13 @@ def write_outputs(result: dict, out: Path) -> None:
     check_file_targets([*(out / n for n in names), *stale])
     with ExitStack() as stack:
         tmp = {n: stack.enter_context(atomic_path(out / n)) for n in names}
-        writers = {"metrics.json": lambda p: p.write_text(dumps(result, out / "metrics.json", indent=1), "utf-8"),
-                   "metrics.csv": lambda p: p.write_text(to_csv(*csv_rows(result)), "utf-8"),
-                   "tables.txt": lambda p: p.write_text(render_tables(result), "utf-8"),
-                   "overall_r50.png": lambda p: plot_overall(result, p),
-                   "per_predicate_r50.png": lambda p: plot_per_predicate(result, p),
-                   "dense.csv": lambda p: p.write_text(to_csv(*dense_rows(result)), "utf-8"),
-                   "dense.png": lambda p: plot_dense(result, p)}
+        writers = {METRICS_JSON: lambda p: p.write_text(dumps(result, out / METRICS_JSON, indent=1), "utf-8"),
+                   METRICS_CSV: lambda p: p.write_text(to_csv(*csv_rows(result)), "utf-8"),
+                   TABLES_TXT: lambda p: p.write_text(render_tables(result), "utf-8"),
+                   OVERALL_PNG: lambda p: plot_overall(result, p),
+                   PER_PREDICATE_PNG: lambda p: plot_per_predicate(result, p),
+                   DENSE_CSV: lambda p: p.write_text(to_csv(*dense_rows(result)), "utf-8"),
+                   DENSE_PNG: lambda p: plot_dense(result, p)}
         for name in names:
             with names_full_disk(out / name):
                 writers[name](tmp[name])

@@ -24,7 +24,7 @@ from oar_data.registry import DEVICES, OBJECTIVES, PRECISIONS
 from pipelines.checkpoint import plot_curves, save
 from pipelines.encoder_init import ENCODER_FILE, encoder_payload
 from pipelines.lr_schedule import lr_factor
-from pipelines.run_folder import CURVES, check_run_folder, keep_log_before, restore, training_payload
+from pipelines.run_folder import CURVES, LAST, LOG, check_run_folder, keep_log_before, restore, training_payload
 
 RUN_KIND = "oar-pretrain-run"
 # Logistic-regression probe: L-BFGS iterations on the full train set and its L2 weight (on standardised features).
@@ -166,7 +166,7 @@ def _setup(cfg: PretrainConfig, model_cfg):
     if resumed is not None and resumed.get("kind") != RUN_KIND:
         from pipelines.errors import CheckpointError
 
-        raise CheckpointError(Path(cfg.out) / "last.pt", f"kind {resumed.get('kind', '(absent)')!r}",
+        raise CheckpointError(Path(cfg.out) / LAST, f"kind {resumed.get('kind', '(absent)')!r}",
                               f"last.pt of `oar pretrain` (kind {RUN_KIND!r}), not of another stage")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -177,15 +177,15 @@ def _setup(cfg: PretrainConfig, model_cfg):
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, steps, cfg.epochs, cfg.warmup_epochs))
     state = {"start_epoch": 0, "best": -1.0, "history": []}
     if resumed is not None:
-        start, best, history = restore(resumed, pre, opt, sched, out / "last.pt")
+        start, best, history = restore(resumed, pre, opt, sched, out / LAST)
         state = {"start_epoch": start, "best": best, "history": history}
     probe = {"train_points": points, "train_labels": object_labels(cfg.shards, "train"),
              "val_points": split_objects(cfg.shards, "validation")}
     probe["val_labels"] = object_labels(cfg.shards, "validation") if len(probe["val_points"]) else np.zeros(0)
-    keep_log_before(out / "log.jsonl", state["start_epoch"])
+    keep_log_before(out / LOG, state["start_epoch"])
     if state["start_epoch"] == 0:  # the probe of the random encoder: what pretraining is measured against
         acc = linear_probe(pre.encoder, probe, cfg.batch_size)
-        append_line(out / "log.jsonl", dumps({"kind": "val", "epoch": -1, "probe_acc": acc}))
+        append_line(out / LOG, dumps({"kind": "val", "epoch": -1, "probe_acc": acc}))
         print(f"linear probe before pretraining: {acc:.1f} % object accuracy on validation", flush=True)
     return pre, opt, sched, points, probe, steps, manifest, state
 
@@ -239,17 +239,17 @@ def _run(cfg: PretrainConfig, model_cfg) -> dict:
     pre, opt, sched, points, probe, steps, manifest, state = _setup(cfg, model_cfg)
     out, history = Path(cfg.out), state["history"]
     for epoch in range(state["start_epoch"], cfg.epochs):
-        rec = _epoch(cfg, pre, opt, sched, points, steps, epoch, out / "log.jsonl")
+        rec = _epoch(cfg, pre, opt, sched, points, steps, epoch, out / LOG)
         rec["probe_acc"] = linear_probe(pre.encoder, probe, cfg.batch_size)
         history.append(rec)
-        append_line(out / "log.jsonl", dumps(rec))
+        append_line(out / LOG, dumps(rec))
         print(f"epoch {epoch + 1}/{cfg.epochs}: linear probe {rec['probe_acc']:.1f} % object accuracy on validation",
               flush=True)
         state["best"] = max(state["best"], rec["probe_acc"])
         save(out / ENCODER_FILE, encoder_payload(pre.encoder, model_cfg, manifest, asdict(cfg), epoch))
-        save(out / "last.pt", training_payload(pre, opt, sched, epoch, state["best"], history, asdict(cfg), model_cfg,
-                                               manifest) | {"kind": RUN_KIND})
-        plot_curves(out / "log.jsonl", out / CURVES, parts=(), metrics=("probe_acc",),
+        save(out / LAST, training_payload(pre, opt, sched, epoch, state["best"], history, asdict(cfg), model_cfg,
+                                          manifest) | {"kind": RUN_KIND})
+        plot_curves(out / LOG, out / CURVES, parts=(), metrics=("probe_acc",),
                     title="linear probe on validation")
     return {"out": str(out), "objects": len(points), "history": history,
             "probe_acc": [r["probe_acc"] for r in history]}

@@ -15,16 +15,19 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from oar_data.atomic import write_text
+from oar_data.atomic import temp_name, write_text
+from oar_data.layout import MANIFEST
 from oar_data.registry import AUTO_PRECISION
 from pipelines.checkpoint import check_compatible, load, load_weights
 
-# What a run folder holds: `oar train` refuses a folder with any of RUN_FILES unless --resume continues it.
-CHECKPOINTS = ("last.pt", "best.pt")
-RUN_FILES = (*CHECKPOINTS, "log.jsonl")
-CURVES = "curves.png"
+# What a run folder holds: the checkpoint of the last finished epoch (what --resume continues), the best one, the
+# log (one JSON record a line) and its plot. `oar train` refuses a folder with any of RUN_FILES unless --resume
+# continues it.
+LAST, BEST, LOG, CURVES = "last.pt", "best.pt", "log.jsonl", "curves.png"
+CHECKPOINTS = (LAST, BEST)
+RUN_FILES = (*CHECKPOINTS, LOG)
 # What a run killed before its first last.pt can leave (the log's temporary name included): nothing to resume.
-RUN_PARTIALS = ("best.pt", "log.jsonl", "log.jsonl.tmp", CURVES)
+RUN_PARTIALS = (BEST, LOG, temp_name(Path(LOG)).name, CURVES)
 # Options that do not change what a run computes: a resumed run may set them anew, and they are no part of a run's
 # identity. Every other TrainConfig field (epochs included: the cosine schedule spans all epochs) must be the
 # checkpoint's. init is a path: what a run started from is the file's digest, recorded as the checkpoint's "init".
@@ -228,9 +231,9 @@ def check_run_folder(cfg, model_cfg, manifest: dict, init: dict | None = None) -
     from pipelines.errors import CheckpointError
 
     out = Path(cfg.out)
-    last = out / "last.pt"
+    last = out / LAST
     saved = [n for n in CHECKPOINTS if (out / n).exists()]
-    if cfg.resume and not last.is_file() and (saved or not (out / "log.jsonl").exists()):
+    if cfg.resume and not last.is_file() and (saved or not (out / LOG).exists()):
         raise MissingFileError(last, "checkpoint to resume", "last.pt of an interrupted run, written at the end of "
                                "each epoch (without it there is nothing to resume: start anew with another --out)")
     if not saved:
@@ -247,12 +250,12 @@ def check_run_folder(cfg, model_cfg, manifest: dict, init: dict | None = None) -
                               "the model switches and sizes of the run being resumed (or another --out)")
     if ck.get("shards_config_hash") != manifest["config_hash"]:
         raise CheckpointError(last, f"shards config hash {ck.get('shards_config_hash')!r} in the checkpoint",
-                              f"{manifest['config_hash']!r} of {Path(cfg.shards) / 'manifest.json'}: the run was "
+                              f"{manifest['config_hash']!r} of {Path(cfg.shards) / MANIFEST}: the run was "
                               "trained on other shards (resume on those, or start anew with another --out)")
     digest = migrated("checkpoint", ck)["shards_digest"]
     if digest is not None and digest != data_digest(manifest):
         raise CheckpointError(last, f"shards data digest {digest!r} in the checkpoint",
-                              f"{data_digest(manifest)!r} of {Path(cfg.shards) / 'manifest.json'} (`oar inspect` "
+                              f"{data_digest(manifest)!r} of {Path(cfg.shards) / MANIFEST} (`oar inspect` "
                               "shows it): the run was trained on shards of other data, made with the same options "
                               "(resume on those, or start anew with another --out)")
     now, then = asdict(cfg), migrated("train", ck.get("train_cfg", {}))
@@ -331,7 +334,7 @@ def prepare_run_folder(out: Path) -> bool:
     """Whether the run in ``out`` resumes: True when last.pt is there. Without it the folder holds at most what a
     run killed during its first epoch leaves (RUN_PARTIALS), which is removed: there is nothing to resume, and
     train refuses a folder that holds a run. Other files are left alone."""
-    if (out / "last.pt").is_file():
+    if (out / LAST).is_file():
         return True
     for name in RUN_PARTIALS:
         (out / name).unlink(missing_ok=True)

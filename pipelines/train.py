@@ -21,7 +21,17 @@ from oar_data.folders import owned_folder
 from oar_data.registry import AUGMENTS, AUTO_PRECISION, DEVICES, LR_SCALINGS, PRECISIONS
 from pipelines.checkpoint import check_finite_weights, load, load_weights, plot_curves, save
 from pipelines.lr_schedule import DEFAULT_CHANGES, PAPER_SCHEDULE, lr_factor, scaled_lr, warmup_note
-from pipelines.run_folder import CURVES, check_run_folder, keep_log_before, restore, run_precision, training_payload
+from pipelines.run_folder import (
+    BEST,
+    CURVES,
+    LAST,
+    LOG,
+    check_run_folder,
+    keep_log_before,
+    restore,
+    run_precision,
+    training_payload,
+)
 
 # curves.png is redrawn after an epoch only when this many seconds have passed since it was last drawn, and after
 # the last epoch: a drawing costs a sizeable share of a short epoch (the demo's).
@@ -178,10 +188,10 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
         opt, lambda s: lr_factor(s, steps_per_epoch, cfg.epochs, cfg.warmup_epochs, cfg.warmup_steps))
     run = Run(cfg, model_cfg, dist, rank, stream, manifest, model,
               torch.nn.parallel.DistributedDataParallel(model) if dist else model, opt, sched,
-              ShardSet(cfg.shards, "validation") if rank == 0 else None, steps_per_epoch, out, out / "log.jsonl",
+              ShardSet(cfg.shards, "validation") if rank == 0 else None, steps_per_epoch, out, out / LOG,
               init=init)
     if resumed is not None:
-        run.start_epoch, run.best, run.history = restore(resumed, model, opt, sched, out / "last.pt")
+        run.start_epoch, run.best, run.history = restore(resumed, model, opt, sched, out / LAST)
     run.step = run.start_epoch * steps_per_epoch
     if rank == 0:
         keep_log_before(run.log_path, run.start_epoch)  # a resumed run redoes start_epoch: its old lines go
@@ -287,8 +297,8 @@ def end_epoch(run: Run, epoch: int, rec: dict) -> None:
         score = rec.get("sgcls_mR@50")
         if score is not None and score > run.best:
             run.best = payload["best"] = score
-            save(run.out / "best.pt", payload | {"best_epoch": epoch})
-        save(run.out / "last.pt", payload)
+            save(run.out / BEST, payload | {"best_epoch": epoch})
+        save(run.out / LAST, payload)
         if epoch + 1 == cfg.epochs or time.perf_counter() - run.plotted >= CURVES_EVERY_S:
             plot_curves(run.log_path, run.out / CURVES)
             run.plotted = time.perf_counter()
@@ -304,8 +314,8 @@ def run(cfg: TrainConfig, model_cfg) -> dict:
         r = setup(cfg, model_cfg)
         for epoch in range(r.start_epoch, cfg.epochs):
             end_epoch(r, epoch, train_epoch(r, epoch))
-        if r.rank == 0 and not (r.out / "best.pt").exists():  # no validation split: keep the last one
-            save(r.out / "best.pt", load(r.out / "last.pt"))
+        if r.rank == 0 and not (r.out / BEST).exists():  # no validation split: keep the last one
+            save(r.out / BEST, load(r.out / LAST))
     if r.dist:
         r.dist.destroy_process_group()
     return {"out": str(r.out), "best_sgcls_mR@50": r.best, "history": r.history, "rank": r.rank, "steps": r.step}

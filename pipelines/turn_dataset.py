@@ -123,6 +123,13 @@ def label_source(theta: float, directional: str, has_rule: bool) -> str:
 
 # ---------------------------------------------------------------- PLY
 
+# Rows are turned in blocks of this many bytes: the block's masks and run arrays stay in the L2 cache (1 MiB here),
+# where a whole 5 MB vertex block at once is ~10% slower, and 64 KiB blocks ~30% slower from per-block overhead
+# (bench/turn_dataset.py).
+_BLOCK = 1 << 18
+_NL, _SPACE, _MINUS, _PLUS = 10, 32, ord("-"), ord("+")
+_FROM_X, _FROM_REST = 1, 2  # codes of the output bytes copied from the input (distinct from '-' and ' ')
+
 
 def _data_start(data: bytes) -> int:
     """Offset of the first byte after ``end_header`` (read_ply has checked the header already)."""
@@ -130,79 +137,112 @@ def _data_start(data: bytes) -> int:
     return m.end()
 
 
-def _turn_ascii(data: bytes, start: int, n: int, theta: int) -> bytes | None:
-    """The PLY text with each vertex row's x and y tokens moved and their signs flipped for a cardinal θ (exactly
-    rotate_points' values, whose factors are 0 and ±1), the rest of every byte kept: formatting 80k rows anew costs
-    ~0.8 s, this ~50 ms (bench/turn_dataset.py). None where rows are not single-space separated (the caller then
-    writes the rotated values instead)."""
+def _turn_ascii(data: bytes, start: int, n: int, theta: int) -> list | None:
+    """The PLY text, as buffers to write in order, with each vertex row's x and y tokens moved and their signs
+    flipped for a cardinal θ (exactly rotate_points' values, whose factors are 0 and ±1), the rest of every byte
+    kept: formatting 80k rows anew costs ~0.4 s, this ~25 ms (bench/turn_dataset.py). None where the first n rows
+    are not single-space separated, 11 tokens each (the caller then writes the rotated values instead)."""
     if n == 0:
-        return data
-    body = np.frombuffer(data, np.uint8, offset=start)
-    nl = np.flatnonzero(body == 10)
-    if len(nl) < n:
-        return None
-    end = int(nl[n - 1]) + 1
-    rows = body[:end]
-    sp = np.flatnonzero(rows == 32)
-    nl = nl[:n]
-    row_start = np.concatenate([[0], nl[:-1] + 1])
-    if len(sp) != 10 * n or (np.searchsorted(sp, nl) != 10 * np.arange(1, n + 1)).any():
-        return None
-    s1, s2 = sp[0::10], sp[1::10]
-    if (s1 <= row_start).any() or (s2 <= s1 + 1).any():
-        return None
-    src = np.concatenate([rows, np.frombuffer(b"-", np.uint8)])  # index len(rows): a '-' to insert
-    minus = len(rows)
-    toks = []
-    for lo, hi in ((row_start, s1), (s1 + 1, s2)):  # x, y: sign flag and magnitude range
-        first = src[lo]
-        signed = (first == ord("-")) | (first == ord("+"))
-        toks.append((first == ord("-"), lo + signed, hi))
+        return [data]
     c, s = {90: (0, 1), 180: (-1, 0), 270: (0, -1)}[theta]
-    # x' = c x - s y, y' = s x + c y: each is ±x or ±y.
-    new = []
-    for a, b in ((c, -s), (s, c)):
-        k, sign = (0, a) if a else (1, b)
-        neg, lo, hi = toks[k]
-        new.append((neg ^ (sign < 0), lo, hi))
-    segs = []  # per row: [sign x', x', space, sign y', y', rest from the second space through the newline]
-    for neg, lo, hi in new:
-        segs.append((np.full(n, minus), neg))
-        segs.append((lo, hi - lo))
-        if len(segs) == 2:
-            segs.append((s1, np.ones(n, np.int64)))
-    segs.append((s2, nl + 1 - s2))
-    # int32 (a PLY body is far below 2 GiB): half the memory traffic of int64 in the gather below.
-    starts = np.stack([np.asarray(a, np.int32) for a, _ in segs], axis=1).ravel()
-    lens = np.stack([np.asarray(b, np.int32) for _, b in segs], axis=1).ravel()
-    # The gather index, one cumsum: +1 per byte, and at each segment's first byte the jump to its source.
-    step = np.ones(int(lens.sum()), np.int32)
-    first = np.cumsum(lens) - lens
-    nonempty = lens > 0
-    first, starts, lens = first[nonempty], starts[nonempty], lens[nonempty]
-    step[first[0]] = starts[0]
-    step[first[1:]] = starts[1:] - (starts[:-1] + lens[:-1] - 1)
-    index = np.cumsum(step, dtype=np.int32)
-    return data[:start] + src[index].tobytes() + data[start + end:]
+    # x' = c x - s y, y' = s x + c y: each is ±x or ±y; per output token (which input token, its sign flipped).
+    plan = [(0, a < 0) if a else (1, b < 0) for a, b in ((c, -s), (s, c))]
+    body = np.frombuffer(data, np.uint8, offset=start)
+    pieces, pos, left, width = [memoryview(data)[:start]], 0, n, _BLOCK
+    while left:
+        block = body[pos:pos + width]
+        sep = np.flatnonzero(block <= _SPACE)  # one compare; other control bytes are token bytes, dropped below
+        kind = block[sep]
+        ok = (kind == _SPACE) | (kind == _NL)
+        if not ok.all():
+            sep, kind = sep[ok], kind[ok]
+        m = min(np.count_nonzero(kind == _NL), left)  # the block's whole rows
+        if m == 0:
+            if pos + width >= len(body):
+                return None  # fewer than n rows
+            width *= 2  # a row longer than the block
+            continue
+        # Exactly 10 spaces, then a newline, per row: the separators of the m rows fall in groups of 11.
+        grid = kind[:11 * m].reshape(m, 11) if len(kind) >= 11 * m else None
+        if grid is None or (grid[:, 10] != _NL).any() or (grid[:, :10] != _SPACE).any():
+            return None
+        sep = sep[:11 * m].reshape(m, 11)
+        end = int(sep[-1, 10]) + 1
+        rows = _turn_rows(block[:end], sep, plan)
+        if rows is None:
+            return None
+        pieces.append(rows)
+        pos, left, width = pos + end, left - m, _BLOCK
+    pieces.append(memoryview(data)[start + pos:])
+    return pieces
 
 
-def turn_ply(src: Path, dst: Path, theta: float) -> str:
-    """Write ``src`` turned by θ to ``dst`` in its own format; returns the format. read_ply validates it first."""
-    scan = read_ply(src)
-    data = src.read_bytes()
+def _turn_rows(rows: np.ndarray, sep: np.ndarray, plan) -> np.ndarray | None:
+    """Whole rows (uint8) turned; sep: (m, 11) offsets of each row's 10 spaces and newline. Each output row is
+    [-] |a| ' ' [-] |b| rest (rest: from the space after y through the newline; a '+' sign is dropped, as a '-'
+    written anew is), with a, b the tokens ``plan`` names. The bytes that keep their order are copied as one
+    stream, by a boolean compaction and a masked assignment (byte-wide passes; a gather index per byte needs an
+    int32 cumsum over the block, 2x slower here): at 180° all but the signs, at 90° and 270° |y| and the rest,
+    with |x| moved behind |y| by a small (rows, width) index."""
+    m = len(sep)
+    s1, s2, nl = sep[:, 0], sep[:, 1], sep[:, 10]
+    row_start = np.concatenate([[0], nl[:-1] + 1])
+    if (s1 <= row_start).any() or (s2 <= s1 + 1).any():
+        return None  # an empty x or y token
+    neg, signed = [], []
+    for lo in (row_start, s1 + 1):  # x, y: sign flag and whether a sign byte is there
+        first = rows[lo]
+        neg.append(first == _MINUS)
+        signed.append(neg[-1] | (first == _PLUS))
+    mag = (s1 - row_start - signed[0], s2 - s1 - 1 - signed[1])
+    rest = nl + 1 - s2
+    (ka, fa), (kb, fb) = plan
+    minus = (neg[ka] ^ fa, neg[kb] ^ fb)
+    stream = np.tile(np.array([False, True]), 2 * m)  # runs alternate: dropped, kept
+    if ka == 0:  # 180°: x, y in place; the stream is all but the sign bytes
+        kept = np.repeat(stream, np.stack([signed[0], mag[0] + 1, signed[1], mag[1] + rest], axis=1).ravel())
+        runs = np.stack([minus[0], mag[0] + 1, minus[1], mag[1] + rest], axis=1).ravel()
+        out = np.repeat(np.tile(np.array([_MINUS, _FROM_REST, _MINUS, _FROM_REST], np.uint8), m), runs)
+        out[out == _FROM_REST] = rows[kept]
+        return out
+    y_at = s1 + 1 + signed[1] - row_start
+    kept = np.repeat(stream[:2 * m], np.stack([y_at, nl + 1 - row_start - y_at], axis=1).ravel())
+    runs = np.stack([minus[0], mag[1], np.ones(m, np.int64), minus[1], mag[0], rest], axis=1)
+    out = np.repeat(np.tile(np.array([_MINUS, _FROM_REST, _SPACE, _MINUS, _FROM_X, _FROM_REST], np.uint8), m),
+                    runs.ravel())
+    to_rest = out == _FROM_REST  # before |x| is written: a copied byte may read as the code
+    # |x| as `width` bytes a row: the bytes past it land in that row's rest, which the stream then overwrites.
+    width = int(mag[0].max())
+    row_len = minus[0] + mag[1] + 1 + minus[1] + mag[0] + rest
+    col = np.arange(width, dtype=np.int32)  # int32 (a block is far below 2 GiB): half the index traffic
+    src = ((row_start + signed[0]).astype(np.int32)[:, None] + col).ravel()  # flat: numpy's fast 1-d take, put
+    dst = ((np.cumsum(row_len) - row_len + minus[0] + mag[1] + 1 + minus[1]).astype(np.int32)[:, None] + col).ravel()
+    if (width - mag[0] > rest).any():  # a long x beside a short row would spill past its rest: exact bytes only
+        take = (col < mag[0][:, None]).ravel()
+        src, dst = src[take], dst[take]
+    out[dst] = rows[src]
+    out[to_rest] = rows[kept]
+    return out
+
+
+def turn_ply(src: Path, dst: Path, theta: float, data: bytes | None = None) -> str:
+    """Write ``src`` turned by θ to ``dst`` in its own format; returns the format. read_ply validates it first.
+    data: the file's bytes, where the caller has them (read from ``src`` otherwise); checked and turned alike."""
+    data = src.read_bytes() if data is None else data
+    scan = read_ply(src, data)
     start = _data_start(data)
     binary = not re.search(rb"^format ascii ", data[:start], re.M)
     fmt = "binary_little_endian" if binary else "ascii"
     key = frame_key(theta)
     out = None
     if key == 0:
-        out = data
+        out = [data]
     elif is_cardinal(key) and binary:  # the vertex records in place: faces and header stay byte for byte
         n = len(scan.vertices)
         rec = np.frombuffer(data, VERTEX_DTYPE, count=n, offset=start).copy()
         turned = rotate_points(scan.vertices, key)
         rec["x"], rec["y"] = turned[:, 0], turned[:, 1]
-        out = data[:start] + rec.tobytes() + data[start + n * VERTEX_DTYPE.itemsize:]
+        out = [memoryview(data)[:start], rec.view(np.uint8), memoryview(data)[start + n * VERTEX_DTYPE.itemsize:]]
     elif is_cardinal(key):
         out = _turn_ascii(data, start, len(scan.vertices), key)
     if out is None:  # another angle, or irregular ASCII rows: the rotated values, written anew (9 digits)
@@ -212,7 +252,7 @@ def turn_ply(src: Path, dst: Path, theta: float) -> str:
                   scan.nyu40, scan.eigen13, scan.rio27, scan.faces, binary=binary)
     else:
         with atomic_path(dst) as tmp, open(tmp, "xb") as fh:
-            fh.write(out)
+            fh.writelines(out)  # the pieces in order: no joined copy of the file
     return fmt
 
 
@@ -309,15 +349,16 @@ def turn_scan(src: Path, dst: Path, theta: float, root: str) -> dict:
     try:
         with held(root), atomic_path(dst) as tmp:
             tmp.mkdir()
-            plys, formats = {}, {}
+            plys, formats = {}, {}  # plys: name -> the bytes read, each PLY read once and checked as read
             for name in (ALIGNED, UNALIGNED):
                 if (src / name).is_file():
-                    same = next((p for p in plys.values() if _same_bytes(p, src / name)), None)
+                    data = (src / name).read_bytes()
+                    same = next((p for p, d in plys.items() if d == data), None)
                     if same is not None:  # a reference's two PLYs are one file: turn it once
-                        shutil.copyfile(tmp / same.name, tmp / name)
+                        shutil.copyfile(tmp / same, tmp / name)
                     else:
-                        formats[name] = turn_ply(src / name, tmp / name, theta)
-                    plys[name] = src / name
+                        formats[name] = turn_ply(src / name, tmp / name, theta, data)
+                    plys[name] = data
             if not plys:
                 raise MissingFileError(src / ALIGNED, "scan folder", f"{ALIGNED} or {UNALIGNED} in {src}")
             if (src / SEMSEG).is_file():
@@ -329,10 +370,6 @@ def turn_scan(src: Path, dst: Path, theta: float, root: str) -> dict:
         return {"scan": src.name, "error": None, "not_carried": left}
     except Exception as e:  # recorded per scan; the run goes on
         return {"scan": src.name, "error": f"{type(e).__name__}: {e}", "not_carried": []}
-
-
-def _same_bytes(a: Path, b: Path) -> bool:
-    return a.stat().st_size == b.stat().st_size and a.read_bytes() == b.read_bytes()
 
 
 # ---------------------------------------------------------------- the folder

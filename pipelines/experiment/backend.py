@@ -22,6 +22,7 @@ from oar_data.errors import FolderError
 from oar_data.hashing import digest
 from pipelines.experiment.estimates import announce
 from pipelines.experiment.runs import RunSpec
+from pipelines.experiment.work import RECORD_FILE
 
 CONNECT_S = 30.0  # how long to wait for the scheduler, and then for a first worker
 DOCS = "docs/experiments.md, Running on a cluster"
@@ -88,7 +89,7 @@ def _dask_client(scheduler: str):
 
 
 def _record_digest(work: Path) -> str:
-    return digest((work / "experiment.json").read_text(encoding="utf-8"))
+    return digest((work / RECORD_FILE).read_text(encoding="utf-8"))
 
 
 def _check_workers(client, scheduler: str, work: Path, seen: str, parallel: int) -> dict[str, int]:
@@ -118,7 +119,7 @@ _SHARED = f"the same work folder at the same path on every worker (a shared file
 def sees_work(work: str, seen: str) -> str | None:
     """On a worker: None when ``work`` holds the experiment.json of this invocation, else what is wrong (with the
     worker's host name)."""
-    path = Path(work) / "experiment.json"
+    path = Path(work) / RECORD_FILE
     host = socket.gethostname()
     try:
         if _record_digest(Path(work)) == seen:

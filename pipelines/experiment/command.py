@@ -12,7 +12,10 @@ from pipelines.experiment.report import report
 from pipelines.experiment.runs import manifest_vocabulary, plan_runs, shards_fingerprint
 from pipelines.experiment.schedule import run_all
 from pipelines.experiment.work import (
+    FOLDERS,
     FORMAT,
+    RECORD_FILE,
+    REPORT_DIR,
     benchmark_spec,
     check_work,
     is_finished,
@@ -51,7 +54,7 @@ def run_held(cfg: ExperimentConfig) -> dict:
     rec = read_record(work)
     check_work(work, rec, plan, cfg, bench)
     # A link under WORK (held) is refused now, not at the first write into it after the data are prepared.
-    for sub in ("benchmark", "shards", "pretrain", "runs", "metrics", "report"):
+    for sub in FOLDERS:
         check_target(work / sub)
     if cfg.precision != "fp32":  # refused here, not in every run
         from pipelines.device import resolve_device
@@ -89,7 +92,7 @@ def run_held(cfg: ExperimentConfig) -> dict:
             "make_samples": make_command(plan, bench)}
     if command_line(cfg) not in rec["commands"]:
         rec["commands"].append(command_line(cfg))
-    write_text(work / "experiment.json", json.dumps(rec, indent=1, allow_nan=False))
+    write_text(work / RECORD_FILE, json.dumps(rec, indent=1, allow_nan=False))
     done = [s for s in specs if is_finished(work, s)]
     todo = [s for s in specs if s not in done]
     predicted = sum(predicted_seconds(plan, s, counts["train"], counts["validation"], threads) for s in todo)
@@ -99,7 +102,7 @@ def run_held(cfg: ExperimentConfig) -> dict:
     for s in done:
         announce(f"skipped {s.key}: finished ({metrics_path(work, s.row, s.seed).relative_to(work)})")
     run_all(work, todo, cfg, plan, counts, Progress(len(specs), len(done), cfg.parallel), threads)
-    result = report(str(work), str(work / "report"))
+    result = report(str(work), str(work / REPORT_DIR))
     return {"runs": [s.key for s in specs], "ran": [s.key for s in todo], "skipped": [s.key for s in done],
             "report": result}
 

@@ -19,19 +19,19 @@ from oar_data.jsonio import load_json
 from pipelines.encoder_init import ENCODER_FILE
 from pipelines.experiment.estimates import announce, fmt_duration
 from pipelines.experiment.runs import PretrainSpec, RunSpec
+from pipelines.experiment.work import PRETRAIN_DIR, SHARDS_DIR, json_safe
 
-FOLDER = "pretrain"
 # A record's keys (and what the runs' metrics files keep of it: all but run_dir).
 RECORD = {"key": str, "hash": str, "options": dict, "objects": int, "probe_acc": list, "epoch_seconds": float,
           "wall_s": float, "resumed": bool, "threads": int, "run_dir": str}
 
 
 def pretrain_dir(work: Path, p: PretrainSpec) -> Path:
-    return work / FOLDER / p.hash[:8]
+    return work / PRETRAIN_DIR / p.hash[:8]
 
 
 def record_path(work: Path, p: PretrainSpec) -> Path:
-    return work / FOLDER / f"{p.hash[:8]}.json"
+    return work / PRETRAIN_DIR / f"{p.hash[:8]}.json"
 
 
 def finished(work: Path, p: PretrainSpec) -> dict | None:
@@ -52,7 +52,6 @@ def pretrain(work: Path, p: PretrainSpec, threads: int, progress: bool) -> dict:
     """Run ``p`` (resuming it from its last.pt when there is one) unless it has finished; returns its record.
     wall_s: this sitting's seconds; epoch_seconds: the steps of every epoch, across sittings."""
     from oar_model import ModelConfig
-    from pipelines.experiment.work import json_safe
     from pipelines.pretrain import PretrainConfig
     from pipelines.pretrain import run as run_pretrain
     from pipelines.run_folder import prepare_run_folder
@@ -64,7 +63,7 @@ def pretrain(work: Path, p: PretrainSpec, threads: int, progress: bool) -> dict:
     out = pretrain_dir(work, p)
     make_dirs([out.parent, out])  # checked (WORK is held): neither made nor cleared through a link
     resume = prepare_run_folder(out)
-    res = run_pretrain(PretrainConfig(shards=str(work / "shards"), out=str(out), resume=resume, threads=threads,
+    res = run_pretrain(PretrainConfig(shards=str(work / SHARDS_DIR), out=str(out), resume=resume, threads=threads,
                                       progress=progress, **p.options), ModelConfig(**p.model))
     rec = {"key": p.key, "hash": p.hash, "options": p.options, "objects": res["objects"],
            "probe_acc": res["probe_acc"], "epoch_seconds": float(sum(r.get("seconds", 0.0) for r in res["history"])),

@@ -11,7 +11,7 @@ from oar_data.atomic import atomic_path, check_file_targets, check_target, write
 from oar_data.errors import JSONFormatError, MissingFileError
 from oar_data.jsonio import read_utf8
 from pipelines.experiment.plan import check_row_name
-from pipelines.experiment.work import read_metrics, read_record
+from pipelines.experiment.work import METRICS_DIR, RECORD_FILE, read_metrics, read_record
 
 PATH_NAMES = {"--work": "WORK", "--rscan": "RSCAN", "--ssg": "SSG"}
 
@@ -54,11 +54,11 @@ def restore(published: str, work: str) -> list[str]:
                                "OUT/results/experiment.json, written by `oar experiment --report WORK --out OUT`")
     runs = [_published_run(f) for f in sorted((src / "runs").glob("*-seed*.json"))]
     with owned_folder(work, "oar experiment --restore") as dst:
-        metrics = dst / "metrics"
-        check_file_targets([dst / "experiment.json"])
+        metrics = dst / METRICS_DIR
+        check_file_targets([dst / RECORD_FILE])
         check_target(metrics)
         if read_record(dst) is not None:
-            raise ValueError(f"{dst / 'experiment.json'}: already there; expected a new work folder to restore into")
+            raise ValueError(f"{dst / RECORD_FILE}: already there; expected a new work folder to restore into")
         if metrics.exists():
             raise ValueError(f"{metrics}: already there; expected a new work folder to restore into (move it away "
                              "if an earlier restore left it)")
@@ -67,7 +67,7 @@ def restore(published: str, work: str) -> list[str]:
             for row, seed, text in runs:
                 (tmp / row).mkdir(parents=True, exist_ok=True)  # inside the temporary oar just made
                 (tmp / row / f"{seed}.json").write_text(text, encoding="utf-8")
-        write_text(dst / "experiment.json", json.dumps(rec, indent=1, allow_nan=False))
+        write_text(dst / RECORD_FILE, json.dumps(rec, indent=1, allow_nan=False))
     return [f"{row}/{seed}" for row, seed, _ in runs]
 
 

@@ -20,7 +20,7 @@ from oar_data.errors import DiskFullError, FolderError, JSONFormatError, Missing
 from pipelines.experiment.estimates import fmt_duration
 from pipelines.experiment.plan import TABLES
 from pipelines.experiment.publish import portable, published_record
-from pipelines.experiment.work import metrics_path, read_metrics, read_record
+from pipelines.experiment.work import METRICS_DIR, RECORD_FILE, metrics_path, read_metrics, read_record
 from pipelines.paper_tables import (
     CARDINAL_FRAMES,
     MARKDOWN,
@@ -386,11 +386,11 @@ def report(work: str, out: str) -> dict:
     work_p = Path(work)
     rec = read_record(work_p)
     if rec is None:
-        raise MissingFileError(work_p / "experiment.json", "experiment record",
+        raise MissingFileError(work_p / RECORD_FILE, "experiment record",
                                "a work folder of `oar experiment` (it writes experiment.json first)")
     runs, missing = collect(work_p, rec)
     if not runs:
-        raise ValueError(f"{work_p / 'metrics'}: no finished run of {', '.join(rec['rows'])}; expected at least one "
+        raise ValueError(f"{work_p / METRICS_DIR}: no finished run of {', '.join(rec['rows'])}; expected at least one "
                          "(run `oar experiment` first)")
     with owned_folder(out, "oar experiment --report") as out_p:
         return _written(work_p, out_p, rec, runs, missing)

@@ -12,7 +12,8 @@ from pipelines.experiment.estimates import Progress, announce, fmt_duration, pre
 from pipelines.experiment.plan import ExperimentPlan
 from pipelines.experiment.pretraining import init_for, pretrain_all, pretraining_entry
 from pipelines.experiment.runs import RunSpec
-from pipelines.experiment.work import FORMAT, metrics_path, read_metrics, run_dir
+from pipelines.experiment.work import FORMAT, SHARDS_DIR, metrics_path, read_metrics, run_dir
+from pipelines.run_folder import BEST
 
 CONVERGED_WITHIN = 0.3  # SGCls mR@50 points: the medium scale's convergence rule
 
@@ -48,12 +49,12 @@ def _training(work: Path, spec: RunSpec, threads: int, progress: bool) -> tuple[
     out = run_dir(work, spec)
     resume = prepare_run_folder(out)
     options = migrated("train", spec.train) | {"init": init_for(work, spec)}
-    train_cfg = TrainConfig(shards=str(work / "shards"), out=str(out), resume=resume, threads=threads,
+    train_cfg = TrainConfig(shards=str(work / SHARDS_DIR), out=str(out), resume=resume, threads=threads,
                             progress=progress, **options)
     trained = train(train_cfg, ModelConfig(**spec.model))
     curve = [r.get("sgcls_mR@50") for r in trained["history"]]
     return out, {"epochs": spec.train["epochs"], "steps": trained["steps"],
-                 "best_epoch": load(out / "best.pt").get("best_epoch"), "best_sgcls_mR@50": trained["best_sgcls_mR@50"],
+                 "best_epoch": load(out / BEST).get("best_epoch"), "best_sgcls_mR@50": trained["best_sgcls_mR@50"],
                  "val_sgcls_mR@50": curve, "converged": converged(curve),
                  "epoch_seconds": sum(r.get("seconds", 0.0) for r in trained["history"]),
                  "resumed": resume, "wall_s": time.perf_counter() - t0, "machine": machine(threads),
@@ -88,7 +89,7 @@ def _trained_source(work: Path, spec: RunSpec, threads: int, progress: bool) -> 
     source = trained_spec(spec)
     out = run_dir(work, source)
     recorded = read_metrics(path).get("train", {})
-    best = out / "best.pt"
+    best = out / BEST
     if best.is_file() and load(best).get("best") == recorded.get("best_sgcls_mR@50"):
         return out, recorded | {"evaluates": source.key}, False
     if not best.is_file():
@@ -134,7 +135,7 @@ def _execute(work: str, spec: RunSpec, threads: int, progress: bool) -> dict:
 
     t0 = time.perf_counter()
     work_p = Path(work)
-    shards = str(work_p / "shards")
+    shards = str(work_p / SHARDS_DIR)
     retrained = False
     if spec.source:
         out, trained, retrained = _trained_source(work_p, spec, threads, progress)
@@ -142,7 +143,7 @@ def _execute(work: str, spec: RunSpec, threads: int, progress: bool) -> dict:
         out, trained = _training(work_p, spec, threads, progress)
     t1 = time.perf_counter()
     ev = spec.evaluate
-    ckpt = str(out / "best.pt")
+    ckpt = str(out / BEST)
     fa = ev.get("frame_average", False)
 
     def measured(frame_average: bool) -> dict:

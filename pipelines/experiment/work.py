@@ -18,6 +18,14 @@ if TYPE_CHECKING:
     from pipelines.experiment.config import ExperimentConfig
 
 FORMAT = 1
+# The work folder's entries, in the order of its layout: the record, the generated benchmark (its stamp inside,
+# written when it is complete), the shards (the stamp of what they were prepared from beside them), the
+# pretrainings, the run folders, the per-run metrics files and the report.
+RECORD_FILE = "experiment.json"
+BENCHMARK_DIR, BENCHMARK_STAMP = "benchmark", "benchmark.json"
+SHARDS_DIR, PREPARED_STAMP = "shards", "prepared.json"
+PRETRAIN_DIR, RUNS_DIR, METRICS_DIR, REPORT_DIR = "pretrain", "runs", "metrics", "report"
+FOLDERS = (BENCHMARK_DIR, SHARDS_DIR, PRETRAIN_DIR, RUNS_DIR, METRICS_DIR, REPORT_DIR)
 
 
 def _read_json(path: Path, what: str) -> dict:
@@ -31,7 +39,7 @@ def _read_json(path: Path, what: str) -> dict:
 
 
 def read_record(work: Path) -> dict | None:
-    path = work / "experiment.json"
+    path = work / RECORD_FILE
     if not path.exists():
         return None
     rec = _read_json(path, "the record of an oar experiment work folder")
@@ -61,7 +69,7 @@ def check_work(work: Path, rec: dict | None, plan: ExperimentPlan, cfg: Experime
                                ("benchmark", same(benchmark), same(rec["benchmark"])),
                                ("precision", cfg.precision, rec.get("precision", "fp32"))):
         if mine != theirs:
-            raise ValueError(f"{work / 'experiment.json'}: {what} {theirs!r}; expected {mine!r} (a work folder holds "
+            raise ValueError(f"{work / RECORD_FILE}: {what} {theirs!r}; expected {mine!r} (a work folder holds "
                              "one plan at one scale on one benchmark, trained at one precision: choose another --work)")
 
 
@@ -75,7 +83,7 @@ def benchmark_spec(plan: ExperimentPlan, scale: Scale, cfg: ExperimentConfig) ->
         | ({"generator": scale.generator} if scale.generator != 1 else {})
 
 
-def make_command(plan: ExperimentPlan, bench: dict, out: str = "WORK/benchmark") -> str:
+def make_command(plan: ExperimentPlan, bench: dict, out: str = f"WORK/{BENCHMARK_DIR}") -> str:
     if bench["kind"] != "generated":
         return f"(the dataset at --rscan {bench['rscan']} --ssg {bench['ssg']})"
     return plan.command.format(out=out, scans=bench["scans"], seed=bench["seed"], density=bench["density"],
@@ -89,32 +97,32 @@ def prepare_data(work: Path, plan: ExperimentPlan, bench: dict, cfg: ExperimentC
     from pipelines.preprocess import PreprocessConfig
     from pipelines.preprocess import run as preprocess
 
-    stamp = work / "prepared.json"
+    stamp, shards, benchmark = work / PREPARED_STAMP, work / SHARDS_DIR, work / BENCHMARK_DIR
     want = {"benchmark": bench, "points": plan.points}
-    if stamp.exists() and (work / "shards" / MANIFEST).exists() and \
+    if stamp.exists() and (shards / MANIFEST).exists() and \
             _read_json(stamp, "the data stamp of oar experiment").get("prepared") == want:
-        return read_manifest(work / "shards")
+        return read_manifest(shards)
     if bench["kind"] == "generated":
-        rscan, ssg = work / "benchmark" / RSCAN_DIR, work / "benchmark" / SSG_DIR
-        made = work / "benchmark" / "benchmark.json"
+        rscan, ssg = benchmark / RSCAN_DIR, benchmark / SSG_DIR
+        made = benchmark / BENCHMARK_STAMP
         if not made.exists() or _read_json(made, "the benchmark stamp of oar experiment") != bench:
             from oar_samplegen import SampleConfig
             from pipelines.make_samples import run as make_samples
 
-            announce(f"generating the benchmark: {make_command(plan, bench, str(work / 'benchmark'))}")
+            announce(f"generating the benchmark: {make_command(plan, bench, str(benchmark))}")
             made.unlink(missing_ok=True)
-            make_samples(SampleConfig(out=str(work / "benchmark"), scans=bench["scans"], seed=bench["seed"],
+            make_samples(SampleConfig(out=str(benchmark), scans=bench["scans"], seed=bench["seed"],
                                       density=bench["density"], rule_labels=bench.get("rule_labels", False),
                                       generator=bench.get("generator", 1),
                                       overwrite=True, progress=cfg.progress))
             write_json(made, bench)
     else:
         rscan, ssg = Path(bench["rscan"]), Path(bench["ssg"])
-    announce(f"preprocessing into {work / 'shards'} ({plan.points} points per object)")
-    preprocess(PreprocessConfig(rscan=str(rscan), ssg=str(ssg), out=str(work / "shards"), points=plan.points,
+    announce(f"preprocessing into {shards} ({plan.points} points per object)")
+    preprocess(PreprocessConfig(rscan=str(rscan), ssg=str(ssg), out=str(shards), points=plan.points,
                                 jobs=jobs, progress=cfg.progress))
     write_json(stamp, {"prepared": want})
-    return read_manifest(work / "shards")
+    return read_manifest(shards)
 
 
 def split_counts(manifest: dict) -> dict:
@@ -123,11 +131,11 @@ def split_counts(manifest: dict) -> dict:
 
 
 def metrics_path(work: Path, row: str, seed: int) -> Path:
-    return work / "metrics" / _component(work / "metrics", row) / f"seed{seed}.json"
+    return work / METRICS_DIR / _component(work / METRICS_DIR, row) / f"seed{seed}.json"
 
 
 def run_dir(work: Path, spec: RunSpec) -> Path:
-    return work / "runs" / _component(work / "runs", spec.row) / f"seed{spec.seed}-{spec.hash[:8]}"
+    return work / RUNS_DIR / _component(work / RUNS_DIR, spec.row) / f"seed{spec.seed}-{spec.hash[:8]}"
 
 
 def _component(folder: Path, row: str) -> str:
