@@ -12,7 +12,6 @@ or failed export (Ctrl-C, a full disk) leaves neither a final-named file of its 
 from __future__ import annotations
 
 import json
-import re
 from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +25,18 @@ from oar_data.frames import CARDINAL
 from oar_data.ids import check_scan_id
 from oar_data.layout import MANIFEST
 from oar_data.schema import SPLITS
-from pipelines.graph_format import file_attrs, frame_tag, json_entry, open_memory_h5, save_memory_h5, write_h5_item
+from pipelines.graph_format import (
+    EXPORT_H5,
+    EXPORT_JSON,
+    PICTURES_DIR,
+    export_json,
+    file_attrs,
+    frame_tag,
+    json_entry,
+    open_memory_h5,
+    save_memory_h5,
+    write_h5_item,
+)
 
 FORMATS = ("json", "h5")
 
@@ -137,9 +147,9 @@ def output_paths(cfg: ExportConfig, names: list[str]) -> dict:
     """Every final path this export writes: {"json": {tag: path}, "h5": path or None, "pictures": {tag: folder},
     "files": [picture paths]}; each must resolve inside ``cfg.out`` (a symlink could lead elsewhere)."""
     out, tags = Path(cfg.out), [frame_tag(t) for t in cfg.frames]
-    paths = {"json": {t: out / f"graphs_{t}.json" for t in tags} if "json" in cfg.formats else {},
-             "h5": out / "graphs.h5" if "h5" in cfg.formats else None,
-             "pictures": {t: out / "pictures" / t for t in tags} if cfg.pictures else {}}
+    paths = {"json": {t: out / export_json(t) for t in tags} if "json" in cfg.formats else {},
+             "h5": out / EXPORT_H5 if "h5" in cfg.formats else None,
+             "pictures": {t: out / PICTURES_DIR / t for t in tags} if cfg.pictures else {}}
     paths["files"] = [folder / f"{n}.png" for folder in paths["pictures"].values() for n in names]
     root = out.resolve()
     for p in [*paths["json"].values(), *([paths["h5"]] if paths["h5"] else []), *paths["pictures"].values(),
@@ -215,20 +225,17 @@ def _check_inputs(cfg: ExportConfig, shardset, ck: dict) -> list[str]:
     return subgraph_names(shardset, casefold=cfg.pictures)
 
 
-GRAPHS_JSON = re.compile(r"graphs_(.+)\.json")
-
-
 def stale_outputs(out: Path, paths: dict) -> list[Path]:
     """An earlier export's outputs in ``out`` that this one does not write (``paths``: output_paths), which would
     be read as this export's: graphs_<tag>.json of other frames, graphs.h5 when this one writes none, and
     pictures/<tag>/ of other frames (or all of them without --pictures). Anything else under pictures/ is not an
     export's to remove: FolderError naming it."""
     keep = set(paths["json"].values())
-    stale = [p for p in sorted(out.glob("graphs_*.json")) if GRAPHS_JSON.fullmatch(p.name) and p not in keep]
-    if paths["h5"] is None and (out / "graphs.h5").exists():
-        stale.append(out / "graphs.h5")
+    stale = [p for p in sorted(out.glob(export_json("*"))) if EXPORT_JSON.fullmatch(p.name) and p not in keep]
+    if paths["h5"] is None and (out / EXPORT_H5).exists():
+        stale.append(out / EXPORT_H5)
     check_file_targets(stale)
-    pictures = out / "pictures"
+    pictures = out / PICTURES_DIR
     if pictures.is_dir() and not pictures.is_symlink():
         for folder in sorted(pictures.iterdir()):
             if folder in paths["pictures"].values():
@@ -266,7 +273,7 @@ def run(cfg: ExportConfig) -> dict:
         with owned_folder(cfg.out, "oar export-graphs") as out:
             stale = stale_outputs(out, paths)  # refused before any work when not ours to remove
             with ExitStack() as stack:
-                made = make_dirs([out / "pictures"] if cfg.pictures else [])
+                made = make_dirs([out / PICTURES_DIR] if cfg.pictures else [])
                 stack.callback(remove_empty, made)
                 h5, h5_tmp = _open_h5(stack, paths["h5"], cfg, ck) if paths["h5"] is not None else (None, None)
                 picture_dirs = {}
@@ -284,7 +291,7 @@ def run(cfg: ExportConfig) -> dict:
             for path in stale:
                 remove(path)
             if not cfg.pictures:
-                remove_empty([out / "pictures"])
+                remove_empty([out / PICTURES_DIR])
 
     finally:
         bar.close()

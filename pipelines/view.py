@@ -301,13 +301,13 @@ def export_scene(folder: Path, scan: str, shards: str | None) -> dict:
 
     from oar_data.schema import SPLITS
     from oar_data.stream import ShardSet
-    from pipelines.graph_format import read_attr, read_file_attrs, read_h5_items
+    from pipelines.graph_format import EXPORT_H5, read_attr, read_file_attrs, read_h5_items
     from pipelines.graph_pictures import subgraph_labels
     from pipelines.observer import normalize_yaw
 
-    path = folder / "graphs.h5"
+    path = folder / EXPORT_H5
     if not path.is_file():
-        raise MissingFileError(path, "graphs.h5", "an `oar export-graphs --out` folder written with --format h5")
+        raise MissingFileError(path, EXPORT_H5, "an `oar export-graphs --out` folder written with --format h5")
     try:
         f = h5py.File(path, "r")
     except OSError as e:
@@ -401,7 +401,9 @@ def _not_an_input(folder: Path, out: Path) -> None:
     (by another name too: a link, a relative path) is refused before anything is written."""
     import os
 
-    for name in ("graph.json", "graph.h5", "graphs.h5"):
+    from pipelines.graph_format import EXPORT_H5
+
+    for name in ("graph.json", "graph.h5", EXPORT_H5):
         source = folder / name
         if not source.is_file():
             continue
