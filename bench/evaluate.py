@@ -42,7 +42,7 @@ import numpy as np
 from _common import seconds
 
 from oar_data.convert import ScanResult, subgraph_arrays
-from oar_data.layout import ALIGNED, MANIFEST, RSCAN_DIR, shard_name
+from oar_data.layout import ALIGNED, MANIFEST, RSCAN_DIR
 from oar_data.registry import CONTEXTS, ENCODERS
 from oar_data.types import SubGraph
 from oar_data.vocab import N_CLASSES, N_PREDICATES, bundled_vocabulary
@@ -93,9 +93,7 @@ def geometric_relationships(ids: list[int], pts: dict[int, np.ndarray], rng) -> 
 
 def synthetic_shards(root: Path, n_items: int, points: int = 128, seed: int = 0, n_shards: int = 2) -> Path:
     """A shard folder with ``n_items`` validation sub-graphs (about 3.5 per scan), written like preprocess."""
-    from oar_data.manifest import build_manifest
-    from oar_data.shard_io import write_shard
-    from pipelines.preprocess import PreprocessConfig, atomic_write_json, concat, shard_stats
+    from pipelines.preprocess import PreprocessConfig, write_converted, write_manifest
     from pipelines.preprocess_plan import ShardPlan
 
     vocab, rng = bundled_vocabulary(), np.random.default_rng(seed)
@@ -112,15 +110,9 @@ def synthetic_shards(root: Path, n_items: int, points: int = 128, seed: int = 0,
         made += len(res.subgraphs)
     root.mkdir(parents=True, exist_ok=True)
     cfg = PreprocessConfig(rscan="synthetic", ssg="synthetic", out=str(root), points=points, seed=seed)
-    records = []
-    for s, part in enumerate(np.array_split(np.arange(len(results)), n_shards)):
-        chunk = [results[k] for k in part]
-        arrays = concat(chunk, {r.scan_id: i for i, r in enumerate(chunk)})
-        info = write_shard(root / shard_name(s), arrays, points, "zstd")
-        records.append({"name": shard_name(s), **info, "scans": [r.scan_id for r in chunk], "failed": [],
-                        "skipped": [], "timing": {"parse": 0.0, "sample": 0.0, "descriptors": 0.0, "write": 0.0},
-                        **shard_stats(arrays, vocab)})
-    atomic_write_json(root / MANIFEST, build_manifest(cfg, vocab, ShardPlan([], []), records, root))
+    records = [write_converted(cfg, s, [results[k] for k in part], vocab)
+               for s, part in enumerate(np.array_split(np.arange(len(results)), n_shards))]
+    write_manifest(cfg, vocab, ShardPlan([], []), records, root)
     return root
 
 

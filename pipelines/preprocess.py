@@ -111,18 +111,24 @@ def run_shard(cfg, plan, s, vocab, transforms, parallel, bar) -> dict:
     """Convert one shard's scans (in parallel), write the shard, return its record."""
     from joblib import delayed
 
-    from oar_data.shard_io import write_shard
-
-    results = []
     tasks = (delayed(convert_scan)(cfg.rscan, plan.jobs[k], vocab, transforms, cfg.points, cfg.seed)
              for k in plan.shards[s])
     # The first tasks are sent here, which starts the workers (loky starts them on a submit): Ctrl-C stops the
     # main process, which ends them, so they ignore it (none prints a traceback or dies leaving the pool waiting).
     with workers_ignore_sigint():
         outputs = parallel(tasks)
+    results = []
     for res in outputs:
         results.append(res)
         bar.update(1)
+    return write_converted(cfg, s, results, vocab)
+
+
+def write_converted(cfg, s: int, results: list, vocab) -> dict:
+    """Shard ``s`` of ``results`` (converted scans, oar_data.convert.ScanResult: those with sub-graphs go in, the
+    others are its failed ones) written into cfg.out; returns its record, less the inputs hash."""
+    from oar_data.shard_io import write_shard
+
     ok = [r for r in results if r.error is None and r.subgraphs]
     scans = [r.scan_id for r in ok]
     timing = {k: sum(r.timing[k] for r in results) for k in ("parse", "sample", "descriptors")}
@@ -137,6 +143,15 @@ def run_shard(cfg, plan, s, vocab, transforms, parallel, bar) -> dict:
             "skipped": [m for r in results for m in r.skipped], "timing": timing,
             "peak_rss_mb": {"converting": max(r.peak_rss_mb for r in results), "writing": process_peak_rss_mb()},
             **(shard_stats(arrays, vocab) if ok else {})}
+
+
+def write_manifest(cfg: PreprocessConfig, vocab, plan: ShardPlan, records: list[dict], out: Path) -> dict:
+    """The manifest of the shards of ``records``, written last: a folder that has one is complete."""
+    from oar_data.manifest import build_manifest
+
+    manifest = build_manifest(cfg, vocab, plan, records, out)
+    atomic_write_json(out / MANIFEST, manifest)
+    return manifest
 
 
 def run(cfg: PreprocessConfig) -> dict:
@@ -158,8 +173,6 @@ def write_shards(cfg: PreprocessConfig, plan: ShardPlan, vocab, transforms: dict
     from joblib import Parallel
     from tqdm import tqdm
 
-    from oar_data.manifest import build_manifest
-
     (out / MANIFEST).unlink(missing_ok=True)  # a manifest means a complete folder: it is written last
     records = []
     bar = tqdm(total=len(plan.jobs), unit="scan", desc="preprocess", disable=not cfg.progress, smoothing=0.1)
@@ -179,6 +192,4 @@ def write_shards(cfg: PreprocessConfig, plan: ShardPlan, vocab, transforms: dict
             records.append(rec)
     bar.close()
     remove_stale(out, len(plan.shards))
-    manifest = build_manifest(cfg, vocab, plan, records, out)
-    atomic_write_json(out / MANIFEST, manifest)
-    return manifest
+    return write_manifest(cfg, vocab, plan, records, out)
