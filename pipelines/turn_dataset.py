@@ -123,9 +123,8 @@ def label_source(theta: float, directional: str, has_rule: bool) -> str:
 
 # ---------------------------------------------------------------- PLY
 
-# Rows are turned in blocks of this many bytes: the block's masks and run arrays stay in the L2 cache (1 MiB here),
-# where a whole 5 MB vertex block at once is ~10% slower, and 64 KiB blocks ~30% slower from per-block overhead
-# (bench/turn_dataset.py).
+# Rows are turned in blocks of this many bytes, so that a block's masks and run arrays stay in the L2 cache (1 MiB
+# here): measured on a 95k-row PLY, 1 MiB blocks were ~5% slower and 64 KiB blocks ~20% (per-block overhead).
 _BLOCK = 1 << 18
 _NL, _SPACE, _MINUS, _PLUS = 10, 32, ord("-"), ord("+")
 _FROM_X, _FROM_REST = 1, 2  # codes of the output bytes copied from the input (distinct from '-' and ' ')
