@@ -115,7 +115,7 @@ def test_generator_3_moves_only_floors_walls_and_ceilings(both_generators):
         a, b = read_ply(g2 / "3RScan" / scan / ALIGNED), read_ply(g3 / "3RScan" / scan / ALIGNED)
         labels = {o["objectId"]: o["label"] for o in
                   json.loads((g2 / "3RScan" / scan / "semseg.v2.json").read_text())["segGroups"]}
-        structure = np.isin(np.vectorize(lambda i: labels.get(int(i), ""))(a.object_ids), STRUCTURE)
+        structure = np.array([labels.get(int(i), "") in STRUCTURE for i in a.object_ids])
         other_a = {tuple(v) for v in np.round(a.vertices[~structure], 5)}
         other_b = {tuple(v) for v, i in zip(np.round(b.vertices, 5), b.object_ids)
                    if labels.get(int(i), "") not in STRUCTURE}
