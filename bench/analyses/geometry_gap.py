@@ -13,7 +13,9 @@ For every object it measures, from those points alone:
   (partly seen) objects sit off centre;
 - ``repeats``: share of repeated points (objects with fewer vertices than points, on vertex-only scans);
 - ``spacing_cv``: coefficient of variation of each point's nearest-neighbour distance, how unevenly the surface is
-  sampled.
+  sampled;
+- ``thickness_mm``: the smallest principal standard deviation of the points, in millimetres: how far a flat
+  object's points (a floor, a wall, a picture) stray from their plane.
 
 It prints the median of each per class (classes with at least ``--min`` objects in every set) and per class
 family (the generator's catalog categories). Figures on generated sets are figures of the generator; a real set
@@ -31,7 +33,7 @@ from oar_data.schema import SPLITS
 from oar_data.stream import ShardSet
 from oar_samplegen.catalog import family
 
-STATS = ("log_L", "flat", "bottom", "offset", "repeats", "spacing_cv")
+STATS = ("log_L", "flat", "bottom", "offset", "repeats", "spacing_cv", "thickness_mm")
 
 
 def point_stats(points: np.ndarray) -> dict[str, np.ndarray]:
@@ -53,8 +55,11 @@ def point_stats(points: np.ndarray) -> dict[str, np.ndarray]:
     with np.errstate(invalid="ignore", divide="ignore"):
         cv = np.where(valid, np.nanstd(np.where(valid[:, None], nz, 1.0), 1)
                       / np.nanmean(np.where(valid[:, None], nz, 1.0), 1), np.nan)
+    c = points.astype(np.float64) - points.mean(1, keepdims=True)
+    smallest = np.linalg.eigvalsh(np.einsum("kpi,kpj->kij", c, c) / points.shape[1])[:, 0]
     return {"log_L": np.log(np.maximum(np.maximum(l1, lz), 1e-3)), "flat": lz / np.maximum(np.maximum(l1, l2), 1e-3),
-            "bottom": ((z - z0) < 0.1 * h).mean(1), "offset": offset, "repeats": repeats, "spacing_cv": cv}
+            "bottom": ((z - z0) < 0.1 * h).mean(1), "offset": offset, "repeats": repeats, "spacing_cv": cv,
+            "thickness_mm": 1000 * np.sqrt(np.maximum(smallest, 0.0))}
 
 
 def set_objects(root: str, split: str) -> tuple[list[str], np.ndarray, dict[str, np.ndarray]]:
