@@ -25,14 +25,14 @@ from oar_data.registry import (
     SCALES,
     SPLITS,
 )
-from pipelines.memory import keep_freed_memory
-from pipelines.threads import passive_wait_env
+from pipelines.common.memory import keep_freed_memory
+from pipelines.common.threads import passive_wait_env
 
 FRAME_AVERAGE_HELP = ("Average each prediction over the four cardinal turns of the input, each mapped back by "
                       "Pi: exactly C4-equivariant for any checkpoint (docs/observer.md).")
 
 passive_wait_env()  # before any command imports torch: idle OpenMP threads sleep instead of spinning
-keep_freed_memory()  # freed arrays' pages are reused, not faulted in again (pipelines/memory.py)
+keep_freed_memory()  # freed arrays' pages are reused, not faulted in again (pipelines/common/memory.py)
 
 
 
@@ -45,7 +45,7 @@ COUNT = click.IntRange(min=0)
 # Seeds and thread counts reach torch and numpy as C integers (the train seed times 100003, see pipelines.train).
 SEED = click.IntRange(0, 2**31 - 1)
 THREADS = click.IntRange(0, 4096)
-# What --threads 0 means for every command that runs the model (pipelines.threads.choose_threads).
+# What --threads 0 means for every command that runs the model (pipelines.common.threads.choose_threads).
 AUTO_THREADS = "0: the CPUs this process may use but one, at least 1"
 
 
@@ -323,8 +323,8 @@ def train(shards, out, epochs, seed, batch_size, lr, lr_scaling, warmup_epochs, 
 
     The baseline is --encoder pointnet --no-specialize --no-oage. Where the model differs from the paper:
     docs/model.md. Several processes: torchrun --standalone --nproc_per_node=2 cli.py train ... (gloo)."""
-    from pipelines.lr_schedule import schedule_options
     from pipelines.train import TrainConfig, model_config, run
+    from pipelines.training.lr_schedule import schedule_options
 
     schedule = dict(epochs=epochs, batch_size=batch_size, lr=lr, lr_scaling=lr_scaling, warmup_epochs=warmup_epochs,
                     warmup_steps=warmup_steps, precision=precision)
@@ -401,7 +401,7 @@ def evaluate(checkpoints, predictions, shards, split, frames, dense, dense_step,
     together, so what the model makes frame-invariant (with FSOE the object encoding, node GNN and
     observer-independent pathway) runs once."""
     from pipelines.evaluate import EvaluateConfig, run
-    from pipelines.evaluate_report import render_tables
+    from pipelines.reports.evaluate_report import render_tables
 
     res = run(EvaluateConfig(checkpoints=checkpoints, predictions=predictions, shards=shards, split=split,
                              frames=frames, dense=dense, dense_step=dense_step, georule=georule,

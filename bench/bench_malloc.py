@@ -1,4 +1,4 @@
-"""glibc's default malloc thresholds against pipelines.memory.keep_freed_memory, in alternating fresh processes.
+"""glibc's default malloc thresholds against pipelines.common.memory.keep_freed_memory, in alternating fresh processes.
 
 Each round runs the same child twice, once per setting (the order alternates), so slow drifts of a shared
 machine hit both alike. Children: ``evaluate`` — evaluate_model over bench/evaluate.py run's 548 synthetic
@@ -23,9 +23,9 @@ def child_evaluate() -> dict:
     from evaluate import bench_inputs
 
     from oar_data.stream import ShardSet
-    from pipelines.checkpoint import load_model
+    from pipelines.common.threads import set_threads
     from pipelines.evaluate import EvaluateConfig, evaluate_model
-    from pipelines.threads import set_threads
+    from pipelines.training.checkpoint import load_model
 
     set_threads(0)
     shards, ckpt = bench_inputs()
@@ -55,7 +55,7 @@ def child_step() -> dict:
 
 
 def child(what: str, mode: str) -> None:
-    from pipelines.memory import keep_freed_memory
+    from pipelines.common.memory import keep_freed_memory
 
     applied = keep_freed_memory() if mode == "keep" else False
     res = child_evaluate() if what == "evaluate" else child_step()

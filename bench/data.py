@@ -240,7 +240,7 @@ CONVERT_CHILD = """
 import json, sys
 from pathlib import Path
 from pipelines.preprocess import PreprocessConfig
-from pipelines.preprocess_plan import make_plan
+from pipelines.inputs.preprocess_plan import make_plan
 from oar_data.convert import convert_scan, process_peak_rss_mb
 from oar_data.layout import RSCAN_JSON
 from oar_data.rscan import read_3rscan_json, transforms_by_scan

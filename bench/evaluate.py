@@ -22,7 +22,7 @@
         split, alternating rounds of evaluate_model for 1 and 4 cardinal frames (goal: the lifted head's 4 frames
         <= 1.1x its 1 frame) and of a training step (pipelines.train.train_step), plain and lifted
 
-As the `oar` command, idle OpenMP threads sleep instead of spinning (pipelines.threads.passive_wait_env).
+As the `oar` command, idle OpenMP threads sleep instead of spinning (pipelines.common.threads.passive_wait_env).
 Figures: docs/performance.md.
 """
 from __future__ import annotations
@@ -47,7 +47,7 @@ from oar_data.registry import CONTEXTS, ENCODERS
 from oar_data.types import SubGraph
 from oar_data.vocab import N_CLASSES, N_PREDICATES, bundled_vocabulary
 from oar_eval import metrics
-from pipelines.threads import passive_wait_env
+from pipelines.common.threads import passive_wait_env
 
 passive_wait_env()  # before torch starts, as the CLI does
 
@@ -93,8 +93,8 @@ def geometric_relationships(ids: list[int], pts: dict[int, np.ndarray], rng) -> 
 
 def synthetic_shards(root: Path, n_items: int, points: int = 128, seed: int = 0, n_shards: int = 2) -> Path:
     """A shard folder with ``n_items`` validation sub-graphs (about 3.5 per scan), written like preprocess."""
+    from pipelines.inputs.preprocess_plan import ShardPlan
     from pipelines.preprocess import PreprocessConfig, write_converted, write_manifest
-    from pipelines.preprocess_plan import ShardPlan
 
     vocab, rng = bundled_vocabulary(), np.random.default_rng(seed)
     results, made = [], 0
@@ -122,8 +122,8 @@ def untrained_checkpoint(path: Path, shards: Path, encoder: str, seed: int = 0) 
 
     from oar_data.manifest import read_manifest
     from oar_model import ModelConfig, build_model
-    from pipelines.checkpoint import save
     from pipelines.train import TrainConfig
+    from pipelines.training.checkpoint import save
 
     torch.manual_seed(seed)
     m = read_manifest(shards)
@@ -179,7 +179,7 @@ def compare(ckpt: Path, shards: Path, batch_size: int, repeat: int = 1) -> None:
     import statistics
 
     from oar_data.stream import ShardSet
-    from pipelines.checkpoint import load_model
+    from pipelines.training.checkpoint import load_model
 
     model, _ = load_model(ckpt)
     shardset = ShardSet(shards, "validation")
@@ -203,8 +203,8 @@ def compare(ckpt: Path, shards: Path, batch_size: int, repeat: int = 1) -> None:
 
 
 def run_evaluate(args) -> None:
+    from pipelines.common.memory import keep_freed_memory
     from pipelines.evaluate import EvaluateConfig, run
-    from pipelines.memory import keep_freed_memory
 
     keep_freed_memory()  # as the `oar` command does (bench/bench_malloc.py compares the two settings)
 
@@ -290,7 +290,7 @@ def untrained_predict_checkpoint(path: Path) -> Path:
     from oar_data.schema import SCHEMA_VERSION
     from oar_data.vocab import bundled_vocabulary
     from oar_model import ModelConfig, build_model
-    from pipelines.checkpoint import save
+    from pipelines.training.checkpoint import save
 
     torch.manual_seed(0)
     cfg = ModelConfig()
@@ -360,7 +360,7 @@ def run_turns(args) -> None:
 
     from oar_data.stream import ShardSet, collate
     from oar_model import ModelConfig, build_model
-    from pipelines.memory import keep_freed_memory
+    from pipelines.common.memory import keep_freed_memory
     from pipelines.train import train_step
 
     keep_freed_memory()

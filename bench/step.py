@@ -135,8 +135,8 @@ PRECISION_SETTINGS = {"fp32": ("none", "fp32"), "bf16": ("bf16", "fp32"), "autoc
 def precision(args) -> None:
     import torch
 
-    from pipelines.precision import as_float, forward_context
     from pipelines.train import train_step
+    from pipelines.training.precision import as_float, forward_context
 
     torch.set_num_threads(args.threads)
     if not torch.ops.mkldnn._is_mkldnn_bf16_supported():
@@ -185,7 +185,7 @@ def precision(args) -> None:
 # ----------------------------------------------------------------------------------------------- busy
 def busy_child(args) -> None:
     """In the fresh process: the median fused-AdamW step, and the threads it ran with."""
-    from pipelines.threads import set_threads
+    from pipelines.common.threads import set_threads
     from pipelines.train import train_step
 
     n = set_threads(args.threads)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 class OARError(Exception):
     """Base class of every error oar reports: ``path`` is the offending file, ``item`` what inside it is wrong.
-    The CLI prints these as one line (no traceback). Data errors are below; pipelines/errors.py holds the
+    The CLI prints these as one line (no traceback). Data errors are below; pipelines/common/errors.py holds the
     errors of the pipelines' own files (checkpoints, exported graphs)."""
 
     def __init__(self, path: str | os.PathLike, item: str, expected: str):

@@ -3,9 +3,9 @@ them as choices without loading torch. Each name is implemented where its layer 
 
 - ENCODERS: object encoders, built by ``oar_model.oar.ENCODER_BUILDERS`` (one entry each);
 - AUGMENTS: training augmentations (``oar_data.stream.augment_frame``: the shard stream's frame option of each);
-- DEVICES: where a command runs the model (``pipelines.device.resolve_device``);
-- PRECISIONS: how `oar train` runs the model's forward (``pipelines.precision``; its default, auto, picks one);
-- LR_SCALINGS: how `oar train` scales its learning rate with the batch (``pipelines.lr_schedule.scaled_lr``);
+- DEVICES: where a command runs the model (``pipelines.common.device.resolve_device``);
+- PRECISIONS: how `oar train` runs the model's forward (``pipelines.training.precision``; its default, auto, picks one);
+- LR_SCALINGS: how `oar train` scales its learning rate with the batch (``pipelines.training.lr_schedule.scaled_lr``);
 - DEP_HEADS: the observer-dependent pathway of ``oar_model.oar.OARModel`` (``ModelConfig.dep_head``);
 - SCALES: the benchmark sizes of an `oar experiment` plan (``pipelines.experiment.plan``);
 - BACKENDS: where `oar experiment` runs its runs side by side (``pipelines.experiment.backend``);
@@ -25,7 +25,7 @@ ENCODERS = ("fsoe", "pointnet")
 AUGMENTS = ("none", "cardinal", "cardinal4", "yaw")
 DEVICES = ("auto", "cpu", "cuda")
 PRECISIONS = ("fp32", "bf16")
-# what `oar train` resolves to one of PRECISIONS (pipelines.precision.resolve_precision)
+# what `oar train` resolves to one of PRECISIONS (pipelines.training.precision.resolve_precision)
 AUTO_PRECISION = "auto"
 LR_SCALINGS = ("none", "linear", "sqrt")
 DEP_HEADS = ("plain", "lifted", "lifted-zind")

@@ -6,7 +6,7 @@ An item is a dict of numpy arrays, for K objects, E directed edges, C object cla
     gt_rel:    (E, R) {0, 1} multi-hot; an all-zero row is ``none``
 Column c of ``rel_probs``/``gt_rel`` is predicate rel_idx c + 1 of relationships.txt (0 = none is not a column).
 Optional: predcls_rel_probs (E, R), the predicates given the objects' GT classes, for a model whose predicates
-depend on the classes (a class-pair prior: pipelines.predict_shards). PredCls and the predicate recall, whose
+depend on the classes (a class-pair prior: pipelines.graphs.predict_shards). PredCls and the predicate recall, whose
 objects are given, read it; SGCls reads rel_probs, the predicates at the model's own classes. Absent: rel_probs.
 """
 from __future__ import annotations

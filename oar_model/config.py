@@ -31,7 +31,7 @@ class ModelConfig:
     ("lifted-zind"). Needs the specialised OAGE model (see ``OARModel``).
     pair_prior: not in the paper. The model carries the class-pair prior of its training labels (a table the
     trainer fills, oar_eval.pair_prior.log_odds) and its predictions on the observer-independent columns are combined
-    with it at the objects' classes (pipelines.predict_shards); training is unchanged. docs/model.md.
+    with it at the objects' classes (pipelines.graphs.predict_shards); training is unchanged. docs/model.md.
     """
 
     hidden: int = 256
@@ -140,7 +140,7 @@ class ModelConfig:
     @classmethod
     def from_dict(cls, values: Mapping[str, Any], source: str = "<dict>") -> ModelConfig:
         """Build from a mapping (a checkpoint's ``model_cfg``); unknown keys raise, naming ``source``; absent ones take
-        the default (which fields a checkpoint records, and what an absent one meant: pipelines.run_folder)."""
+        the default (which fields a checkpoint records, and what an absent one meant: pipelines.training.run_folder)."""
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(values) - known)
         if unknown:

@@ -1,3 +1,4 @@
 """The stages of the `oar` command line, one module each with a frozen config and ``run(cfg)`` (``experiment/`` a
-package), and the helpers they share (run_folder, checkpoint, lr_schedule, predict_shards, ...): the list is in
-docs/architecture.md."""
+package; ``predict_batch`` is `oar predict`'s many-scan mode), and beside them the helpers they share, in
+subpackages named by idea: ``training/``, ``graphs/``, ``inputs/``, ``reports/``, ``common/``
+(docs/architecture.md)."""

@@ -46,8 +46,8 @@ def observer_view(ckpt: Path, samples: Path, out: Path, progress: bool) -> dict:
 def run(cfg: DemoConfig) -> dict:
     from oar_data.errors import MissingFileError
     from pipelines import evaluate, export_graphs, preprocess, train
-    from pipelines.evaluate_report import METRICS_JSON, TABLES_TXT
-    from pipelines.run_folder import BEST, CURVES, LOG, prepare_run_folder
+    from pipelines.reports.evaluate_report import METRICS_JSON, TABLES_TXT
+    from pipelines.training.run_folder import BEST, CURVES, LOG, prepare_run_folder
 
     samples, out = Path(cfg.samples), Path(cfg.out)
     if not (samples / RSCAN_DIR / RSCAN_JSON).is_file():
@@ -66,7 +66,7 @@ def run(cfg: DemoConfig) -> dict:
                                 lr=cfg.lr, warmup_epochs=1, progress=cfg.progress), train.model_config(shards))
     _step("train", t0)
     ckpt = run_dir / BEST
-    from pipelines.evaluate_report import render_tables
+    from pipelines.reports.evaluate_report import render_tables
 
     res = evaluate.run(evaluate.EvaluateConfig(checkpoints=(str(ckpt),), shards=str(shards), out=str(out / "eval"),
                                                progress=cfg.progress))

@@ -1,13 +1,12 @@
 """`oar evaluate`: the benchmark's metrics for one or more checkpoints under the cardinal observer-frame protocol.
 
-Per checkpoint: one pass over the split that predicts each batch in every frame θ together (pipelines.predict_shards;
-the ShardSet of oar_data.stream rotates the scene by θ and re-indexes the directional labels by Π_θ), then per θ
-oar_eval.metrics, the
-Observer-Dependent / -Independent mR@50 and Δ against 0°. Options: GeoRule-Hybrid rows (same predictions, the
-four directional probabilities replaced by oar_eval.georule), a dense sweep every 30° (see ``dense_metrics``),
-seed groups (mean ± std over checkpoints whose configs differ only by seed). Predictions made elsewhere
-(``predictions``: files of pipelines.predictions_input) are scored the same way against the same ground truth, rows
-beside the checkpoints'. Outputs: see evaluate_report.
+Per checkpoint: one pass over the split that predicts each batch in every frame θ together
+(pipelines.graphs.predict_shards; the ShardSet of oar_data.stream rotates the scene by θ and re-indexes the directional
+labels by Π_θ), then per θ oar_eval.metrics, the Observer-Dependent / -Independent mR@50 and Δ against 0°. Options:
+GeoRule-Hybrid rows (same predictions, the four directional probabilities replaced by oar_eval.georule), a dense sweep
+every 30° (see ``dense_metrics``), seed groups (mean ± std over checkpoints whose configs differ only by seed).
+Predictions made elsewhere (``predictions``: files of pipelines.inputs.predictions_input) are scored the same way
+against the same ground truth, rows beside the checkpoints'. Outputs: see evaluate_report.
 """
 from __future__ import annotations
 
@@ -23,7 +22,7 @@ from oar_data.schema import SPLITS
 from oar_data.types import split_columns  # C_dep, C_ind of the predicates
 from oar_eval.georule import DEFAULT_MARGIN
 from oar_eval.metrics import SCENE_KEYS
-from pipelines.run_folder import identity_key, migrated, recorded
+from pipelines.training.run_folder import identity_key, migrated, recorded
 
 GEORULE_SUFFIX = " + GeoRule-Hybrid"
 FRAME_AVERAGE_SUFFIX = " + frame average"
@@ -37,7 +36,7 @@ class EvaluateConfig:
     the rule's margin in metres is ``georule_margin``;
     out: folder for metrics.json / metrics.csv / tables.txt / PNGs (None: write nothing); threads: torch threads
     for the model (0: the CPUs this process may use); device: auto | cpu | cuda; frame_average: every model's
-    predictions averaged over the four cardinal turns of the input (``pipelines.predict_shards.average_turns``),
+    predictions averaged over the four cardinal turns of the input (``pipelines.graphs.predict_shards.average_turns``),
     labelled "<model> + frame average"; predictions: files of predictions made elsewhere (HDF5 or JSON,
     docs/export-format.md), each one row, those naming the same model aggregated over their seeds."""
 
@@ -203,8 +202,8 @@ def evaluate_model(model, shardset, cfg: EvaluateConfig, timing: dict, bar=None,
     angle); GeoRule rows reuse that pass's outputs. Then the metrics of the angles, side by side in threads.
     Non-finite probabilities stop it (NonFiniteError naming ``source``, the checkpoint, and the sub-graph).
     """
-    from pipelines.checkpoint import check_finite_outputs
-    from pipelines.predict_shards import predict_batches
+    from pipelines.graphs.predict_shards import predict_batches
+    from pipelines.training.checkpoint import check_finite_outputs
 
     angles = all_angles(cfg)
     t0 = time.perf_counter()
@@ -229,7 +228,7 @@ def angle_results(items: dict[int, list[dict]], preds: tuple[str, ...], cfg: Eva
     """{"frames", "georule", "dense"} from the items of every angle (``items`` is emptied); adds to timing."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from pipelines.threads import usable_cpus
+    from pipelines.common.threads import usable_cpus
 
     angles = sorted(items)
     out = {"frames": {}, "georule": {} if cfg.georule else None, "dense": {} if cfg.dense else None}
@@ -252,7 +251,7 @@ def angle_results(items: dict[int, list[dict]], preds: tuple[str, ...], cfg: Eva
 def model_label(model_cfg: dict, train_cfg: dict, init: dict | None = None) -> str:
     """"OAR" for the full model; ablations name their switches; "(aug)" for cardinal-augmented training, "(yaw aug)"
     for --augment yaw; "bf16" when trained with --precision bf16; "pretrained" when the encoder started from
-    ``init`` (the checkpoint's, see pipelines.encoder_init.init_record); "10% scans" when trained with
+    ``init`` (the checkpoint's, see pipelines.training.encoder_init.init_record); "10% scans" when trained with
     --train-fraction 0.1."""
     model_cfg, train_cfg = migrated("model", model_cfg), migrated("train", train_cfg)  # records of any version
     parts = ([] if model_cfg.get("encoder", "fsoe") == "fsoe" else [model_cfg["encoder"]]) \
@@ -282,7 +281,7 @@ def checkpoint_entries(path: str, ck: dict, res: dict, frame_average: bool = Fal
 
 
 def predictions_entries(pred, res: dict) -> dict:
-    """The metrics.json entries of one predictions file (pipelines.predictions_input.Predictions): as a
+    """The metrics.json entries of one predictions file (pipelines.inputs.predictions_input.Predictions): as a
     checkpoint's, its label and seed those the file names, "predictions": true."""
     base = {"label": pred.label, "model": pred.model, "seed": pred.seed, "georule": False, "predictions": True}
     return entries_of(pred.path, base, res)
@@ -350,7 +349,7 @@ def run(cfg: EvaluateConfig) -> dict:
     holding cfg.out for the whole run: one writer per folder, its outputs checked before any work)."""
     from oar_data.atomic import check_file_targets
     from oar_data.folders import owned_folder
-    from pipelines.evaluate_report import output_names
+    from pipelines.reports.evaluate_report import output_names
 
     if cfg.out is None:
         return evaluate(cfg)
@@ -364,10 +363,10 @@ def evaluate(cfg: EvaluateConfig) -> dict:
     from tqdm import tqdm
 
     from oar_data.stream import ShardSet
-    from pipelines.checkpoint import check_compatible, load, model_from
-    from pipelines.device import resolve_device
-    from pipelines.evaluate_report import write_outputs
-    from pipelines.threads import set_threads
+    from pipelines.common.device import resolve_device
+    from pipelines.common.threads import set_threads
+    from pipelines.reports.evaluate_report import write_outputs
+    from pipelines.training.checkpoint import check_compatible, load, model_from
 
     set_threads(cfg.threads)
     device = resolve_device(cfg.device)
@@ -413,7 +412,7 @@ def evaluate(cfg: EvaluateConfig) -> dict:
 def predictions_results(shardset, cfg: EvaluateConfig, timing: dict) -> list[tuple]:
     """[(Predictions, angle_results)] of every predictions file: all files read and checked first, then the shards'
     ground truth read once for all of them, then each file matched to it and scored."""
-    from pipelines.predictions_input import matched_items, read_predictions, truth_items
+    from pipelines.inputs.predictions_input import matched_items, read_predictions, truth_items
 
     if not cfg.predictions:
         return []

@@ -25,7 +25,7 @@ from oar_data.frames import CARDINAL
 from oar_data.ids import check_scan_id
 from oar_data.layout import MANIFEST
 from oar_data.schema import SPLITS
-from pipelines.graph_format import (
+from pipelines.graphs.graph_format import (
     EXPORT_H5,
     EXPORT_JSON,
     PICTURES_DIR,
@@ -183,9 +183,9 @@ def _export_items(model, shardset, names: list[str], cfg: ExportConfig, ck: dict
     """Predict every frame of each batch together (``predict_batches``: the frame-invariant part once per batch);
     write the HDF5 groups and pictures at their temporary names (``picture_dirs``: frame tag -> folder). Returns the
     JSON entries per frame tag, in shard order."""
-    from pipelines.checkpoint import check_finite_outputs
-    from pipelines.graph_pictures import draw_subgraph
-    from pipelines.predict_shards import predict_batches
+    from pipelines.graphs.graph_pictures import draw_subgraph
+    from pipelines.graphs.predict_shards import predict_batches
+    from pipelines.training.checkpoint import check_finite_outputs
 
     classes, rels = tuple(ck["classes"]), tuple(ck["relationships"])
     tags = {theta: frame_tag(theta) for theta in cfg.frames}
@@ -216,7 +216,7 @@ def _export_items(model, shardset, names: list[str], cfg: ExportConfig, ck: dict
 
 def _check_inputs(cfg: ExportConfig, shardset, ck: dict) -> list[str]:
     """Everything export refuses, before it writes anything; returns the checked sub-graph names."""
-    from pipelines.checkpoint import check_compatible
+    from pipelines.training.checkpoint import check_compatible
 
     check_compatible(ck, cfg.checkpoint, shardset.manifest, cfg.shards)
     if len(shardset) == 0:
@@ -254,9 +254,9 @@ def run(cfg: ExportConfig) -> dict:
     from tqdm import tqdm
 
     from oar_data.stream import ShardSet
-    from pipelines.checkpoint import load_model
-    from pipelines.device import resolve_device
-    from pipelines.threads import set_threads
+    from pipelines.common.device import resolve_device
+    from pipelines.common.threads import set_threads
+    from pipelines.training.checkpoint import load_model
 
     set_threads(cfg.threads)
     model, ck = load_model(cfg.checkpoint)

@@ -75,7 +75,7 @@ def read_record(path: Path) -> dict:
 
 def _resolve(paths: list[Path]) -> list[tuple[Path, object]]:
     """(path, ScanSource or the error's text) per scan; two scans of one id are refused before any work."""
-    from pipelines.scan_input import ScanRequest, resolve_source
+    from pipelines.inputs.scan_input import ScanRequest, resolve_source
 
     out, seen = [], {}
     for p in paths:
@@ -99,7 +99,7 @@ def run(cfg) -> dict:
     from tqdm import tqdm
 
     from pipelines import predict_scan
-    from pipelines.scan_input import ScanRequest
+    from pipelines.inputs.scan_input import ScanRequest
 
     scans = expand_scans(cfg.scan)
     if scans is None:

@@ -1,11 +1,11 @@
 """`oar predict`: the observer-centric scene graph of one scan (a 3RScan folder or any mesh with instances), as an
 observer at any pose sees it.
 
-The observer's pose becomes the frame θ = 90° − ψ (pipelines/observer.py, docs/observer.md). The scan is read
-by pipelines/scan_input.py: every object (or those of ``objects``) sampled exactly as `oar preprocess` samples it.
+The observer's pose becomes the frame θ = 90° − ψ (pipelines/inputs/observer.py, docs/observer.md). The scan is read by
+pipelines/inputs/scan_input.py: every object (or those of ``objects``) sampled exactly as `oar preprocess` samples it.
 Here its points are rotated into frame θ, and the model predicts every ordered pair: on the whole graph at once
-(``context="whole"``, the default, chosen by the measurement in docs/observer.md) or on overlapping
-neighbourhoods of the training size merged per pair (``"subgraphs"``).
+(``context="whole"``, the default, chosen by the measurement in docs/observer.md) or on overlapping neighbourhoods of
+the training size merged per pair (``"subgraphs"``).
 
 Writes into ``out``: graph.json (the 3DSSG layout of `oar export-graphs`, with scores, given classes and the
 observer), graph.h5 (the export's dense layout), view.png with ``pictures``; with several yaws one graph per yaw in
@@ -29,8 +29,7 @@ from oar_data.folders import owned_folder
 from oar_data.frames import rotate_points
 from oar_data.registry import CONTEXTS, DEVICES
 from oar_data.vocab import N_PREDICATES
-from pipelines.checkpoint import check_finite_outputs
-from pipelines.graph_format import (
+from pipelines.graphs.graph_format import (
     POINTS,
     SCAN_COLORS,
     SCAN_INSTANCES,
@@ -43,9 +42,10 @@ from pipelines.graph_format import (
     save_memory_h5,
     write_h5_item,
 )
-from pipelines.graph_pictures import draw_view
-from pipelines.observer import Observer, from_heading, from_look_at, from_pose, from_yaw
-from pipelines.scan_input import ScanRequest, ScanSource, read_scan, resolve_source, sample_points
+from pipelines.graphs.graph_pictures import draw_view
+from pipelines.inputs.observer import Observer, from_heading, from_look_at, from_pose, from_yaw
+from pipelines.inputs.scan_input import ScanRequest, ScanSource, read_scan, resolve_source, sample_points
+from pipelines.training.checkpoint import check_finite_outputs
 
 DEFAULT_YAW = 90.0  # no pose given: the reference frame's implied observer (θ = 0)
 SUBGRAPH_SIZE = 9   # objects per neighbourhood with context "subgraphs": the 3DSSG sub-graphs' maximum
@@ -155,7 +155,7 @@ class PredictConfig:
 
     @property
     def request(self) -> ScanRequest:
-        """The options that name the scan's files and objects (what pipelines.scan_input reads)."""
+        """The options that name the scan's files and objects (what pipelines.inputs.scan_input reads)."""
         return ScanRequest(self.scan, self.rscan_json, self.instances, self.labels, self.objects)
 
 
@@ -205,7 +205,7 @@ def check_pair_count(k: int, where, context: str) -> None:
 def frame_item(points0: np.ndarray, theta: float) -> dict:
     """points0: (K, P, 3) reference-frame points -> a model item in frame θ: all ordered pairs, their descriptors
     (the export's ``pair_descriptors`` of the rotated points), zero labels, and the fields by which
-    pipelines.predict_shards splits a batch's outputs into items (local object ids 0..K-1)."""
+    pipelines.graphs.predict_shards splits a batch's outputs into items (local object ids 0..K-1)."""
     points = rotate_points(points0, theta)
     edges = all_pairs(len(points))
     d = pair_descriptors(points, edges)
@@ -222,7 +222,7 @@ def forward_items(model, items: list[dict]) -> list[tuple[np.ndarray, np.ndarray
     import torch
 
     from oar_data.stream import collate
-    from pipelines.predict_shards import _items, pair_table
+    from pipelines.graphs.predict_shards import _items, pair_table
 
     with torch.no_grad():
         out = model(collate(items))
@@ -350,7 +350,7 @@ def predict_frame(model, points0: np.ndarray, theta: float, context: str,
     ``frame_average``: the predicates (the checkpoint's): the average over the four cardinal turns of θ, each
     mapped back by Π (``predict_shards.average_turns``)."""
     if frame_average is not None:
-        from pipelines.predict_shards import average_turns, turns_of
+        from pipelines.graphs.predict_shards import average_turns, turns_of
 
         turns = [predict_frame(model, points0, t, context) for t in turns_of(theta)]
         # Which objects and pairs a turn predicts does not depend on the heading (all pairs; neighbourhoods by
@@ -496,9 +496,9 @@ class Loaded:
 
 def load(cfg: PredictConfig) -> Loaded:
     """The model, with --points checked against the checkpoint and --threads and --device applied."""
-    from pipelines.checkpoint import load_model
-    from pipelines.device import resolve_device
-    from pipelines.threads import set_threads
+    from pipelines.common.device import resolve_device
+    from pipelines.common.threads import set_threads
+    from pipelines.training.checkpoint import load_model
 
     t0 = time.perf_counter()
     set_threads(cfg.threads)

@@ -25,9 +25,9 @@ from oar_data.rscan import read_3rscan_json, transforms_by_scan
 from oar_data.schema import SPLITS, present
 from oar_data.signals import workers_ignore_sigint
 from oar_data.vocab import read_vocabulary
-from pipelines.checkpoint import MAX_N_POINTS
-from pipelines.preprocess_folder import claim_folder, finished_record, prepare_out, remove_ours, remove_stale
-from pipelines.preprocess_plan import ShardPlan, make_plan, shard_inputs_hash
+from pipelines.inputs.preprocess_folder import claim_folder, finished_record, prepare_out, remove_ours, remove_stale
+from pipelines.inputs.preprocess_plan import ShardPlan, make_plan, shard_inputs_hash
+from pipelines.training.checkpoint import MAX_N_POINTS
 
 # Its semseg.v2.json segments and the object ids of its PLY disagree; the anchor codebases skip it too.
 KNOWN_BAD = ("fa79392f-7766-2d5c-869a-f5d6cfb62fc6",)
@@ -49,10 +49,10 @@ class PreprocessConfig:
     progress: bool = True
 
     def __post_init__(self):
-        # Above: the checkpoints' bound (pipelines.checkpoint.MAX_N_POINTS). The shards' points per object become
-        # the model's n_points, and every object's points, neighbourhoods and features grow with it (2,000,000 would
-        # need tens of GB for a few objects); a checkpoint asking for more is refused when loaded, so shards of more
-        # would cost a preprocess and a training whose result nothing can read.
+        # Above: the checkpoints' bound (pipelines.training.checkpoint.MAX_N_POINTS). The shards' points per object
+        # become the model's n_points, and every object's points, neighbourhoods and features grow with it (2,000,000
+        # would need tens of GB for a few objects); a checkpoint asking for more is refused when loaded, so shards of
+        # more would cost a preprocess and a training whose result nothing can read.
         if (not isinstance(self.points, int) or isinstance(self.points, bool) or self.points < 1
                 or self.points > MAX_N_POINTS):
             raise ValueError(f"preprocess: points = {self.points!r} (--points); expected an integer from 1 to "

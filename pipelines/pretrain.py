@@ -1,8 +1,8 @@
 """`oar pretrain --shards S --out P`: pretrain FSOE without labels on the train split's objects (oar_model/pretrain.py).
 
 The data are the unique objects (scan, instance) of the train sub-graphs, points only. The run folder is the
-trainer's (pipelines.run_folder): ``check_run_folder`` refuses to overwrite a run or to resume another one, last.pt
-(student, teacher, predictor, optimiser, schedule) is written at the end of each epoch with the trainer's
+trainer's (pipelines.training.run_folder): ``check_run_folder`` refuses to overwrite a run or to resume another one,
+last.pt (student, teacher, predictor, optimiser, schedule) is written at the end of each epoch with the trainer's
 trusted-checkpoint code, and ``--resume`` continues at the next epoch boundary with the result of an uninterrupted
 run. Each epoch also writes P/encoder.pt, the student encoder that ``oar train --init`` starts from.
 
@@ -21,10 +21,18 @@ import numpy as np
 
 from oar_data.atomic import append_line, dumps
 from oar_data.registry import DEVICES, OBJECTIVES, PRECISIONS
-from pipelines.checkpoint import plot_curves, save
-from pipelines.encoder_init import ENCODER_FILE, encoder_payload
-from pipelines.lr_schedule import lr_factor
-from pipelines.run_folder import CURVES, LAST, LOG, check_run_folder, keep_log_before, restore, training_payload
+from pipelines.training.checkpoint import plot_curves, save
+from pipelines.training.encoder_init import ENCODER_FILE, encoder_payload
+from pipelines.training.lr_schedule import lr_factor
+from pipelines.training.run_folder import (
+    CURVES,
+    LAST,
+    LOG,
+    check_run_folder,
+    keep_log_before,
+    restore,
+    training_payload,
+)
 
 RUN_KIND = "oar-pretrain-run"
 # Logistic-regression probe: L-BFGS iterations on the full train set and its L2 weight (on standardised features).
@@ -148,9 +156,9 @@ def _setup(cfg: PretrainConfig, model_cfg):
     from oar_data.manifest import read_manifest
     from oar_model import build_model
     from oar_model.pretrain import LatentPretrainer, visible_count
-    from pipelines.device import resolve_device
-    from pipelines.precision import check_precision
-    from pipelines.threads import set_threads
+    from pipelines.common.device import resolve_device
+    from pipelines.common.threads import set_threads
+    from pipelines.training.precision import check_precision
 
     set_threads(cfg.threads)
     device = resolve_device(cfg.device)
@@ -164,7 +172,7 @@ def _setup(cfg: PretrainConfig, model_cfg):
         raise ValueError(f"{cfg.shards}: no train objects; expected shards made with --split train or all")
     resumed = check_run_folder(cfg, model_cfg, manifest)
     if resumed is not None and resumed.get("kind") != RUN_KIND:
-        from pipelines.errors import CheckpointError
+        from pipelines.common.errors import CheckpointError
 
         raise CheckpointError(Path(cfg.out) / LAST, f"kind {resumed.get('kind', '(absent)')!r}",
                               f"last.pt of `oar pretrain` (kind {RUN_KIND!r}), not of another stage")
@@ -196,7 +204,7 @@ def _epoch(cfg: PretrainConfig, pre, opt, sched, points: np.ndarray, steps: int,
     from tqdm import tqdm
 
     from oar_model.pretrain import ema_momentum
-    from pipelines.precision import forward_context
+    from pipelines.training.precision import forward_context
 
     device = next(pre.parameters()).device
     torch.manual_seed(cfg.seed * 100003 + epoch)  # the masks of an epoch: a resumed run draws the same ones

@@ -4,7 +4,7 @@ restore), ``train_epoch`` (the steps), ``end_epoch`` (validate, log, save), ``ru
 Runs as one process or under ``torchrun --nproc_per_node=N`` (gloo): each epoch's shuffled sub-graphs are dealt to
 the ranks in turn, equal batch counts per rank (``oar_data.stream.epoch_order``); rank 0 validates, logs and
 checkpoints. The run folder (never overwritten; ``--resume`` continues only the same run, to the uninterrupted
-result) and the checkpoints it holds: pipelines.run_folder.
+result) and the checkpoints it holds: pipelines.training.run_folder.
 """
 from __future__ import annotations
 
@@ -19,9 +19,9 @@ from oar_data.atomic import append_line, dumps
 from oar_data.errors import NonFiniteError
 from oar_data.folders import owned_folder
 from oar_data.registry import AUGMENTS, AUTO_PRECISION, DEVICES, LR_SCALINGS, PRECISIONS
-from pipelines.checkpoint import check_finite_weights, load, load_weights, plot_curves, save
-from pipelines.lr_schedule import DEFAULT_CHANGES, PAPER_SCHEDULE, lr_factor, scaled_lr, warmup_note
-from pipelines.run_folder import (
+from pipelines.training.checkpoint import check_finite_weights, load, load_weights, plot_curves, save
+from pipelines.training.lr_schedule import DEFAULT_CHANGES, PAPER_SCHEDULE, lr_factor, scaled_lr, warmup_note
+from pipelines.training.run_folder import (
     BEST,
     CURVES,
     LAST,
@@ -56,7 +56,7 @@ class TrainConfig:
     max_steps_per_epoch: int = 0   # 0: the whole epoch (a cap is for smoke runs and benchmarks)
     device: str = "auto"           # auto: CUDA when torch sees a GPU, else the CPU
     progress: bool = True
-    precision: str = AUTO_PRECISION  # bf16: the forward under bfloat16 autocast; auto: pipelines.precision
+    precision: str = AUTO_PRECISION  # bf16: the forward under bfloat16 autocast; auto: pipelines.training.precision
     init: str = ""                 # encoder.pt of `oar pretrain` to start the encoder from ("": random weights)
     train_fraction: float = 1.0    # train on this share of the train scans (oar_data.stream.scan_subset)
     lr_scaling: str = PAPER_SCHEDULE["lr_scaling"]  # a name of LR_SCALINGS: as given, or scaled (scaled_lr)
@@ -139,7 +139,7 @@ class Run:
     history: list = field(default_factory=list)
     step: int = 0
     plotted: float = -math.inf  # time.perf_counter() of the last curves.png
-    init: dict | None = None    # what the encoder started from (pipelines.encoder_init.init_record), or None
+    init: dict | None = None    # what the encoder started from (pipelines.training.encoder_init.init_record), or None
 
 
 def setup(cfg: TrainConfig, model_cfg) -> Run:
@@ -149,10 +149,10 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
 
     from oar_data.stream import ShardSet, StreamConfig, SubgraphStream, augment_frame, scan_subset
     from oar_model import build_model
-    from pipelines.device import resolve_device
-    from pipelines.encoder_init import init_record
-    from pipelines.precision import check_precision
-    from pipelines.threads import set_threads
+    from pipelines.common.device import resolve_device
+    from pipelines.common.threads import set_threads
+    from pipelines.training.encoder_init import init_record
+    from pipelines.training.precision import check_precision
 
     dist, rank, world = _dist()
     set_threads(cfg.threads, share=world)
@@ -206,7 +206,7 @@ def train_step(model, batch: dict, model_cfg, opt=None, precision: str = "fp32",
     (the DDP wrapper under torchrun) under ``precision``, the loss, the backward and, with ``opt``, its step;
     without, fresh gradients only. ``device``: where it runs (default: its parameters'). Returns the loss and parts."""
     from oar_model import compute_loss
-    from pipelines.precision import as_float, forward_context
+    from pipelines.training.precision import as_float, forward_context
 
     device = device if device is not None else next(model.parameters()).device
     with forward_context(precision, device):
@@ -261,14 +261,14 @@ def train_epoch(run: Run, epoch: int) -> dict:
 def validate(model, val_set, batch_size: int) -> dict:
     """Reference-frame metrics that select the checkpoint (rotated frames never do)."""
     from oar_eval.metrics import evaluate_all
-    from pipelines.checkpoint import check_finite_outputs
-    from pipelines.predict_shards import predict_items
+    from pipelines.graphs.predict_shards import predict_items
+    from pipelines.training.checkpoint import check_finite_outputs
 
     items = predict_items(model, val_set, 0, batch_size)
     for it in items:
         check_finite_outputs(it, "the model", f"validation sub-graph {it['scan']}_{it['sg_number']}")
     m = evaluate_all(items)
-    # float(): plain numbers, not numpy scalars, which a checkpoint may not hold (see pipelines.checkpoint)
+    # float(): plain numbers, not numpy scalars, which a checkpoint may not hold (see pipelines.training.checkpoint)
     return {"sgcls_mR@50": float(m["sgcls"]["mR@50"]), "sgcls_R@50": float(m["sgcls"]["R@50"]),
             "predcls_R@50": float(m["predcls"]["R@50"]), "predcls_mR@50": float(m["predcls"]["mR@50"]),
             "object_R@1": float(m["object"]["R@1"])}

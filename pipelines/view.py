@@ -26,7 +26,7 @@ from oar_data.atomic import make_dirs, remove_empty, write_text
 from oar_data.errors import MissingFileError
 from oar_data.frames import rotate_points
 from oar_data.vocab import DIRECTIONAL
-from pipelines.errors import ExportFileError
+from pipelines.common.errors import ExportFileError
 
 JS = Path(__file__).resolve().parent / "view_js"
 PAGE_FILES = ("three-view.min.js", "view.js", "view.css")
@@ -76,8 +76,8 @@ def _scores(items: list[dict], pairs: dict[tuple[int, int], int], index_of: dict
 def _observer(observer: dict, points0: np.ndarray, theta: float) -> dict:
     """The observer's position (its own, else just behind the scene as view.png places it) and floor heading, in
     the reference frame."""
-    from pipelines.graph_pictures import observer_in_frame
-    from pipelines.observer import from_yaw
+    from pipelines.graphs.graph_pictures import observer_in_frame
+    from pipelines.inputs.observer import from_yaw
 
     psi = math.radians(observer["yaw_deg"])
     if observer.get("position") is not None:
@@ -138,7 +138,7 @@ def _room(path, f, ids: list[int]) -> dict | None:
     """The scan's own vertices of graph.h5 (`oar predict` writes at most SCAN_VERTICES_MAX), for the page: base64
     of little-endian uint16 millimetres from ``origin`` (in steps of ``step`` mm when the room spans more than
     65 m), uint8 RGB, and uint16 owners (the object's index + 1; 0: no object shown). None for an older file."""
-    from pipelines.graph_format import SCAN_COLORS, SCAN_INSTANCES, SCAN_VERTICES, read_attr
+    from pipelines.graphs.graph_format import SCAN_COLORS, SCAN_INSTANCES, SCAN_VERTICES, read_attr
 
     if SCAN_VERTICES not in f:
         return None
@@ -218,7 +218,7 @@ def read_graph_json(path: Path) -> list[dict]:
 def _predict_item(path: Path, frame) -> dict:
     """The one sub-graph of a frame of graph.h5 (`oar predict` writes the whole scan as one), checked by
     graph_format.read_h5_items; an unreadable file is an ExportFileError naming it."""
-    from pipelines.graph_format import frame_tag, read_h5_items
+    from pipelines.graphs.graph_format import frame_tag, read_h5_items
 
     try:
         items = read_h5_items(path, frame)
@@ -235,8 +235,8 @@ def predict_scene(folder: Path) -> dict:
     are read through the checked readers (read_graph_json; graph_format's attributes and arrays)."""
     import h5py
 
-    from pipelines.graph_format import POINTS, frame_tag, read_file_attrs
-    from pipelines.graph_pictures import given_class_labels
+    from pipelines.graphs.graph_format import POINTS, frame_tag, read_file_attrs
+    from pipelines.graphs.graph_pictures import given_class_labels
 
     paths = {n: folder / n for n in ("graph.json", "graph.h5")}
     for name, path in paths.items():
@@ -281,7 +281,7 @@ def _export_groups(path: Path, f, tags: list[str], scan: str) -> tuple[list[int]
     each group's attributes checked (graph_format.read_attr)."""
     import h5py
 
-    from pipelines.graph_format import read_attr
+    from pipelines.graphs.graph_format import read_attr
 
     indices, scans = [], set()
     for name, g in f[tags[0]].items():
@@ -301,9 +301,9 @@ def export_scene(folder: Path, scan: str, shards: str | None) -> dict:
 
     from oar_data.schema import SPLITS
     from oar_data.stream import ShardSet
-    from pipelines.graph_format import EXPORT_H5, read_attr, read_file_attrs, read_h5_items
-    from pipelines.graph_pictures import subgraph_labels
-    from pipelines.observer import normalize_yaw
+    from pipelines.graphs.graph_format import EXPORT_H5, read_attr, read_file_attrs, read_h5_items
+    from pipelines.graphs.graph_pictures import subgraph_labels
+    from pipelines.inputs.observer import normalize_yaw
 
     path = folder / EXPORT_H5
     if not path.is_file():
@@ -401,7 +401,7 @@ def _not_an_input(folder: Path, out: Path) -> None:
     (by another name too: a link, a relative path) is refused before anything is written."""
     import os
 
-    from pipelines.graph_format import EXPORT_H5
+    from pipelines.graphs.graph_format import EXPORT_H5
 
     for name in ("graph.json", "graph.h5", EXPORT_H5):
         source = folder / name

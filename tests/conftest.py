@@ -6,11 +6,11 @@ from pathlib import Path
 import pytest
 from tiny_dataset import write_tiny_dataset
 
-from pipelines.memory import keep_freed_memory
-from pipelines.threads import passive_wait_env
+from pipelines.common.memory import keep_freed_memory
+from pipelines.common.threads import passive_wait_env
 
-passive_wait_env()  # before torch is imported by any test module (see pipelines/threads.py)
-keep_freed_memory()  # as the CLI does (see pipelines/memory.py)
+passive_wait_env()  # before torch is imported by any test module (see pipelines/common/threads.py)
+keep_freed_memory()  # as the CLI does (see pipelines/common/memory.py)
 
 
 @pytest.fixture

@@ -1,5 +1,5 @@
 """The layers of docs/architecture.md, checked on the source: each package imports only the layers below it,
-the evaluation package stays numpy-only, and its modules import one way."""
+the evaluation package stays numpy-only, its modules import one way, and the top of pipelines/ holds stages only."""
 import ast
 from pathlib import Path
 
@@ -74,3 +74,17 @@ def test_no_import_cycles_inside_a_package(package):
     for node in sorted(graph):
         if node not in state:
             visit(node, [node])
+
+
+def test_the_top_of_pipelines_lists_stages_only():
+    """A module at the top of pipelines/ is an `oar` command's work: cli.py imports it and it has ``run``. A helper
+    belongs in the subpackage of its idea (docs/architecture.md)."""
+    stages = {n.split(".")[1] for n in imports(ROOT / "cli.py") if n.startswith("pipelines.")}
+    for p in sorted((ROOT / "pipelines").glob("*.py")):
+        if p.name == "__init__.py":
+            continue
+        assert p.stem in stages, f"{p.relative_to(ROOT)} is not a stage of cli.py: move it into a subpackage"
+        assert any(isinstance(node, ast.FunctionDef) and node.name == "run"
+                   for node in ast.parse(p.read_text(encoding="utf-8")).body), p
+    folders = {p.name for p in (ROOT / "pipelines").iterdir() if p.is_dir() and p.name != "__pycache__"}
+    assert folders == {"experiment", "view_js", "training", "graphs", "inputs", "reports", "common"}, folders

@@ -32,7 +32,7 @@ def predict(model, shardset, batch_size: int) -> dict:
     import torch
 
     from oar_data.stream import collate
-    from pipelines.predict_shards import _items
+    from pipelines.graphs.predict_shards import _items
 
     out = {v: {t: [] for t in CARDINAL} for v in ("model", "z_dep frozen at 0°", "z_ind mean")}
     model.eval()
@@ -62,8 +62,8 @@ def predict(model, shardset, batch_size: int) -> dict:
 def main() -> None:
     from oar_data.stream import ShardSet
     from oar_data.types import Vocabulary
-    from pipelines.checkpoint import load_model
     from pipelines.evaluate import frame_metrics
+    from pipelines.training.checkpoint import load_model
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint", required=True)

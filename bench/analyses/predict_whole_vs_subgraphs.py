@@ -33,9 +33,9 @@ from oar_data.rscan import read_3rscan_json, transforms_by_scan
 from oar_data.scan import load_scan
 from oar_data.ssg import filter_to_classes, read_relationships
 from oar_data.vocab import read_vocabulary
-from pipelines.checkpoint import load_model
 from pipelines.evaluate import frame_metrics
 from pipelines.predict_scan import forward_items, frame_item, predict_subgraphs, predict_whole
+from pipelines.training.checkpoint import load_model
 
 MODES = ("given", "whole", "subgraphs")
 

@@ -17,7 +17,7 @@ Tables (printed; with --out also DIR/sim_to_real.md and DIR/sim_to_real.json, wr
   2. per set at 0°: per-predicate PredCls R@50 (the per-class recalls mR@50 averages), models and priors;
   3. per set at 0°: Object R@1 per class family (oar_samplegen.catalog categories), models only.
 
-Models are predicted and scored as `oar evaluate` does (pipelines.predict_shards.predict_batches, the reader
+Models are predicted and scored as `oar evaluate` does (pipelines.graphs.predict_shards.predict_batches, the reader
 re-indexing the labels by Π_θ, pipelines.evaluate.frame_metrics). The prior (oar_eval.pair_prior) has no geometry:
 its items hold the GT classes as one-hot object probabilities and p(r | s, o) per edge, scored by the same PredCls;
 it has no Object R@1 or SGCls ("–": it takes the objects as given). In turned frames its directional columns are
@@ -120,8 +120,8 @@ def check_same_vocabulary(vocab: Vocabulary, other: Vocabulary, where: str, refe
 def load_models(paths: list[str], sets: dict[str, ShardSet], device) -> dict[str, tuple[str, object]]:
     """{label: (checkpoint path, model)}, each checkpoint checked against every set; labels of pipelines.evaluate,
     "#2", "#3" on a repeated one (two runs of the same switches)."""
-    from pipelines.checkpoint import check_compatible, load, model_from
     from pipelines.evaluate import model_label
+    from pipelines.training.checkpoint import check_compatible, load, model_from
 
     out: dict[str, tuple[str, object]] = {}
     for path in paths:
@@ -201,8 +201,8 @@ def score_prior(prior, labels: dict[int, list[dict]], predicates: tuple[str, ...
 def model_items(model, shardset: ShardSet, batch_size: int, source: str) -> dict[int, list[dict]]:
     """{θ: items} of one prediction pass in the cardinal frames, as pipelines.evaluate.evaluate_model makes them
     (non-finite probabilities stop it, naming the checkpoint and the sub-graph)."""
-    from pipelines.checkpoint import check_finite_outputs
-    from pipelines.predict_shards import predict_batches
+    from pipelines.graphs.predict_shards import predict_batches
+    from pipelines.training.checkpoint import check_finite_outputs
 
     items: dict[int, list[dict]] = {t: [] for t in CARDINAL}
     for batch in predict_batches(model, shardset, CARDINAL, batch_size):
@@ -319,8 +319,8 @@ def prior_source(prior, where: str, kind: str) -> str:
 
 def evaluate(args: argparse.Namespace) -> dict:
     """The result object (what sim_to_real.json holds)."""
-    from pipelines.device import resolve_device
-    from pipelines.threads import set_threads
+    from pipelines.common.device import resolve_device
+    from pipelines.common.threads import set_threads
 
     set_threads(args.threads)
     sets = [EvalSet(GENERATED, args.generated, generated=True), *args.real]

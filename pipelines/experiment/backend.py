@@ -52,8 +52,8 @@ def workers(backend: str, scheduler: str | None, parallel: int, work: Path, thre
 
 # ----------------------------------------------------------------------------------------------------- local
 def _start_local_worker(parent: int) -> None:
-    from pipelines.memory import keep_freed_memory
-    from pipelines.threads import passive_wait_env
+    from pipelines.common.memory import keep_freed_memory
+    from pipelines.common.threads import passive_wait_env
 
     passive_wait_env()
     keep_freed_memory()
@@ -134,8 +134,8 @@ def _execute_on_dask(execute, work: str, spec: RunSpec, threads: int, seen: str,
     with ``threads`` torch threads (0: its machine's CPUs shared among the task slots there, ``shares``)."""
     from distributed import get_worker
 
-    from pipelines.memory import keep_freed_memory
-    from pipelines.threads import choose_threads, passive_wait_env
+    from pipelines.common.memory import keep_freed_memory
+    from pipelines.common.threads import choose_threads, passive_wait_env
 
     worker = get_worker()
     problem = sees_work(work, seen)

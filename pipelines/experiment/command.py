@@ -43,7 +43,7 @@ def run(cfg: ExperimentConfig) -> dict:
 
 def run_held(cfg: ExperimentConfig) -> dict:
     """``run`` with WORK held."""
-    from pipelines.threads import usable_cpus
+    from pipelines.common.threads import usable_cpus
 
     plan = load_plan(cfg.plan)
     scale = plan.scales[cfg.scale]
@@ -57,8 +57,8 @@ def run_held(cfg: ExperimentConfig) -> dict:
     for sub in FOLDERS:
         check_target(work / sub)
     if cfg.precision != "fp32":  # refused here, not in every run
-        from pipelines.device import resolve_device
-        from pipelines.precision import check_precision
+        from pipelines.common.device import resolve_device
+        from pipelines.training.precision import check_precision
 
         check_precision(cfg.precision, resolve_device("auto"))
     ahead = projected(cfg)

@@ -54,7 +54,7 @@ def _best_epoch(curve: list) -> int:
 
 def plot_curves(curves: dict[str, dict[int, list]], path: Path) -> None:
     """One panel per row: each seed's curve against the epoch, the last quarter (what the rule reads) shaded."""
-    from pipelines.evaluate_report import _pyplot, save_png
+    from pipelines.reports.evaluate_report import _pyplot, save_png
 
     plt = _pyplot()
     cols = min(PANELS_PER_LINE, len(curves))

@@ -100,7 +100,7 @@ def projected(cfg: ExperimentConfig) -> dict:
     {"runs", "subgraphs", "prepare_s", "pretrain_s": the pretrainings' seconds (one after another, all threads),
     "runs_s": the runs' seconds, "seconds": the total}."""
     from oar_data.vocab import bundled_vocabulary
-    from pipelines.threads import usable_cpus
+    from pipelines.common.threads import usable_cpus
 
     plan = load_plan(cfg.plan)
     scale = plan.scales[cfg.scale]

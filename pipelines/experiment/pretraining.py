@@ -16,10 +16,10 @@ from pathlib import Path
 from oar_data.atomic import make_dirs, write_json
 from oar_data.errors import JSONFormatError
 from oar_data.jsonio import load_json
-from pipelines.encoder_init import ENCODER_FILE
 from pipelines.experiment.estimates import announce, fmt_duration
 from pipelines.experiment.runs import PretrainSpec, RunSpec
 from pipelines.experiment.work import PRETRAIN_DIR, SHARDS_DIR, json_safe
+from pipelines.training.encoder_init import ENCODER_FILE
 
 # A record's keys (and what the runs' metrics files keep of it: all but run_dir).
 RECORD = {"key": str, "hash": str, "options": dict, "objects": int, "probe_acc": list, "epoch_seconds": float,
@@ -54,7 +54,7 @@ def pretrain(work: Path, p: PretrainSpec, threads: int, progress: bool) -> dict:
     from oar_model import ModelConfig
     from pipelines.pretrain import PretrainConfig
     from pipelines.pretrain import run as run_pretrain
-    from pipelines.run_folder import prepare_run_folder
+    from pipelines.training.run_folder import prepare_run_folder
 
     done = finished(work, p)
     if done is not None:

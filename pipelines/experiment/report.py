@@ -1,6 +1,6 @@
 """`oar experiment --report`: Tables 1-4 in markdown beside the paper's numbers, one PNG per table, the dense
 sweep, summary.json and copies of the per-run metrics files, from WORK/experiment.json and WORK/metrics alone.
-The columns and cells are those of pipelines.paper_tables, which `oar evaluate`'s text tables use too."""
+The columns and cells are those of pipelines.reports.paper_tables, which `oar evaluate`'s text tables use too."""
 from __future__ import annotations
 
 import html
@@ -21,7 +21,7 @@ from pipelines.experiment.estimates import fmt_duration
 from pipelines.experiment.plan import TABLES
 from pipelines.experiment.publish import portable, published_record
 from pipelines.experiment.work import METRICS_DIR, RECORD_FILE, metrics_path, read_metrics, read_record
-from pipelines.paper_tables import (
+from pipelines.reports.paper_tables import (
     CARDINAL_FRAMES,
     MARKDOWN,
     TABLE1,
@@ -117,7 +117,7 @@ def group_of(row: str, label: str, runs: list[dict]) -> dict:
 
 def result_for(groups: dict, runs: dict, names: list[str]) -> dict:
     """An evaluate-shaped result of the named rows (what the evaluate_report tables and plots take)."""
-    from pipelines.evaluate_report import RULE_KEYS
+    from pipelines.reports.evaluate_report import RULE_KEYS
 
     first = next(runs[n][0] for n in names if n in runs)  # the named rows' own: another row may have no sweep
     sweep = first["result"].get("dense") or {}
@@ -309,7 +309,7 @@ def markdown_table(table: int, groups: dict, plan_data: dict, lead: dict | None 
 def plot_for(table: int, groups: dict, plan_data: dict, path: Path) -> None:
     """The table's picture: Table 3 per frame (evaluate_report.plot_frames), the others as grouped bars
     (evaluate_report.plot_table); the paper's numbers for the same rows as markers."""
-    from pipelines.evaluate_report import plot_frames, plot_table
+    from pipelines.reports.evaluate_report import plot_frames, plot_table
 
     def ref(name: str) -> list | None:
         pub = published_row(plan_data, table, name)
@@ -340,7 +340,7 @@ TABLE_TITLES = {1: "Table 1: standard 3DSGG (reference frame)",
 
 def pretraining_text(result: dict, lead: dict) -> str:
     """Table 5 as text: the lead cells (pretraining_lead), then PRETRAINING_COLUMNS in the reference frame."""
-    from pipelines.evaluate_report import reference_frame, text_table
+    from pipelines.reports.evaluate_report import reference_frame, text_table
 
     f = reference_frame(result)
     rows = [[label, *lead[label], *(cell(m, s, c.digits) for m, s, c in
@@ -447,7 +447,8 @@ def _written(work_p: Path, out_p: Path, rec: dict, runs: dict, missing: list[str
 def _compose(work_p: Path, out_p: Path, res_dir: Path, rec: dict, runs: dict, missing: list[str]):
     """The report's files written into ``res_dir`` (the temporary of OUT/results); returns the rows shown, the
     lines of results.md and the files written."""
-    from pipelines.evaluate_report import (
+    from pipelines.experiment.curves import curves_markdown, plot_curves, trained_curves
+    from pipelines.reports.evaluate_report import (
         dense_note,
         dense_title,
         plot_dense,
@@ -458,7 +459,6 @@ def _compose(work_p: Path, out_p: Path, res_dir: Path, rec: dict, runs: dict, mi
         table_dense,
         table_rule,
     )
-    from pipelines.experiment.curves import curves_markdown, plot_curves, trained_curves
 
     plan_rows = with_retrained_sources(rec["plan_data"].get("rows", {}), runs)
     order = [n for n in plan_rows if n in runs]

@@ -103,8 +103,8 @@ def _spec(plan: ExperimentPlan, scale: Scale, row: Row, seed: int, vocab, points
 
     from oar_data.stream import augment_views
     from oar_model import ModelConfig
-    from pipelines.run_folder import identity_configs
     from pipelines.train import TrainConfig
+    from pipelines.training.run_folder import identity_configs
 
     model = ModelConfig.from_vocabulary(vocab, n_points=points, **row.model)
     views = augment_views(row.train.get("augment", "none")) if scale.equal_steps else 1
@@ -134,9 +134,9 @@ def _pretrain_spec(scale: Scale, row: Row, vocab, points: int, data: str, precis
     from dataclasses import asdict
 
     from oar_model import ModelConfig
-    from pipelines.encoder_init import ENCODER_FIELDS
     from pipelines.pretrain import PretrainConfig
-    from pipelines.run_folder import FREE_ON_RESUME, recorded
+    from pipelines.training.encoder_init import ENCODER_FIELDS
+    from pipelines.training.run_folder import FREE_ON_RESUME, recorded
 
     model = ModelConfig.from_vocabulary(vocab, n_points=points,
                                         **{k: v for k, v in row.model.items() if k in ENCODER_FIELDS})

@@ -13,7 +13,7 @@ from pipelines.experiment.plan import ExperimentPlan
 from pipelines.experiment.pretraining import init_for, pretrain_all, pretraining_entry
 from pipelines.experiment.runs import RunSpec
 from pipelines.experiment.work import FORMAT, SHARDS_DIR, metrics_path, read_metrics, run_dir
-from pipelines.run_folder import BEST
+from pipelines.training.run_folder import BEST
 
 CONVERGED_WITHIN = 0.3  # SGCls mR@50 points: the medium scale's convergence rule
 
@@ -40,10 +40,10 @@ def _training(work: Path, spec: RunSpec, threads: int, progress: bool) -> tuple[
     leaves out the later fields at the values runs had before them (their hashes stay), so those come back first:
     an fp32 run is told fp32, not TrainConfig's machine-dependent default (auto)."""
     from oar_model import ModelConfig
-    from pipelines.checkpoint import load
-    from pipelines.run_folder import migrated, prepare_run_folder
     from pipelines.train import TrainConfig
     from pipelines.train import run as train
+    from pipelines.training.checkpoint import load
+    from pipelines.training.run_folder import migrated, prepare_run_folder
 
     t0 = time.perf_counter()
     out = run_dir(work, spec)
@@ -79,7 +79,7 @@ def _trained_source(work: Path, spec: RunSpec, threads: int, progress: bool) -> 
     thread count) may lead training elsewhere. Then the "train" entry is the new training's, with the recorded
     best score beside it, and the caller measures the new checkpoint as trained too (``source_result``), so that
     the row compares one checkpoint with and without its evaluation option."""
-    from pipelines.checkpoint import load
+    from pipelines.training.checkpoint import load
 
     row, digest_ = spec.source
     path = metrics_path(work, row, spec.seed)

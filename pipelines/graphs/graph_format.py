@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipelines.errors import ExportFileError
+from pipelines.common.errors import ExportFileError
 
 FORMAT_VERSION = 1
 # The folder `oar export-graphs --out` writes: one graphs_<frame tag>.json per frame, graphs.h5, and with

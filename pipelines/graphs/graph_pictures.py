@@ -17,7 +17,7 @@ import numpy as np
 from oar_data.atomic import atomic_path
 from oar_data.frames import rotate_points
 from oar_data.vocab import DIRECTIONAL
-from pipelines.observer import Observer
+from pipelines.inputs.observer import Observer
 
 COLOURS = {"dependent": "#1f4e9c", "independent": "#d9730d", "missed": "#8c8c8c"}
 SKIPPED = ("close by",)

@@ -2,13 +2,13 @@
 shards' sub-graphs, which give the ground truth (the labels at frame θ from the reader, exactly as for a checkpoint).
 
 A predictions file holds, per frame θ and sub-graph ``<scan>_<split>``, four arrays of ITEM_ARRAYS
-(pipelines.graph_format): object_ids (K,), obj_probs (K, C), edges (E, 2) local indices into object_ids, rel_probs
-(E, R), and optionally predcls_rel_probs (E, R), the predicates at the given classes, for a model whose predicates
-depend on the classes (PredCls reads it; oar_eval.items). HDF5 in the layout of graphs.h5 (an `oar export-graphs`
-file is one: its ground-truth arrays are ignored), or JSON with the same arrays as nested lists; docs/export-format.md,
-"Predictions made elsewhere". Objects and pairs may come in any order: they are matched to the shards' by instance
-id, so the items scored are in the shards' order, as a checkpoint's are. Every fault is a PredictionsError naming
-the file, the item and what was expected.
+(pipelines.graphs.graph_format): object_ids (K,), obj_probs (K, C), edges (E, 2) local indices into object_ids,
+rel_probs (E, R), and optionally predcls_rel_probs (E, R), the predicates at the given classes, for a model whose
+predicates depend on the classes (PredCls reads it; oar_eval.items). HDF5 in the layout of graphs.h5 (an `oar
+export-graphs` file is one: its ground-truth arrays are ignored), or JSON with the same arrays as nested lists;
+docs/export-format.md, "Predictions made elsewhere". Objects and pairs may come in any order: they are matched to the
+shards' by instance id, so the items scored are in the shards' order, as a checkpoint's are. Every fault is a
+PredictionsError naming the file, the item and what was expected.
 """
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from oar_data.errors import OARError
-from pipelines.graph_format import FORMAT_VERSION, ITEM_ARRAYS, frame_tag
+from pipelines.graphs.graph_format import FORMAT_VERSION, ITEM_ARRAYS, frame_tag
 
 PREDICTED = ("object_ids", "obj_probs", "edges", "rel_probs")  # what a file must hold per sub-graph
 GIVEN = "predcls_rel_probs"  # what it may hold besides
@@ -270,7 +270,7 @@ def truth_items(shardset, angles, batch_size: int, keep_points: bool) -> dict:
     """{θ: the shards' items at θ, in shard order}: what predict_batches gives a model's predictions (gt_obj, gt_rel
     relabelled for θ, rule labels, points with ``keep_points``), built by the same code so the ground truth of both
     paths is one; obj_probs / rel_probs are zeros until ``matched_items`` fills them."""
-    from pipelines.predict_shards import _split
+    from pipelines.graphs.predict_shards import _split
 
     out: dict = {theta: [] for theta in angles}
     for start in range(0, len(shardset), batch_size):

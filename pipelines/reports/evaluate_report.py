@@ -13,7 +13,7 @@ from pathlib import Path
 
 from oar_data.atomic import atomic_path, check_file_targets, dumps, names_full_disk
 from oar_eval.metrics import SCENE_KEYS
-from pipelines.paper_tables import (
+from pipelines.reports.paper_tables import (
     TABLE1,
     TABLE2,
     TABLE2_K,

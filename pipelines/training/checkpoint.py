@@ -1,5 +1,5 @@
 """Checkpoint files (their trusted reading and writing, the model they hold, finite weights and outputs) and the
-training-curve plot. What a run folder's last.pt holds and how it is resumed: pipelines.run_folder.
+training-curve plot. What a run folder's last.pt holds and how it is resumed: pipelines.training.run_folder.
 
 A checkpoint holds only tensors, numbers, strings, None and plain containers (dict, list, tuple), so ``load`` reads
 it with ``torch.load(weights_only=True)``: a file holding any other object is refused without being unpickled,
@@ -19,7 +19,7 @@ from oar_data.atomic import atomic_path
 from oar_data.layout import MANIFEST
 from oar_data.schema import SCHEMA_VERSION
 
-RESAVE = "python -m pipelines.checkpoint resave-trusted OLD.pt NEW.pt"
+RESAVE = "python -m pipelines.training.checkpoint resave-trusted OLD.pt NEW.pt"
 _WRITTEN_BY = "a .pt file written by `oar train`"
 # The containers a checkpoint's readers index into: (key, type, what it is).
 SHAPES = (("model", dict, "a state dict"), ("model_cfg", dict, "a mapping of ModelConfig fields"),
@@ -59,7 +59,7 @@ def _refused(path: Path, e: Exception) -> Exception:
     ResourceError when the machine ran out of something while reading (memory, open files): the file is fine
     then, and calling it "unreadable" would send the user to retrain a good checkpoint."""
     from oar_data.errors import resource_error
-    from pipelines.errors import CheckpointError
+    from pipelines.common.errors import CheckpointError
 
     mapped = resource_error(path, e, "reading")
     if mapped is not None:
@@ -87,7 +87,7 @@ def load(path: str | os.PathLike) -> dict:
     import torch
 
     from oar_data.errors import MissingFileError, ShardError
-    from pipelines.errors import CheckpointError
+    from pipelines.common.errors import CheckpointError
 
     path = Path(path)
     if not path.is_file():
@@ -139,7 +139,7 @@ def resave_trusted(src: str | os.PathLike, dst: str | os.PathLike) -> None:
 def check_compatible(ck: dict, ck_path: str | os.PathLike, manifest: dict, shards: str | os.PathLike) -> None:
     """A checkpoint and a shard folder must agree on the full vocabularies, in order, and on the shard schema:
     otherwise class ids and predicate columns silently mean other things. Raises CheckpointError naming both."""
-    from pipelines.errors import CheckpointError
+    from pipelines.common.errors import CheckpointError
 
     for key, what in (("classes", "classes"), ("relationships", "predicates")):
         mine, theirs = list(ck.get(key, [])), list(manifest.get(key, []))
@@ -170,7 +170,7 @@ def model_from(ck: dict, source: str | os.PathLike):
     import torch
 
     from oar_model import ModelConfig, build_model
-    from pipelines.errors import CheckpointError
+    from pipelines.common.errors import CheckpointError
 
     try:  # a field an older checkpoint lacks takes ModelConfig's default: its earlier value (see run_folder.LATER)
         cfg = ModelConfig.from_dict(ck["model_cfg"], source=str(source))
@@ -189,7 +189,7 @@ def model_from(ck: dict, source: str | os.PathLike):
 def check_model_fields(cfg, ck: dict, source: str | os.PathLike) -> None:
     """What the weights' shapes do not fix: n_points at most MAX_N_POINTS, and the vocabularies as long as the model's
     outputs (a classes list shorter than its class scores would be an IndexError when naming a prediction)."""
-    from pipelines.errors import CheckpointError
+    from pipelines.common.errors import CheckpointError
 
     if cfg.n_points > MAX_N_POINTS:
         raise CheckpointError(source, f"model_cfg.n_points = {cfg.n_points}",
@@ -212,7 +212,7 @@ def load_weights(model, state: dict, source: str | os.PathLike, shown: int = 3) 
 def check_weights(mine: dict, state: dict, source: str | os.PathLike, shown: int = 3) -> None:
     """``state`` has the keys and shapes of the model's state dict ``mine``; else CheckpointError (see
     ``load_weights``)."""
-    from pipelines.errors import CheckpointError
+    from pipelines.common.errors import CheckpointError
 
     if not isinstance(state, dict):
         raise CheckpointError(source, f"model weights of type {type(state).__name__}", "a state dict")
@@ -234,7 +234,7 @@ def check_weight_values(state: dict, mine: dict, source: str | os.PathLike) -> N
     cast silently, losing what it held) and finite values; else CheckpointError naming ``source`` and the tensor."""
     import torch
 
-    from pipelines.errors import CheckpointError
+    from pipelines.common.errors import CheckpointError
 
     for key, want in mine.items():
         got = state[key]
@@ -313,7 +313,7 @@ def plot_curves(log_path: Path, png_path: Path, parts: tuple[str, ...] = ("obj",
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m pipelines.checkpoint resave-trusted OLD.pt NEW.pt``: see ``resave_trusted``."""
+    """``python -m pipelines.training.checkpoint resave-trusted OLD.pt NEW.pt``: see ``resave_trusted``."""
     import sys
 
     args = sys.argv[1:] if argv is None else argv

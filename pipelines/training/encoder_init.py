@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pipelines.checkpoint import load
-from pipelines.run_folder import recorded
+from pipelines.training.checkpoint import load
+from pipelines.training.run_folder import recorded
 
 ENCODER_FILE = "encoder.pt"
 ENCODER_KIND = "oar-pretrained-encoder"
@@ -27,7 +27,7 @@ def encoder_payload(encoder, model_cfg, manifest: dict, pretrain_cfg: dict, epoc
 def load_encoder(path: str | Path, model_cfg) -> dict:
     """encoder.pt of `oar pretrain`, read as a trusted checkpoint (no code in it runs), and checked against the
     model to be trained: ENCODER_FIELDS must be equal. Raises CheckpointError naming the file and each field."""
-    from pipelines.errors import CheckpointError
+    from pipelines.common.errors import CheckpointError
 
     ck = load(path)
     if ck.get("kind") != ENCODER_KIND:

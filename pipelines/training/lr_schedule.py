@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 # The paper's training setting (its Experiments section), which `oar train --paper-schedule` pins; TrainConfig's
-# defaults are these but for the precision (auto: pipelines.precision) and DEFAULT_CHANGES.
+# defaults are these but for the precision (auto: pipelines.training.precision) and DEFAULT_CHANGES.
 PAPER_SCHEDULE = {"epochs": 100, "batch_size": 8, "lr": 1e-4, "lr_scaling": "none", "warmup_epochs": 5.0,
                   "warmup_steps": 0, "precision": "fp32"}
 # Where `oar train`'s defaults leave the paper: a 12-epoch run on a generated benchmark scored on real scans

@@ -18,7 +18,7 @@ from pathlib import Path
 from oar_data.atomic import temp_name, write_text
 from oar_data.layout import MANIFEST
 from oar_data.registry import AUTO_PRECISION
-from pipelines.checkpoint import check_compatible, load, load_weights
+from pipelines.training.checkpoint import check_compatible, load, load_weights
 
 # What a run folder holds: the checkpoint of the last finished epoch (what --resume continues), the best one, the
 # log (one JSON record a line) and its plot. `oar train` refuses a folder with any of RUN_FILES unless --resume
@@ -122,7 +122,7 @@ def restore(ck: dict, model, opt, sched, source: Path) -> tuple[int, float, list
 
 
 def _field_error(source, item: str, what: str):
-    from pipelines.errors import CheckpointError
+    from pipelines.common.errors import CheckpointError
 
     return CheckpointError(source, item, f"the {what} `oar train` saves in last.pt (restore the file, or start anew "
                            "with another --out)")
@@ -221,14 +221,14 @@ def check_run_folder(cfg, model_cfg, manifest: dict, init: dict | None = None) -
     ``resume``. Otherwise, without ``resume``, it is refused; with it, last.pt must exist and agree with this call
     on the vocabularies and schema (check_compatible), on every model_cfg field, on the shards' config hash and data
     digest (their content), on every field of ``cfg`` but FREE_ON_RESUME (a precision of auto takes the run's) and
-    on the encoder init (``init``, see pipelines.encoder_init.init_record: both none, or the same file digest).
+    on the encoder init (``init``, see pipelines.training.encoder_init.init_record: both none, or the same file digest).
     Records of any version are read through ``migrated``. Reads only.
     """
     from dataclasses import asdict
 
     from oar_data.errors import MissingFileError
     from oar_data.manifest import data_digest
-    from pipelines.errors import CheckpointError
+    from pipelines.common.errors import CheckpointError
 
     out = Path(cfg.out)
     last = out / LAST
@@ -287,8 +287,8 @@ def init_digest(ck: dict, source) -> str | None:
 def run_precision(cfg, device, resumed: dict | None, dist=None) -> str:
     """The precision a run computes in, as it records it (never auto): ``cfg.precision``, or for auto the precision
     of the run being resumed (last.pt ``resumed``: a run continues as it began) or this machine's choice
-    (pipelines.precision). Under torchrun (``dist``) every rank takes rank 0's, whatever its own CPU."""
-    from pipelines.precision import check_precision, fast_bf16, resolve_precision
+    (pipelines.training.precision). Under torchrun (``dist``) every rank takes rank 0's, whatever its own CPU."""
+    from pipelines.training.precision import check_precision, fast_bf16, resolve_precision
 
     if cfg.precision != AUTO_PRECISION:
         return cfg.precision

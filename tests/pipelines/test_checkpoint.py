@@ -10,8 +10,8 @@ from pictures import drawn_png
 
 from oar_data.errors import DiskFullError
 from oar_data.manifest import read_manifest
-from pipelines.checkpoint import check_compatible, load, main, model_from, plot_curves, save
-from pipelines.errors import CheckpointError
+from pipelines.common.errors import CheckpointError
+from pipelines.training.checkpoint import check_compatible, load, main, model_from, plot_curves, save
 
 
 class Touch:
@@ -56,7 +56,8 @@ def test_an_older_checkpoint_with_numpy_values_is_refused_with_how_to_resave_it(
     ck = load(tiny_checkpoint)
     torch.save(ck | {"numpy_rng": np.random.get_state(), "best": np.float64(ck["best"])}, tmp_path / "old.pt")
     with pytest.raises(CheckpointError, match=r"old.pt: numpy values \(numpy.*as an older oar stored them: expected "
-                                              r".*python -m pipelines.checkpoint resave-trusted OLD.pt NEW.pt"):
+                                              r".*python -m pipelines.training.checkpoint resave-trusted "
+                                              r"OLD.pt NEW.pt"):
         load(tmp_path / "old.pt")
     assert main(["resave-trusted", str(tmp_path / "old.pt"), str(tmp_path / "new.pt")]) == 0
     assert "new.pt: written" in capsys.readouterr().out
@@ -174,8 +175,8 @@ def test_oar_evaluate_on_a_hostile_checkpoint_fails_cleanly_and_runs_nothing(tin
 
 def test_a_checkpoint_of_another_point_count_is_refused(tiny_checkpoint, tiny_shards):
     from oar_data.manifest import read_manifest
-    from pipelines.checkpoint import check_compatible, load
-    from pipelines.errors import CheckpointError
+    from pipelines.common.errors import CheckpointError
+    from pipelines.training.checkpoint import check_compatible, load
 
     ck = load(tiny_checkpoint)
     ck["model_cfg"] = dict(ck["model_cfg"], n_points=64)

@@ -1,8 +1,8 @@
-"""pipelines.device: --device auto|cpu|cuda."""
+"""pipelines.common.device: --device auto|cpu|cuda."""
 import pytest
 import torch
 
-from pipelines.device import resolve_device
+from pipelines.common.device import resolve_device
 
 
 def test_auto_and_cpu(monkeypatch):

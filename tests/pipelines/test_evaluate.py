@@ -10,7 +10,7 @@ from oar_data.frames import CARDINAL, DIRECTIONS, permutation, permute_labels, r
 from oar_data.stream import ShardSet
 from oar_eval.georule import georule_probs
 from pipelines.evaluate import EvaluateConfig, dense_metrics, evaluate_model, frame_metrics, run
-from pipelines.predict_shards import predict_items
+from pipelines.graphs.predict_shards import predict_items
 
 SCENE = {"R@20", "R@50", "R@100", "mR@20", "mR@50", "mR@100"}
 FRAME_KEYS = {"predcls", "sgcls", "object", "predicate", "triplet", "dep_mR@50", "ind_mR@50", "per_predicate_R@50"}
@@ -148,7 +148,7 @@ def test_ind_restriction_ignores_directional_predictions():
 
 
 def test_run_writes_metrics_tables_csv_and_pngs(tiny_checkpoint, tiny_shards, tmp_path):
-    from pipelines.evaluate_report import render_tables
+    from pipelines.reports.evaluate_report import render_tables
 
     path = str(tiny_checkpoint)
     res = run(EvaluateConfig(checkpoints=(path,), shards=str(tiny_shards), georule=True, out=str(tmp_path),
@@ -180,7 +180,7 @@ def test_run_writes_metrics_tables_csv_and_pngs(tiny_checkpoint, tiny_shards, tm
 
 
 def test_seeds_are_grouped_as_mean_and_std(seed_pair, tiny_checkpoint, tiny_shards, tmp_path):
-    from pipelines.evaluate_report import render_tables
+    from pipelines.reports.evaluate_report import render_tables
 
     res = run(EvaluateConfig(checkpoints=(*seed_pair, str(tiny_checkpoint)), shards=str(tiny_shards),
                              frames=(0, 90), out=str(tmp_path), progress=False))
@@ -237,8 +237,8 @@ def test_dense_cardinal_angles_agree_with_or_without_their_frames(val_set):
 
 
 def test_config_and_checkpoint_errors(tiny_checkpoint, tiny_shards, tmp_path):
-    from pipelines.checkpoint import load, save
-    from pipelines.errors import CheckpointError
+    from pipelines.common.errors import CheckpointError
+    from pipelines.training.checkpoint import load, save
 
     with pytest.raises(ValueError, match="cardinal"):
         EvaluateConfig(checkpoints=("a.pt",), shards="s", frames=(0, 45))
@@ -254,7 +254,7 @@ def test_config_and_checkpoint_errors(tiny_checkpoint, tiny_shards, tmp_path):
 def test_a_bad_last_checkpoint_stops_the_run_before_any_prediction(tiny_checkpoint, tiny_shards, tmp_path,
                                                                     monkeypatch):
     import pipelines.evaluate as ev
-    from pipelines.errors import CheckpointError
+    from pipelines.common.errors import CheckpointError
 
     (tmp_path / "bad.pt").write_text("garbage\n")
     calls = []

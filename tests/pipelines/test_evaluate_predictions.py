@@ -14,8 +14,8 @@ from cli import main
 from pipelines.evaluate import EvaluateConfig, run
 from pipelines.export_graphs import ExportConfig
 from pipelines.export_graphs import run as export
-from pipelines.graph_format import read_h5_items
-from pipelines.predictions_input import PredictionsError, json_subgraph, write_json
+from pipelines.graphs.graph_format import read_h5_items
+from pipelines.inputs.predictions_input import PredictionsError, json_subgraph, write_json
 
 FRAMES = (0, 90, 180, 270)
 

@@ -16,8 +16,8 @@ from oar_data.stream import ShardSet
 from oar_model import build_model
 from pipelines.evaluate import EvaluateConfig, evaluate_model
 from pipelines.export_graphs import ExportConfig, run
-from pipelines.graph_format import read_h5_items
-from pipelines.predict_shards import predict_items
+from pipelines.graphs.graph_format import read_h5_items
+from pipelines.graphs.predict_shards import predict_items
 
 MODELS = {"oar": {}, "baseline": dict(encoder="pointnet", specialize=False, oage=False)}
 
@@ -88,7 +88,7 @@ def test_evaluate_reports_no_change_across_cardinal_frames(val_set):
 
 
 def test_export_writes_the_frame_averaged_predictions(tiny_checkpoint, tiny_shards, val_set, tmp_path):
-    from pipelines.checkpoint import load_model
+    from pipelines.training.checkpoint import load_model
 
     cfg = ExportConfig(checkpoint=str(tiny_checkpoint), shards=str(tiny_shards), out=str(tmp_path), formats="h5",
                        frames="0,90", frame_average=True, progress=False)
@@ -117,8 +117,8 @@ def lifted_run(tiny_shards, tmp_path_factory):
 
 
 def test_a_trained_lifted_run_turns_exactly(lifted_run, tiny_shards, val_set):
-    from pipelines.checkpoint import load_model
     from pipelines.evaluate import run as evaluate
+    from pipelines.training.checkpoint import load_model
 
     model, _ = load_model(lifted_run / "best.pt")
     for theta in (0, 90, 180, 270):
@@ -147,7 +147,7 @@ def test_resume_refuses_the_other_head(lifted_run, tiny_shards):
 def test_predict_with_frame_average_turns_exactly_with_the_observer(tiny_checkpoint, tiny_shards, tmp_path, context):
     """`oar predict --frame-average`: the graph for an observer turned by 90° is Π_90 of the first, at a cardinal
     heading and at 37°; without it the tiny checkpoint's probabilities move."""
-    from pipelines.graph_format import read_h5_items
+    from pipelines.graphs.graph_format import read_h5_items
     from pipelines.predict_scan import PredictConfig
     from pipelines.predict_scan import run as predict
 

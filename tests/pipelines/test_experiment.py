@@ -18,7 +18,7 @@ from pipelines.experiment.publish import portable
 from pipelines.experiment.report import READING
 from pipelines.experiment.runs import plan_runs
 from pipelines.experiment.work import read_record
-from pipelines.run_folder import prepare_run_folder
+from pipelines.training.run_folder import prepare_run_folder
 
 SUMMARY_FRAME_KEYS = {"predcls_R@50", "predcls_R@50_std", "dep_mR@50", "ind_mR@50", "sgcls_mR@50", "object_R@1",
                       "sgcls_R@50"}
@@ -175,7 +175,7 @@ def test_report_leaves_out_runs_of_another_config_and_names_a_bad_metrics_file(t
 
 
 def test_table4_is_rendered_with_the_switches_and_triplet_mean_recall():
-    from pipelines.evaluate_report import table4
+    from pipelines.reports.evaluate_report import table4
 
     def frame(r50, mr50, sg_r, sg_mr, trip_r, trip_mr=None):
         return {"predcls": {"R@50": r50, "mR@50": mr50}, "sgcls": {"R@50": sg_r, "mR@50": sg_mr},

@@ -12,9 +12,9 @@ import pytest
 import pipelines.experiment as ex
 import pipelines.experiment.pretraining as pretraining
 from oar_data.vocab import bundled_vocabulary
-from pipelines.checkpoint import load
 from pipelines.experiment.plan import PLANS, PlanError, load_plan
 from pipelines.experiment.runs import plan_runs
+from pipelines.training.checkpoint import load
 
 ROWS = ["oar", "oar_pretrained", "oar_scratch_10", "oar_pretrained_10"]
 

@@ -12,11 +12,11 @@ from oar_data.ssg import read_relationships
 from oar_data.stream import ShardSet
 from oar_data.vocab import bundled_vocabulary
 from oar_eval.metrics import evaluate_all
-from pipelines.checkpoint import load_model
 from pipelines.export_graphs import ExportConfig, run
-from pipelines.graph_format import read_h5_items
-from pipelines.graph_pictures import convex_hull, plan_arrows
-from pipelines.predict_shards import predict_batches, predict_items
+from pipelines.graphs.graph_format import read_h5_items
+from pipelines.graphs.graph_pictures import convex_hull, plan_arrows
+from pipelines.graphs.predict_shards import predict_batches, predict_items
+from pipelines.training.checkpoint import load_model
 
 FRAMES = (0, 90, 180, 270)
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "export-format.md"
@@ -211,7 +211,7 @@ def test_reading_an_h5_of_another_format_or_frame_is_named(tmp_path):
     import h5py
     import pytest
 
-    from pipelines.errors import ExportFileError
+    from pipelines.common.errors import ExportFileError
 
     path = tmp_path / "graphs.h5"
     with h5py.File(path, "w") as f:

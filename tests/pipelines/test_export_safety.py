@@ -8,7 +8,7 @@ import pytest
 from tiny_dataset import RESCAN
 
 from oar_data.errors import DiskFullError, JSONFormatError, OARDataError, ShardError
-from pipelines.errors import CheckpointError
+from pipelines.common.errors import CheckpointError
 from pipelines.export_graphs import ExportConfig, run
 
 
@@ -269,7 +269,7 @@ def evaluation(tiny_checkpoint, tiny_shards):
 
 def test_evaluate_report_a_full_disk_on_metrics_json_names_it_and_leaves_no_temporary(evaluation, tmp_path,
                                                                                       monkeypatch):
-    from pipelines.evaluate_report import write_outputs
+    from pipelines.reports.evaluate_report import write_outputs
 
     def write_text(self, text, encoding=None, errors=None, newline=None):
         with open(self, "w", encoding=encoding) as f:
@@ -284,7 +284,7 @@ def test_evaluate_report_a_full_disk_on_metrics_json_names_it_and_leaves_no_temp
 
 
 def test_evaluate_report_a_full_disk_on_a_png_names_it_and_leaves_no_temporary(evaluation, tmp_path, monkeypatch):
-    from pipelines.evaluate_report import write_outputs
+    from pipelines.reports.evaluate_report import write_outputs
 
     full_disk_savefig(monkeypatch)
     with pytest.raises(DiskFullError) as e:

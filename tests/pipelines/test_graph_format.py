@@ -1,10 +1,10 @@
-"""The exported-graph format's table (pipelines/graph_format.py) drives the writer, the reader and the checks."""
+"""The exported-graph format's table (pipelines/graphs/graph_format.py) drives the writer, the reader and the checks."""
 import h5py
 import numpy as np
 import pytest
 
-from pipelines.errors import ExportFileError
-from pipelines.graph_format import (
+from pipelines.common.errors import ExportFileError
+from pipelines.graphs.graph_format import (
     FORMAT_VERSION,
     ITEM_ARRAYS,
     NAMES,

@@ -9,9 +9,9 @@ from click.testing import CliRunner
 
 from cli import main
 from oar_data.errors import MissingFileError
-from pipelines.checkpoint import MAX_N_POINTS
-from pipelines.observer import PoseError, from_pose, read_pose
+from pipelines.inputs.observer import PoseError, from_pose, read_pose
 from pipelines.preprocess import PreprocessConfig, run
+from pipelines.training.checkpoint import MAX_N_POINTS
 
 BOM = codecs.BOM_UTF8
 # A camera looking along +x (optical axis = third column), tilted a little down, at (1, 2, 1.5).

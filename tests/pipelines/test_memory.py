@@ -1,9 +1,9 @@
-"""pipelines.memory: glibc keeps a freed large array's pages for the next one, unless the user chose settings."""
+"""pipelines.common.memory: glibc keeps a freed large array's pages for the next one, unless the user chose settings."""
 import platform
 import subprocess
 import sys
 
-from pipelines import memory
+from pipelines.common import memory
 
 GLIBC = platform.system() == "Linux" and platform.libc_ver()[0] == "glibc"
 
@@ -11,7 +11,7 @@ GLIBC = platform.system() == "Linux" and platform.libc_ver()[0] == "glibc"
 SNIPPET = """
 import resource, sys
 import numpy as np
-from pipelines.memory import keep_freed_memory
+from pipelines.common.memory import keep_freed_memory
 applied = keep_freed_memory() if sys.argv[1] == "keep" else False
 a = np.ones(8 << 20); del a
 before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt

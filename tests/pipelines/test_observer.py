@@ -1,4 +1,4 @@
-"""pipelines.observer: the pose forms -> ψ and θ = 90° − ψ, checked against the frame convention of
+"""pipelines.inputs.observer: the pose forms -> ψ and θ = 90° − ψ, checked against the frame convention of
 oar_data.frames and against the table written in docs/observer.md."""
 import math
 import re
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from oar_data.frames import rotate_points, rotation_z, sign_agrees
-from pipelines.observer import (
+from pipelines.inputs.observer import (
     PoseError,
     from_heading,
     from_look_at,

@@ -13,14 +13,14 @@ from oar_data.frames import column_permutation
 from oar_data.stream import ShardSet
 from oar_eval.metrics import scene_recall
 from oar_eval.pair_prior import fit, log_odds, shard_arrays
-from pipelines.checkpoint import load, model_from
 from pipelines.evaluate import EvaluateConfig
 from pipelines.evaluate import run as evaluate
 from pipelines.export_graphs import ExportConfig
 from pipelines.export_graphs import run as export
-from pipelines.predict_shards import predict_items
+from pipelines.graphs.predict_shards import predict_items
 from pipelines.train import TrainConfig
 from pipelines.train import run as train
+from pipelines.training.checkpoint import load, model_from
 
 GIVEN = "predcls_rel_probs"
 

@@ -7,11 +7,11 @@ import pytest
 import torch
 from tiny_dataset import small_model
 
-import pipelines.precision as precision
-from pipelines.checkpoint import load, save
-from pipelines.errors import CheckpointError
-from pipelines.run_folder import check_run_folder, identity_key, recorded
+import pipelines.training.precision as precision
+from pipelines.common.errors import CheckpointError
 from pipelines.train import TrainConfig, run
+from pipelines.training.checkpoint import load, save
+from pipelines.training.run_folder import check_run_folder, identity_key, recorded
 
 SMALL = small_model()
 CPU = torch.device("cpu")

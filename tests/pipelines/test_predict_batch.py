@@ -10,7 +10,7 @@ from scannet_layout import write_scannet
 
 import pipelines.predict_scan as predict_scan
 from cli import main
-from pipelines.graph_format import read_h5_items
+from pipelines.graphs.graph_format import read_h5_items
 from pipelines.predict_batch import run
 from pipelines.predict_scan import PredictConfig
 

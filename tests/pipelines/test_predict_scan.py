@@ -27,8 +27,8 @@ from oar_data.vocab import bundled_vocabulary
 from oar_samplegen.ply_writer import write_ply
 from pipelines.export_graphs import ExportConfig
 from pipelines.export_graphs import run as export
-from pipelines.graph_format import predicted_rows, read_h5_items
-from pipelines.observer import PoseError
+from pipelines.graphs.graph_format import predicted_rows, read_h5_items
+from pipelines.inputs.observer import PoseError
 from pipelines.predict_scan import PredictConfig, neighbourhoods, run
 
 SAMPLE = Path(__file__).resolve().parents[2] / "samples" / "3RScan" / "79b5b5a9-08a8-5d60-5bcf-f5f83ed28a09"

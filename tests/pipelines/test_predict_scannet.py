@@ -1,6 +1,7 @@
-"""ScanNet v2 scene folders read natively by `oar predict --scan DIR` (oar_data/scannet.py, pipelines/scan_input.py):
-the same generated scene in the 3RScan and ScanNet layouts gives the same graph; the axis alignment is applied;
-each missing or malformed file is a named error; raw categories go through the shipped label map."""
+"""ScanNet v2 scene folders read natively by `oar predict --scan DIR` (oar_data/scannet.py,
+pipelines/inputs/scan_input.py): the same generated scene in the 3RScan and ScanNet layouts gives the same graph; the
+axis alignment is applied; each missing or malformed file is a named error; raw categories go through the shipped label
+map."""
 import json
 from pathlib import Path
 
@@ -13,9 +14,9 @@ from cli import main
 from oar_data.errors import JSONFormatError, MissingFileError, PLYFormatError
 from oar_data.label_map import read_label_map
 from oar_data.vocab import bundled_vocabulary
-from pipelines.graph_format import read_h5_items
+from pipelines.graphs.graph_format import read_h5_items
+from pipelines.inputs.scan_input import ScanRequest, read_scan, resolve_source, sample_points
 from pipelines.predict_scan import PredictConfig, run
-from pipelines.scan_input import ScanRequest, read_scan, resolve_source, sample_points
 
 SAMPLE = Path(__file__).resolve().parents[2] / "samples" / "3RScan" / "79b5b5a9-08a8-5d60-5bcf-f5f83ed28a09"
 SCENE = SAMPLE.name

@@ -16,7 +16,7 @@ from tiny_dataset import REF, RESCAN
 import pipelines.preprocess as pp
 from oar_data.errors import DiskFullError, FolderError, JSONFormatError, ShardError
 from oar_data.schema import ARRAYS
-from pipelines.preprocess_plan import BYTES_PER_EDGE, BYTES_PER_OBJECT, row_bytes
+from pipelines.inputs.preprocess_plan import BYTES_PER_EDGE, BYTES_PER_OBJECT, row_bytes
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -248,6 +248,6 @@ def test_size_estimate_constants_follow_the_schema():
 
 
 def test_comments_cite_no_file_outside_the_repository():
-    for path in (*(ROOT / "pipelines").glob("preprocess*.py"), ROOT / "oar_data" / "shard_io.py"):
+    for path in (*(ROOT / "pipelines").rglob("preprocess*.py"), ROOT / "oar_data" / "shard_io.py"):
         text = path.read_text()
         assert "formats.md" not in text and "measured-facts" not in text, path

@@ -11,10 +11,10 @@ from tiny_dataset import SMALL_MODEL
 import pipelines.pretrain as pt
 from oar_data.frames import rotate_points
 from oar_model.fsoe import FSOEncoder
-from pipelines.checkpoint import load
-from pipelines.encoder_init import ENCODER_KIND
-from pipelines.errors import CheckpointError
+from pipelines.common.errors import CheckpointError
 from pipelines.train import model_config
+from pipelines.training.checkpoint import load
+from pipelines.training.encoder_init import ENCODER_KIND
 
 
 def _cfg(shards, out, **kw):

@@ -26,8 +26,8 @@ from tiny_dataset import REF, VIEW_YAWS
 
 from cli import main
 from oar_data.errors import OpenFileLimitError, OutOfMemoryError
-from pipelines.errors import CheckpointError
-from pipelines.graph_format import read_file_attrs, read_h5_items
+from pipelines.common.errors import CheckpointError
+from pipelines.graphs.graph_format import read_file_attrs, read_h5_items
 
 ROOT = Path(__file__).resolve().parents[2]
 YAWS = ",".join(f"{y:g}" for y in VIEW_YAWS)
@@ -81,7 +81,7 @@ def test_predict_under_a_smaller_limit_names_graph_json_and_a_rerun_gives_the_sa
 
 
 def test_predict_onto_a_full_disk_names_graph_h5(tmp_path, tiny_checkpoint, tiny_shards, monkeypatch):
-    import pipelines.graph_format as graph_format
+    import pipelines.graphs.graph_format as graph_format
 
     class FullDisk:
         def __init__(self, path, mode):
@@ -118,7 +118,7 @@ def test_a_good_checkpoint_read_out_of_memory_or_files_is_not_called_unreadable(
                                                                                 kind, words):
     import torch
 
-    from pipelines.checkpoint import load
+    from pipelines.training.checkpoint import load
 
     def out_of_it(*a, **k):
         raise error
@@ -146,7 +146,7 @@ def test_predict_out_of_memory_loading_the_checkpoint_is_one_line_naming_it(tmp_
 
 
 def test_a_file_that_is_not_a_checkpoint_is_still_unreadable(tmp_path):
-    from pipelines.checkpoint import load
+    from pipelines.training.checkpoint import load
 
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a zip archive, nor a pickle" * 8)

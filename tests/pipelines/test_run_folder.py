@@ -1,12 +1,12 @@
-"""pipelines/run_folder.py: the one migration of recorded configs keeps every run's identity as it was before each
-later field existed, and as it was before the migration had one table (identities pinned below)."""
+"""pipelines/training/run_folder.py: the one migration of recorded configs keeps every run's identity as it was
+before each later field existed, and as it was before the migration had one table (identities pinned below)."""
 import dataclasses
 import hashlib
 
 import pytest
 
 from oar_model import ModelConfig
-from pipelines.run_folder import LATER, MIGRATIONS, identity_key, migrated, recorded
+from pipelines.training.run_folder import LATER, MIGRATIONS, identity_key, migrated, recorded
 
 # A checkpoint's configs as `oar train` recorded them (full train_cfg, model_cfg without its later fields at their
 # earlier values), written out so that no default of today changes them.
@@ -74,7 +74,8 @@ def test_recorded_drops_what_migrated_adds():
 
 
 def test_a_model_config_read_without_a_later_field_gets_its_earlier_value():
-    """pipelines.checkpoint.model_from (below run_folder) builds a checkpoint's model with ModelConfig.from_dict,
-    which fills an absent field with its default: each later model field's default must be its earlier value."""
+    """pipelines.training.checkpoint.model_from (below run_folder) builds a checkpoint's model with
+    ModelConfig.from_dict, which fills an absent field with its default: each later model field's default must be its
+    earlier value."""
     defaults = {f.name: f.default for f in dataclasses.fields(ModelConfig)}
     assert {k: defaults[k] for k in LATER["model"]} == LATER["model"]

@@ -1,4 +1,4 @@
-"""Reading a scan (pipelines/scan_input.py): every format gives the same Scan, and the points of its objects."""
+"""Reading a scan (pipelines/inputs/scan_input.py): every format gives the same Scan, and the points of its objects."""
 import shutil
 from pathlib import Path
 
@@ -7,7 +7,7 @@ from tiny_dataset import OBJECTS, REF
 
 from oar_data.layout import SEMSEG
 from oar_data.vocab import bundled_vocabulary
-from pipelines.scan_input import FORMATS, ScanRequest, read_scan, resolve_source, sample_points
+from pipelines.inputs.scan_input import FORMATS, ScanRequest, read_scan, resolve_source, sample_points
 
 LABELS_PLY = "labels.instances.align.annotated.v2.ply"
 

@@ -1,9 +1,9 @@
-"""pipelines.threads: thread count from the affinity mask, --threads override, passive waiting by default."""
+"""pipelines.common.threads: thread count from the affinity mask, --threads override, passive waiting by default."""
 import os
 
 import pytest
 
-from pipelines import threads
+from pipelines.common import threads
 
 
 def test_thread_count_follows_the_affinity_mask_not_the_machine(monkeypatch):

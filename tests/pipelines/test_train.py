@@ -6,9 +6,9 @@ from pictures import drawn_png
 from tiny_dataset import small_model
 
 from oar_model import ModelConfig
-from pipelines.checkpoint import load
-from pipelines.lr_schedule import lr_factor
 from pipelines.train import TrainConfig, run
+from pipelines.training.checkpoint import load
+from pipelines.training.lr_schedule import lr_factor
 
 
 def test_schedule_warms_up_then_decays_to_zero():
@@ -29,10 +29,11 @@ def test_checkpoint_and_log_contents(tiny_checkpoint):
 
 @pytest.mark.parametrize("precision", ["fp32", "bf16"])  # both, whichever the machine's default (auto) picks
 def test_resume_after_a_kill_gives_the_uninterrupted_result(tiny_shards, tmp_path, monkeypatch, precision):
-    import pipelines.precision
     import pipelines.train as tr
+    import pipelines.training.precision
 
-    monkeypatch.setattr(pipelines.precision, "fast_bf16", lambda device: True)  # emulated where not: same results
+    # emulated where not: same results
+    monkeypatch.setattr(pipelines.training.precision, "fast_bf16", lambda device: True)
     mc = small_model()
     full = TrainConfig(shards=str(tiny_shards), out=str(tmp_path / "full"), epochs=3, warmup_epochs=1, progress=False,
                        precision=precision)
@@ -105,7 +106,7 @@ def test_model_config_must_match_the_shards_vocabulary(tiny_shards, tmp_path):
 def test_a_file_that_is_not_a_checkpoint_is_named(tmp_path):
     import pytest
 
-    from pipelines.errors import CheckpointError
+    from pipelines.common.errors import CheckpointError
 
     bad = tmp_path / "notes.pt"
     bad.write_text("garbage\n")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from pipelines.checkpoint import load
+from pipelines.training.checkpoint import load
 
 ROOT = Path(__file__).resolve().parents[2]
 

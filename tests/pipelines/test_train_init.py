@@ -11,11 +11,11 @@ from tiny_dataset import SMALL_MODEL
 
 import pipelines.pretrain as pt
 from oar_data.stream import scan_subset
-from pipelines.checkpoint import load, save
-from pipelines.errors import CheckpointError
+from pipelines.common.errors import CheckpointError
 from pipelines.evaluate import model_label
-from pipelines.run_folder import identity_key, recorded
 from pipelines.train import TrainConfig, model_config, run, setup
+from pipelines.training.checkpoint import load, save
+from pipelines.training.run_folder import identity_key, recorded
 
 
 @pytest.fixture(scope="module")

@@ -14,10 +14,10 @@ from tiny_dataset import small_model
 
 import oar_model
 from oar_data.errors import DiskFullError, MissingFileError
-from pipelines.checkpoint import load
-from pipelines.errors import CheckpointError
-from pipelines.run_folder import keep_log_before
+from pipelines.common.errors import CheckpointError
 from pipelines.train import TrainConfig, run
+from pipelines.training.checkpoint import load
+from pipelines.training.run_folder import keep_log_before
 
 SMALL = small_model()
 

@@ -7,10 +7,10 @@ import pytest
 from click.testing import CliRunner
 
 from cli import main
-from pipelines.checkpoint import load
-from pipelines.lr_schedule import lr_factor, scaled_lr
-from pipelines.run_folder import recorded
 from pipelines.train import TrainConfig
+from pipelines.training.checkpoint import load
+from pipelines.training.lr_schedule import lr_factor, scaled_lr
+from pipelines.training.run_folder import recorded
 
 
 @pytest.mark.parametrize("rule, batch, world, factor", [("none", 64, 1, 1.0), ("linear", 32, 1, 4.0),

@@ -125,7 +125,7 @@ def test_experiment_keeps_a_file_it_did_not_write_in_its_benchmark(tmp_path):
 
 
 def test_huge_headings_and_positions_give_no_overflow_warning(recwarn):
-    from pipelines.observer import PoseError, from_heading, from_look_at
+    from pipelines.inputs.observer import PoseError, from_heading, from_look_at
 
     assert from_heading("1e308,1e308").yaw == 45.0  # a direction: its length does not matter
     with pytest.raises(PoseError, match=r"--look-at: .*expected points whose difference is finite"):

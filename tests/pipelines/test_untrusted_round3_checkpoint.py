@@ -10,10 +10,10 @@ import torch
 from click.testing import CliRunner
 
 from cli import main
-from pipelines.checkpoint import MAX_N_POINTS, load, load_model, save
-from pipelines.errors import CheckpointError
+from pipelines.common.errors import CheckpointError
 from pipelines.predict_scan import MAX_PAIRS, PredictConfig, check_pair_count
 from pipelines.predict_scan import run as predict
+from pipelines.training.checkpoint import MAX_N_POINTS, load, load_model, save
 
 
 # ----------------------------------------------------------------------------------------------- pair count
@@ -160,7 +160,7 @@ def test_a_good_last_pt_still_resumes(run_folder, tmp_path):
 
 @pytest.mark.parametrize("init", ["encoder.pt", {"sha": "x"}, {"sha256": 5}])
 def test_variants_an_init_record_that_is_not_one_is_named_by_identity_key(tiny_checkpoint, init):
-    from pipelines.run_folder import identity_key
+    from pipelines.training.run_folder import identity_key
 
     ck = load(tiny_checkpoint)
     key = identity_key(ck, tiny_checkpoint)

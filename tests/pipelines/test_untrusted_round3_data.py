@@ -47,7 +47,7 @@ def rewrite_train_shards(out: Path) -> None:
 
 def test_train_stops_when_its_shards_are_rewritten_between_epochs(split_shards, tmp_path, monkeypatch):
     import pipelines.train as tr
-    from pipelines.checkpoint import load
+    from pipelines.training.checkpoint import load
 
     shards = shutil.copytree(split_shards, tmp_path / "sh")
     m = read_manifest(shards)

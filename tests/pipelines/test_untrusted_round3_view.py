@@ -14,7 +14,7 @@ from tiny_dataset import RESCAN
 
 from cli import main
 from oar_data.errors import NonFiniteError, OARError
-from pipelines.errors import ExportFileError
+from pipelines.common.errors import ExportFileError
 from pipelines.view import ViewConfig, run
 
 

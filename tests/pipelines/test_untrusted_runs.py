@@ -14,14 +14,14 @@ import torch
 from tiny_dataset import small_model
 
 from oar_data.errors import FolderError, NonFiniteError
-from pipelines.checkpoint import load
-from pipelines.errors import CheckpointError
+from pipelines.common.errors import CheckpointError
 from pipelines.evaluate import EvaluateConfig
 from pipelines.evaluate import run as evaluate
 from pipelines.export_graphs import ExportConfig
 from pipelines.export_graphs import run as export
 from pipelines.train import TrainConfig
 from pipelines.train import run as train
+from pipelines.training.checkpoint import load
 
 SMALL = small_model()
 ROOT = Path(__file__).resolve().parents[2]
@@ -74,7 +74,7 @@ def test_inspect_shows_the_data_digest(tiny_shards):
 
 
 def test_evaluation_groups_keep_runs_on_other_data_apart(tiny_checkpoint, tiny_shards, tmp_path):
-    from pipelines.run_folder import identity_key
+    from pipelines.training.run_folder import identity_key
 
     ck = load(tiny_checkpoint)
     assert identity_key(ck) != identity_key(ck | {"shards_digest": "0" * 16})
@@ -144,7 +144,7 @@ def test_bad_weights_are_refused_at_load_naming_the_tensor(tiny_checkpoint, tiny
 
 def test_non_finite_outputs_stop_export_naming_checkpoint_and_subgraph(tiny_checkpoint, tiny_shards, tmp_path,
                                                                        monkeypatch):
-    import pipelines.predict_shards as predict
+    import pipelines.graphs.predict_shards as predict
 
     real = predict.predict_batches
 
@@ -254,7 +254,7 @@ def test_resume_keeps_the_shards_folder_free_to_move(tiny_shards, tmp_path, monk
     import shutil
 
     import pipelines.train as tr
-    from pipelines.checkpoint import load
+    from pipelines.training.checkpoint import load
 
     cfg = train_cfg(tiny_shards, tmp_path / "full", epochs=2, max_steps_per_epoch=1)
     train(cfg, SMALL)

@@ -13,8 +13,8 @@ from tiny_dataset import OBJECTS, REF, RESCAN, VIEW_YAWS
 from cli import main
 from oar_data.errors import MissingFileError
 from oar_data.vocab import DIRECTIONAL
-from pipelines.errors import ExportFileError
-from pipelines.graph_format import read_h5_items
+from pipelines.common.errors import ExportFileError
+from pipelines.graphs.graph_format import read_h5_items
 from pipelines.view import SCORE_SCALE, ViewConfig, run
 
 

@@ -11,7 +11,7 @@ from test_view import rows, scene_of
 from tiny_dataset import RESCAN
 
 from oar_data.vocab import DIRECTIONAL
-from pipelines.graph_format import predicted_rows, read_h5_items
+from pipelines.graphs.graph_format import predicted_rows, read_h5_items
 from pipelines.view import ViewConfig, run
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"

@@ -1,0 +1,2 @@
+"""What every stage may use, whatever its work: the device (device), torch threads and how idle ones wait
+(threads), glibc's malloc thresholds (memory), and the errors of the pipelines' own files (errors)."""
