@@ -167,7 +167,8 @@ def run_one(name: str, setting: Setting, common: tuple[str, ...], shards: Path, 
     """The result of one (setting, seed), and whether it was trained now: kept from folder/result.json when that is
     this run's, else trained (resumed where an earlier call left a checkpoint)."""
     from oar_data.atomic import dumps, write_text
-    from pipelines.training.run_folder import LOG, prepare_run_folder
+    from oar_data.layout import LOG
+    from pipelines.training.run_folder import prepare_run_folder
 
     want = {"setting": name, "procs": setting.procs, "options": train_options(setting, common, seed), "seed": seed,
             "shards": ident}

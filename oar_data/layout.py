@@ -1,5 +1,7 @@
-"""The on-disk layout of 3RScan v2 and 3DSSG that oar reads and the sample generator writes (docs/formats.md), in
-one place: folder and file names, and the encoding of 3RScan.json's rescan -> reference transforms."""
+"""The on-disk layouts in one place: 3RScan v2 and 3DSSG, which oar reads and the sample generator writes
+(docs/formats.md: folder and file names, and the encoding of 3RScan.json's rescan -> reference transforms), and
+every folder oar writes itself, one section each, named by the command that writes it. No other module spells a
+file name of these folders; the modules that own a folder build their tuples (RUN_FILES, OUTPUTS, ...) from these."""
 from __future__ import annotations
 
 import re
@@ -26,6 +28,10 @@ SHARD_STAMP = "config.json"
 RECORDS_DIR = "records"
 SHARD_NAME = re.compile(r"shard-([0-9]{5,})\.zarr")   # a single path component: manifest names reach paths
 RECORD_NAME = re.compile(r"shard-([0-9]{5,})\.json")
+# What `oar preprocess` takes for its own in --out (pipelines/inputs/preprocess_folder.py), to replace or remove:
+# shard folders and records of any number, and the `.tmp` temporaries a killed run left.
+OUR_SHARD = re.compile(r"shard-([0-9]+)\.zarr(\.tmp)?")
+OUR_RECORD = re.compile(r"shard-([0-9]+)\.json(\.tmp)?")
 
 
 def shard_name(index: int) -> str:
@@ -35,6 +41,65 @@ def shard_name(index: int) -> str:
 def record_name(shard: str) -> str:
     """The record file of shard ``shard`` (a SHARD_NAME), inside RECORDS_DIR."""
     return shard.removesuffix(".zarr") + ".json"
+
+
+# The run folder (`oar train --out`, `oar pretrain --out`): the checkpoint of the last finished epoch (what --resume
+# continues), the best one, the log (one JSON record a line) and its plot; `oar pretrain` also writes the encoder
+# `oar train --init` reads.
+LAST, BEST, LOG, CURVES = "last.pt", "best.pt", "log.jsonl", "curves.png"
+ENCODER_FILE = "encoder.pt"
+
+# The export folder (`oar export-graphs --out`): one graphs_<frame tag>.json per frame, graphs.h5, and with
+# --pictures one folder of drawings per frame, pictures/<frame tag>/.
+EXPORT_H5, PICTURES_DIR = "graphs.h5", "pictures"
+EXPORT_JSON = re.compile(r"graphs_(.+)\.json")   # the group: the frame tag
+
+# The predict folder (`oar predict --out`): graph.json, graph.h5 and with --pictures view.png (view_<frame tag>.png
+# per frame with several yaws); `oar predict` of many scans writes one such folder per scan and PREDICT_RECORD.
+GRAPH_JSON, GRAPH_H5, VIEW_PNG = "graph.json", "graph.h5", "view.png"
+PREDICT_RECORD = "predict.json"
+
+# The evaluation folder (`oar evaluate --out`): every figure, one CSV row per checkpoint × frame, the paper's tables
+# and two plots; with a dense sweep also its CSV and plot.
+METRICS_JSON, METRICS_CSV, TABLES_TXT = "metrics.json", "metrics.csv", "tables.txt"
+OVERALL_PNG, PER_PREDICATE_PNG = "overall_r50.png", "per_predicate_r50.png"
+DENSE_CSV, DENSE_PNG = "dense.csv", "dense.png"
+
+# The experiment work folder (`oar experiment --work`), in the order of its layout: the record, the generated
+# benchmark (its stamp inside, written when it is complete), the shards (the stamp of what they were prepared from
+# beside them), the pretrainings, the run folders, the per-run metrics files and the report.
+RECORD_FILE = "experiment.json"
+BENCHMARK_DIR, BENCHMARK_STAMP = "benchmark", "benchmark.json"
+SHARDS_DIR, PREPARED_STAMP = "shards", "prepared.json"
+PRETRAIN_DIR, RUNS_DIR, METRICS_DIR, REPORT_DIR = "pretrain", "runs", "metrics", "report"
+
+# The experiment report folder (`oar experiment --report WORK --out OUT`): OUT/results.md, a hand-written
+# READING beside it (kept across reports), and OUT/RESULTS_DIR with the tables, their plots, summary.json,
+# the published record (RECORD_FILE) and in RUNS_DIR one metrics file per run, ROW-seedN.json.
+RESULTS_DIR, RESULTS_MD, READING = "results", "results.md", "results-reading.md"
+SUMMARY_JSON = "summary.json"   # and TABLES_TXT, DENSE_PNG, CURVES, table_png(n)
+# Every name a report writes in RESULTS_DIR (and their temporaries, which a kill -9 may leave).
+REPORT_FILE = re.compile(r"(?:(?:table[1-5]|dense|curves)\.png|tables\.txt|summary\.json|experiment\.json)(?:\.tmp)?")
+PUBLISHED_RUNS = "*-seed*.json"   # the glob of RUNS_DIR's files
+
+
+def export_json(tag: str) -> str:
+    """The JSON file of frame ``tag`` (frame_tag; "*" gives the glob of them all)."""
+    return f"graphs_{tag}.json"
+
+
+def view_png(tag: str) -> str:
+    """`oar predict`'s picture of frame ``tag`` when it predicts several."""
+    return f"view_{tag}.png"
+
+
+def table_png(table: int) -> str:
+    return f"table{table}.png"
+
+
+def published_run(row: str, seed_name: str) -> str:
+    """The file of a run in a report's RUNS_DIR: ``seed_name`` is "seed<N>"."""
+    return f"{row}-{seed_name}.json"
 
 
 def relationships_file(split: str) -> str:

@@ -45,9 +45,9 @@ def observer_view(ckpt: Path, samples: Path, out: Path, progress: bool) -> dict:
 
 def run(cfg: DemoConfig) -> dict:
     from oar_data.errors import MissingFileError
+    from oar_data.layout import BEST, CURVES, LOG, METRICS_JSON, TABLES_TXT
     from pipelines import evaluate, export_graphs, preprocess, train
-    from pipelines.reports.evaluate_report import METRICS_JSON, TABLES_TXT
-    from pipelines.training.run_folder import BEST, CURVES, LOG, prepare_run_folder
+    from pipelines.training.run_folder import prepare_run_folder
 
     samples, out = Path(cfg.samples), Path(cfg.out)
     if not (samples / RSCAN_DIR / RSCAN_JSON).is_file():

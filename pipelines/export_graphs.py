@@ -23,13 +23,9 @@ from oar_data.errors import FolderError, ShardError
 from oar_data.folders import owned_folder
 from oar_data.frames import CARDINAL
 from oar_data.ids import check_scan_id
-from oar_data.layout import MANIFEST
+from oar_data.layout import EXPORT_H5, EXPORT_JSON, MANIFEST, PICTURES_DIR, export_json
 from oar_data.schema import SPLITS
 from pipelines.graphs.graph_format import (
-    EXPORT_H5,
-    EXPORT_JSON,
-    PICTURES_DIR,
-    export_json,
     file_attrs,
     frame_tag,
     json_entry,

@@ -18,14 +18,11 @@ from pathlib import Path
 from oar_data.atomic import append_line, dumps
 from oar_data.errors import NonFiniteError
 from oar_data.folders import owned_folder
+from oar_data.layout import BEST, CURVES, LAST, LOG
 from oar_data.registry import AUGMENTS, AUTO_PRECISION, DEVICES, LR_SCALINGS, PRECISIONS
 from pipelines.training.checkpoint import check_finite_weights, load, load_weights, plot_curves, save
 from pipelines.training.lr_schedule import DEFAULT_CHANGES, PAPER_SCHEDULE, lr_factor, scaled_lr, warmup_note
 from pipelines.training.run_folder import (
-    BEST,
-    CURVES,
-    LAST,
-    LOG,
     check_run_folder,
     keep_log_before,
     restore,

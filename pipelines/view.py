@@ -299,9 +299,10 @@ def export_scene(folder: Path, scan: str, shards: str | None) -> dict:
     per pair and predicate the best score), per exported frame, with ground truth; points from the shards."""
     import h5py
 
+    from oar_data.layout import EXPORT_H5
     from oar_data.schema import SPLITS
     from oar_data.stream import ShardSet
-    from pipelines.graphs.graph_format import EXPORT_H5, read_attr, read_file_attrs, read_h5_items
+    from pipelines.graphs.graph_format import read_attr, read_file_attrs, read_h5_items
     from pipelines.graphs.graph_pictures import subgraph_labels
     from pipelines.inputs.observer import normalize_yaw
 
@@ -401,7 +402,7 @@ def _not_an_input(folder: Path, out: Path) -> None:
     (by another name too: a link, a relative path) is refused before anything is written."""
     import os
 
-    from pipelines.graphs.graph_format import EXPORT_H5
+    from oar_data.layout import EXPORT_H5
 
     for name in ("graph.json", "graph.h5", EXPORT_H5):
         source = folder / name

@@ -20,9 +20,9 @@ from pathlib import Path
 
 from oar_data.errors import FolderError
 from oar_data.hashing import digest
+from oar_data.layout import RECORD_FILE
 from pipelines.experiment.estimates import announce
 from pipelines.experiment.runs import RunSpec
-from pipelines.experiment.work import RECORD_FILE
 
 CONNECT_S = 30.0  # how long to wait for the scheduler, and then for a first worker
 DOCS = "docs/experiments.md, Running on a cluster"

@@ -5,6 +5,7 @@ import json
 from pathlib import Path
 
 from oar_data.atomic import check_target, write_text
+from oar_data.layout import RECORD_FILE, REPORT_DIR
 from pipelines.experiment.config import ExperimentConfig, command_line
 from pipelines.experiment.estimates import Progress, announce, fmt_duration, predicted_seconds, projected
 from pipelines.experiment.plan import load_plan, row_seeds, selected_rows
@@ -14,8 +15,6 @@ from pipelines.experiment.schedule import run_all
 from pipelines.experiment.work import (
     FOLDERS,
     FORMAT,
-    RECORD_FILE,
-    REPORT_DIR,
     benchmark_spec,
     check_work,
     is_finished,

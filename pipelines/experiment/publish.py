@@ -10,8 +10,9 @@ from pathlib import Path
 from oar_data.atomic import atomic_path, check_file_targets, check_target, write_text
 from oar_data.errors import JSONFormatError, MissingFileError
 from oar_data.jsonio import read_utf8
+from oar_data.layout import METRICS_DIR, RECORD_FILE
 from pipelines.experiment.plan import check_row_name
-from pipelines.experiment.work import METRICS_DIR, RECORD_FILE, read_metrics, read_record
+from pipelines.experiment.work import read_metrics, read_record
 
 PATH_NAMES = {"--work": "WORK", "--rscan": "RSCAN", "--ssg": "SSG"}
 

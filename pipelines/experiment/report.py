@@ -17,10 +17,11 @@ from oar_data.atomic import (
     write_text,
 )
 from oar_data.errors import DiskFullError, FolderError, JSONFormatError, MissingFileError
+from oar_data.layout import METRICS_DIR, RECORD_FILE
 from pipelines.experiment.estimates import fmt_duration
 from pipelines.experiment.plan import TABLES
 from pipelines.experiment.publish import portable, published_record
-from pipelines.experiment.work import METRICS_DIR, RECORD_FILE, metrics_path, read_metrics, read_record
+from pipelines.experiment.work import metrics_path, read_metrics, read_record
 from pipelines.reports.paper_tables import (
     CARDINAL_FRAMES,
     MARKDOWN,

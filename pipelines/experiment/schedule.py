@@ -7,13 +7,13 @@ import time
 from pathlib import Path
 
 from oar_data.atomic import check_file_targets, check_target, held, make_dirs, write_text
+from oar_data.layout import BEST, SHARDS_DIR
 from pipelines.experiment.config import ExperimentConfig
 from pipelines.experiment.estimates import Progress, announce, fmt_duration, predicted_seconds
 from pipelines.experiment.plan import ExperimentPlan
 from pipelines.experiment.pretraining import init_for, pretrain_all, pretraining_entry
 from pipelines.experiment.runs import RunSpec
-from pipelines.experiment.work import FORMAT, SHARDS_DIR, metrics_path, read_metrics, run_dir
-from pipelines.training.run_folder import BEST
+from pipelines.experiment.work import FORMAT, metrics_path, read_metrics, run_dir
 
 CONVERGED_WITHIN = 0.3  # SGCls mR@50 points: the medium scale's convergence rule
 

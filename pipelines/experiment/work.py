@@ -9,7 +9,20 @@ from typing import TYPE_CHECKING
 from oar_data.atomic import write_json
 from oar_data.errors import FolderError, JSONFormatError
 from oar_data.jsonio import load_json
-from oar_data.layout import MANIFEST, RSCAN_DIR, SSG_DIR
+from oar_data.layout import (
+    BENCHMARK_DIR,
+    BENCHMARK_STAMP,
+    MANIFEST,
+    METRICS_DIR,
+    PREPARED_STAMP,
+    PRETRAIN_DIR,
+    RECORD_FILE,
+    REPORT_DIR,
+    RSCAN_DIR,
+    RUNS_DIR,
+    SHARDS_DIR,
+    SSG_DIR,
+)
 from pipelines.experiment.estimates import announce
 from pipelines.experiment.plan import ExperimentPlan, Scale, check_row_name
 from pipelines.experiment.runs import RunSpec
@@ -18,13 +31,7 @@ if TYPE_CHECKING:
     from pipelines.experiment.config import ExperimentConfig
 
 FORMAT = 1
-# The work folder's entries, in the order of its layout: the record, the generated benchmark (its stamp inside,
-# written when it is complete), the shards (the stamp of what they were prepared from beside them), the
-# pretrainings, the run folders, the per-run metrics files and the report.
-RECORD_FILE = "experiment.json"
-BENCHMARK_DIR, BENCHMARK_STAMP = "benchmark", "benchmark.json"
-SHARDS_DIR, PREPARED_STAMP = "shards", "prepared.json"
-PRETRAIN_DIR, RUNS_DIR, METRICS_DIR, REPORT_DIR = "pretrain", "runs", "metrics", "report"
+# The work folder's entries, in the order of its layout (their names in oar_data.layout).
 FOLDERS = (BENCHMARK_DIR, SHARDS_DIR, PRETRAIN_DIR, RUNS_DIR, METRICS_DIR, REPORT_DIR)
 
 

@@ -12,7 +12,6 @@ anywhere (`oar view` draws it).
 from __future__ import annotations
 
 import os
-import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,17 +19,6 @@ import numpy as np
 from pipelines.common.errors import ExportFileError
 
 FORMAT_VERSION = 1
-# The folder `oar export-graphs --out` writes: one graphs_<frame tag>.json per frame, graphs.h5, and with
-# --pictures one folder of drawings per frame, pictures/<frame tag>/.
-EXPORT_H5, PICTURES_DIR = "graphs.h5", "pictures"
-EXPORT_JSON = re.compile(r"graphs_(.+)\.json")   # the group: the frame tag
-
-
-def export_json(tag: str) -> str:
-    """The JSON file of frame ``tag`` (frame_tag; "*" gives the glob of them all)."""
-    return f"graphs_{tag}.json"
-
-
 POINTS = "points"   # graph.h5's dataset of the sampled points (`oar predict` only: what `oar view` draws)
 # `oar predict` only: the scan's own vertices, strided to at most SCAN_VERTICES_MAX (about 14 bytes each in the
 # page of `oar view`, so the page stays within a few MB), their colours and instance ids.

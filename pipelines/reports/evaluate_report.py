@@ -12,6 +12,15 @@ from contextlib import ExitStack
 from pathlib import Path
 
 from oar_data.atomic import atomic_path, check_file_targets, dumps, names_full_disk
+from oar_data.layout import (
+    DENSE_CSV,
+    DENSE_PNG,
+    METRICS_CSV,
+    METRICS_JSON,
+    OVERALL_PNG,
+    PER_PREDICATE_PNG,
+    TABLES_TXT,
+)
 from oar_eval.metrics import SCENE_KEYS
 from pipelines.reports.paper_tables import (
     TABLE1,
@@ -27,11 +36,7 @@ from pipelines.reports.paper_tables import (
     table3_value,
 )
 
-# The files of `oar evaluate --out`: every figure, one CSV row per checkpoint × frame, the paper's tables and two
-# plots; with a dense sweep also its CSV and plot.
-METRICS_JSON, METRICS_CSV, TABLES_TXT = "metrics.json", "metrics.csv", "tables.txt"
-OVERALL_PNG, PER_PREDICATE_PNG = "overall_r50.png", "per_predicate_r50.png"
-DENSE_CSV, DENSE_PNG = "dense.csv", "dense.png"
+# The files of `oar evaluate --out` (their names in oar_data.layout).
 OUTPUTS = (METRICS_JSON, METRICS_CSV, TABLES_TXT, OVERALL_PNG, PER_PREDICATE_PNG)
 DENSE_OUTPUTS = (DENSE_CSV, DENSE_PNG)
 

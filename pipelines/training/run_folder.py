@@ -16,14 +16,12 @@ import json
 from pathlib import Path
 
 from oar_data.atomic import temp_name, write_text
-from oar_data.layout import MANIFEST
+from oar_data.layout import BEST, CURVES, LAST, LOG, MANIFEST
 from oar_data.registry import AUTO_PRECISION
 from pipelines.training.checkpoint import check_compatible, load, load_weights
 
-# What a run folder holds: the checkpoint of the last finished epoch (what --resume continues), the best one, the
-# log (one JSON record a line) and its plot. `oar train` refuses a folder with any of RUN_FILES unless --resume
-# continues it.
-LAST, BEST, LOG, CURVES = "last.pt", "best.pt", "log.jsonl", "curves.png"
+# What a run folder holds (its names in oar_data.layout). `oar train` refuses a folder with any of RUN_FILES unless
+# --resume continues it.
 CHECKPOINTS = (LAST, BEST)
 RUN_FILES = (*CHECKPOINTS, LOG)
 # What a run killed before its first last.pt can leave (the log's temporary name included): nothing to resume.
