@@ -75,12 +75,23 @@ PRETRAIN_DIR, RUNS_DIR, METRICS_DIR, REPORT_DIR = "pretrain", "runs", "metrics",
 
 # The experiment report folder (`oar experiment --report WORK --out OUT`): OUT/results.md, a hand-written
 # READING beside it (kept across reports), and OUT/RESULTS_DIR with the tables, their plots, summary.json,
-# the published record (RECORD_FILE) and in RUNS_DIR one metrics file per run, ROW-seedN.json.
+# the published record (RECORD_FILE) and in PUBLISHED_DIR one metrics file per run, ROW-seedN.json.
 RESULTS_DIR, RESULTS_MD, READING = "results", "results.md", "results-reading.md"
+PUBLISHED_DIR = "runs"
 SUMMARY_JSON = "summary.json"   # and TABLES_TXT, DENSE_PNG, CURVES, table_png(n)
 # Every name a report writes in RESULTS_DIR (and their temporaries, which a kill -9 may leave).
 REPORT_FILE = re.compile(r"(?:(?:table[1-5]|dense|curves)\.png|tables\.txt|summary\.json|experiment\.json)(?:\.tmp)?")
-PUBLISHED_RUNS = "*-seed*.json"   # the glob of RUNS_DIR's files
+PUBLISHED_RUNS = "*-seed*.json"   # the glob of PUBLISHED_DIR's files
+
+
+def metrics_file(seed) -> str:
+    """A run's metrics file in METRICS_DIR/<row>/ (``seed`` its number, or its digits)."""
+    return f"seed{seed}.json"
+
+
+def run_folder_name(seed: int, config_hash: str) -> str:
+    """A run's folder in RUNS_DIR/<row>/: its seed and the first 8 digits of its config hash."""
+    return f"seed{seed}-{config_hash[:8]}"
 
 
 def export_json(tag: str) -> str:
@@ -98,7 +109,7 @@ def table_png(table: int) -> str:
 
 
 def published_run(row: str, seed_name: str) -> str:
-    """The file of a run in a report's RUNS_DIR: ``seed_name`` is "seed<N>"."""
+    """The file of a run in a report's PUBLISHED_DIR: ``seed_name`` is "seed<N>"."""
     return f"{row}-{seed_name}.json"
 
 

@@ -15,9 +15,9 @@ from pathlib import Path
 from oar_data.atomic import write_json
 from oar_data.errors import OARError
 from oar_data.folders import owned_folder
-from oar_data.layout import ALIGNED, SEMSEG, UNALIGNED
+from oar_data.layout import ALIGNED, GRAPH_H5, GRAPH_JSON, PREDICT_RECORD, SEMSEG, UNALIGNED
 
-RECORD = "predict.json"
+RECORD = PREDICT_RECORD
 SINGLE_SCAN_OPTIONS = ("instances", "labels", "objects", "pose", "look_at", "observer", "rscan_json")
 
 
@@ -122,7 +122,7 @@ def run(cfg) -> dict:
             key = src.scan_id if not isinstance(src, str) else str(path)
             old = record.get(key, {})
             if (not isinstance(src, str) and old.get("status") == "done" and old.get("options") == options
-                    and all((out / key / n).is_file() for n in ("graph.json", "graph.h5"))):
+                    and all((out / key / n).is_file() for n in (GRAPH_JSON, GRAPH_H5))):
                 res["skipped"].append(key)
             else:
                 todo.append((key, path, src))

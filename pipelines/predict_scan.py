@@ -27,6 +27,7 @@ from oar_data.descriptors import all_pairs, pair_descriptors
 from oar_data.errors import MissingFileError
 from oar_data.folders import owned_folder
 from oar_data.frames import rotate_points
+from oar_data.layout import GRAPH_H5, GRAPH_JSON, VIEW_PNG, view_png
 from oar_data.registry import CONTEXTS, DEVICES
 from oar_data.vocab import N_PREDICATES
 from pipelines.graphs.graph_format import (
@@ -472,7 +473,7 @@ class _Stages:
 
 def _picture_names(observers: list[Observer]) -> list[str]:
     """view.png for one frame; view_<θ>.png per frame for several."""
-    return ["view.png"] if len(observers) == 1 else [f"view_{frame_tag(o.theta)}.png" for o in observers]
+    return [VIEW_PNG] if len(observers) == 1 else [view_png(frame_tag(o.theta)) for o in observers]
 
 
 @dataclass(frozen=True)
@@ -515,7 +516,7 @@ def plan(cfg: PredictConfig, src: ScanSource, out: Path) -> tuple[list[Observer]
     """(observers, picture names, output paths) of one scan: the cheap checks, made before anything heavy."""
     observers = make_observers(cfg, src)
     pictures = _picture_names(observers) if cfg.pictures else []
-    return observers, pictures, _check_out(out, ["graph.json", "graph.h5"] + pictures)
+    return observers, pictures, _check_out(out, [GRAPH_JSON, GRAPH_H5] + pictures)
 
 
 def run(cfg: PredictConfig) -> dict:
@@ -576,17 +577,17 @@ def write_outputs(cfg: PredictConfig, paths: dict[str, Path], frames: list[tuple
     complete, in --out held for the write (oar_data.folders); non-finite outputs stop it first."""
     for observer, item, _ in frames:
         check_finite_outputs(item, cfg.checkpoint, f"scan {src.scan_id} at yaw {observer.yaw:g}")
-    with owned_folder(paths["graph.json"].parent, "oar predict"), ExitStack() as stack:
+    with owned_folder(paths[GRAPH_JSON].parent, "oar predict"), ExitStack() as stack:
         tmp = {n: stack.enter_context(atomic_path(p)) for n, p in paths.items()}
-        with names_full_disk(paths["graph.json"]), open(tmp["graph.json"], "w", encoding="utf-8") as f:
+        with names_full_disk(paths[GRAPH_JSON]), open(tmp[GRAPH_JSON], "w", encoding="utf-8") as f:
             json.dump({"scans": [entry for _, _, entry in frames]}, f, allow_nan=False)  # strict JSON
-        with names_full_disk(paths["graph.h5"]):
-            write_h5(tmp["graph.h5"], [(o, item) for o, item, _ in frames], points0, ck, cfg, src, scan,
-                     paths["graph.h5"])
+        with names_full_disk(paths[GRAPH_H5]):
+            write_h5(tmp[GRAPH_H5], [(o, item) for o, item, _ in frames], points0, ck, cfg, src, scan,
+                     paths[GRAPH_H5])
         for name, (observer, item, entry) in zip(pictures, frames):
             with names_full_disk(paths[name]):
                 draw_view(item, entry, tuple(ck["relationships"])[1:], observer, cfg.threshold, cfg.max_arrows,
                           tmp[name])
     shown = [str(paths[n]) for n in pictures]
-    return {"json": str(paths["graph.json"]), "h5": str(paths["graph.h5"]), "picture": shown[0] if shown else None,
+    return {"json": str(paths[GRAPH_JSON]), "h5": str(paths[GRAPH_H5]), "picture": shown[0] if shown else None,
             "pictures": shown}

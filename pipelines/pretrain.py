@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from oar_data.atomic import append_line, dumps
-from oar_data.layout import CURVES, LAST, LOG
+from oar_data.layout import CURVES, ENCODER_FILE, LAST, LOG
 from oar_data.registry import DEVICES, OBJECTIVES, PRECISIONS
 from pipelines.training.checkpoint import plot_curves, save
-from pipelines.training.encoder_init import ENCODER_FILE, encoder_payload
+from pipelines.training.encoder_init import encoder_payload
 from pipelines.training.lr_schedule import lr_factor
 from pipelines.training.run_folder import (
     check_run_folder,

@@ -25,6 +25,7 @@ import numpy as np
 from oar_data.atomic import make_dirs, remove_empty, write_text
 from oar_data.errors import MissingFileError
 from oar_data.frames import rotate_points
+from oar_data.layout import EXPORT_H5, GRAPH_H5, GRAPH_JSON
 from oar_data.vocab import DIRECTIONAL
 from pipelines.common.errors import ExportFileError
 
@@ -238,33 +239,33 @@ def predict_scene(folder: Path) -> dict:
     from pipelines.graphs.graph_format import POINTS, frame_tag, read_file_attrs
     from pipelines.graphs.graph_pictures import given_class_labels
 
-    paths = {n: folder / n for n in ("graph.json", "graph.h5")}
+    paths = {n: folder / n for n in (GRAPH_JSON, GRAPH_H5)}
     for name, path in paths.items():
         if not path.is_file():
             raise MissingFileError(path, name, "an `oar predict --out` folder (graph.json and graph.h5)")
-    entries = read_graph_json(paths["graph.json"])
-    ids = [int(i) for i in _predict_item(paths["graph.h5"], entries[0]["frame"])["object_ids"]]
+    entries = read_graph_json(paths[GRAPH_JSON])
+    ids = [int(i) for i in _predict_item(paths[GRAPH_H5], entries[0]["frame"])["object_ids"]]
     if len(ids) > MAX_OBJECTS:
-        raise ExportFileError(paths["graph.h5"], f"{len(ids)} objects",
+        raise ExportFileError(paths[GRAPH_H5], f"{len(ids)} objects",
                               f"at most {MAX_OBJECTS} (the page's uint16 object indices)")
-    with h5py.File(paths["graph.h5"], "r") as f:  # readable: _predict_item read it
-        attrs = read_file_attrs(paths["graph.h5"], f)
+    with h5py.File(paths[GRAPH_H5], "r") as f:  # readable: _predict_item read it
+        attrs = read_file_attrs(paths[GRAPH_H5], f)
         predicates, threshold = attrs["relationships"][1:], attrs["threshold"]
         if POINTS not in f:
-            raise ExportFileError(paths["graph.h5"], f"dataset /{POINTS}",
+            raise ExportFileError(paths[GRAPH_H5], f"dataset /{POINTS}",
                                   "the sampled points an `oar predict` of this version writes (predict again)")
-        points0 = _finite_array(paths["graph.h5"], f, POINTS, (len(ids), None, 3))
-        room = _room(paths["graph.h5"], f, ids)
+        points0 = _finite_array(paths[GRAPH_H5], f, POINTS, (len(ids), None, 3))
+        room = _room(paths[GRAPH_H5], f, ids)
     frames = []
     for k, entry in enumerate(entries):
-        item = _predict_item(paths["graph.h5"], entry["frame"])
+        item = _predict_item(paths[GRAPH_H5], entry["frame"])
         keys = [str(i) for i in ids]
         if item["object_ids"].tolist() != ids or sorted(entry["objects"]) != sorted(keys):
-            raise ExportFileError(paths["graph.json"], f"frame {frame_tag(entry['frame'])} objects",
-                                  f"the {len(ids)} objects of the first frame, in the order of {paths['graph.h5']}")
+            raise ExportFileError(paths[GRAPH_JSON], f"frame {frame_tag(entry['frame'])} objects",
+                                  f"the {len(ids)} objects of the first frame, in the order of {paths[GRAPH_H5]}")
         missing = [i for i in keys if i not in entry["object_classes"]]
         if missing:
-            raise ExportFileError(paths["graph.json"], f"scans[{k}] object_classes: object {missing[0]} missing",
+            raise ExportFileError(paths[GRAPH_JSON], f"scans[{k}] object_classes: object {missing[0]} missing",
                                   "the class used for every object")
         item["predicates"] = predicates
         index_of = {i: k for k, i in enumerate(ids)}
@@ -299,7 +300,6 @@ def export_scene(folder: Path, scan: str, shards: str | None) -> dict:
     per pair and predicate the best score), per exported frame, with ground truth; points from the shards."""
     import h5py
 
-    from oar_data.layout import EXPORT_H5
     from oar_data.schema import SPLITS
     from oar_data.stream import ShardSet
     from pipelines.graphs.graph_format import read_attr, read_file_attrs, read_h5_items
@@ -402,9 +402,7 @@ def _not_an_input(folder: Path, out: Path) -> None:
     (by another name too: a link, a relative path) is refused before anything is written."""
     import os
 
-    from oar_data.layout import EXPORT_H5
-
-    for name in ("graph.json", "graph.h5", EXPORT_H5):
+    for name in (GRAPH_JSON, GRAPH_H5, EXPORT_H5):
         source = folder / name
         if not source.is_file():
             continue
@@ -418,7 +416,7 @@ def run(cfg: ViewConfig) -> dict:
     folder, out = Path(cfg.input), Path(cfg.out)
     if not folder.is_dir():
         raise MissingFileError(folder, "INPUT", "an `oar predict` or `oar export-graphs` output folder")
-    if (folder / "graph.json").is_file():
+    if (folder / GRAPH_JSON).is_file():
         if cfg.scan is not None:
             raise ValueError(f"--scan: expected none for an `oar predict` folder ({folder}): it holds one scan")
         scene = predict_scene(folder)

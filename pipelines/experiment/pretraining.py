@@ -16,11 +16,10 @@ from pathlib import Path
 from oar_data.atomic import make_dirs, write_json
 from oar_data.errors import JSONFormatError
 from oar_data.jsonio import load_json
-from oar_data.layout import PRETRAIN_DIR, SHARDS_DIR
+from oar_data.layout import ENCODER_FILE, PRETRAIN_DIR, SHARDS_DIR
 from pipelines.experiment.estimates import announce, fmt_duration
 from pipelines.experiment.runs import PretrainSpec, RunSpec
 from pipelines.experiment.work import json_safe
-from pipelines.training.encoder_init import ENCODER_FILE
 
 # A record's keys (and what the runs' metrics files keep of it: all but run_dir).
 RECORD = {"key": str, "hash": str, "options": dict, "objects": int, "probe_acc": list, "epoch_seconds": float,

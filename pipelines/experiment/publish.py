@@ -10,7 +10,7 @@ from pathlib import Path
 from oar_data.atomic import atomic_path, check_file_targets, check_target, write_text
 from oar_data.errors import JSONFormatError, MissingFileError
 from oar_data.jsonio import read_utf8
-from oar_data.layout import METRICS_DIR, RECORD_FILE
+from oar_data.layout import METRICS_DIR, PUBLISHED_DIR, PUBLISHED_RUNS, RECORD_FILE, metrics_file
 from pipelines.experiment.plan import check_row_name
 from pipelines.experiment.work import read_metrics, read_record
 
@@ -51,9 +51,9 @@ def restore(published: str, work: str) -> list[str]:
     src = Path(published)
     rec = read_record(src)
     if rec is None:
-        raise MissingFileError(src / "experiment.json", "published experiment record",
+        raise MissingFileError(src / RECORD_FILE, "published experiment record",
                                "OUT/results/experiment.json, written by `oar experiment --report WORK --out OUT`")
-    runs = [_published_run(f) for f in sorted((src / "runs").glob("*-seed*.json"))]
+    runs = [_published_run(f) for f in sorted((src / PUBLISHED_DIR).glob(PUBLISHED_RUNS))]
     with owned_folder(work, "oar experiment --restore") as dst:
         metrics = dst / METRICS_DIR
         check_file_targets([dst / RECORD_FILE])
@@ -67,7 +67,7 @@ def restore(published: str, work: str) -> list[str]:
             tmp.mkdir()
             for row, seed, text in runs:
                 (tmp / row).mkdir(parents=True, exist_ok=True)  # inside the temporary oar just made
-                (tmp / row / f"{seed}.json").write_text(text, encoding="utf-8")
+                (tmp / row / metrics_file(seed.removeprefix("seed"))).write_text(text, encoding="utf-8")
         write_text(dst / RECORD_FILE, json.dumps(rec, indent=1, allow_nan=False))
     return [f"{row}/{seed}" for row, seed, _ in runs]
 

@@ -17,7 +17,21 @@ from oar_data.atomic import (
     write_text,
 )
 from oar_data.errors import DiskFullError, FolderError, JSONFormatError, MissingFileError
-from oar_data.layout import METRICS_DIR, RECORD_FILE
+from oar_data.layout import (
+    CURVES,
+    DENSE_PNG,
+    METRICS_DIR,
+    PUBLISHED_DIR,
+    READING,
+    RECORD_FILE,
+    REPORT_FILE,
+    RESULTS_DIR,
+    RESULTS_MD,
+    SUMMARY_JSON,
+    TABLES_TXT,
+    published_run,
+    table_png,
+)
 from pipelines.experiment.estimates import fmt_duration
 from pipelines.experiment.plan import TABLES
 from pipelines.experiment.publish import portable, published_record
@@ -38,8 +52,6 @@ from pipelines.reports.paper_tables import (
     switches,
     table3_value,
 )
-
-READING = "results-reading.md"  # in the report folder: a hand-written reading that results.md ends with a link to
 
 # Markdown's inline punctuation that would make text of a plan into markup: emphasis, code, links, table cells.
 _MD_PUNCTUATION = re.compile(r"([\\`*_\[\]|~])")
@@ -397,11 +409,6 @@ def report(work: str, out: str) -> dict:
         return _written(work_p, out_p, rec, runs, missing)
 
 
-# The names a report writes in OUT/results (and their temporaries, which a kill -9 may leave): the folder is
-# replaced as a whole, so it must hold nothing else.
-REPORT_FILE = re.compile(r"(?:(?:table[1-5]|dense|curves)\.png|tables\.txt|summary\.json|experiment\.json)(?:\.tmp)?")
-
-
 def check_old_results(res_dir: Path) -> None:
     """OUT/results, which this report replaces as a whole, holds only what a report writes there (REPORT_FILE, and
     runs/*.json): a link in it is a FolderError (check_target), any other entry one naming it; nothing is deleted."""
@@ -414,9 +421,9 @@ def check_old_results(res_dir: Path) -> None:
     for p in sorted(res_dir.rglob("*")):
         check_target(p)
         rel = p.relative_to(res_dir).parts
-        ours = (rel == ("runs",) and p.is_dir()) or (p.is_file() and (
+        ours = (rel == (PUBLISHED_DIR,) and p.is_dir()) or (p.is_file() and (
             (len(rel) == 1 and REPORT_FILE.fullmatch(p.name) is not None)
-            or (len(rel) == 2 and rel[0] == "runs" and p.name.endswith((".json", ".json.tmp")))))
+            or (len(rel) == 2 and rel[0] == PUBLISHED_DIR and p.name.endswith((".json", ".json.tmp")))))
         if not ours:
             raise FolderError(p, "not a file `oar experiment --report` writes",
                               f"only a report's own files in {res_dir}, which a new report replaces as a whole: move "
@@ -427,11 +434,11 @@ def _written(work_p: Path, out_p: Path, rec: dict, runs: dict, missing: list[str
     """``report``'s files, with OUT held: written whole or not at all. OUT/results is built under a temporary
     folder and results.md under a temporary name, both renamed at the end (a rename needs no disk space), so a
     full disk, a failed plot or a kill leaves the earlier report as it was and no temporary."""
-    res_dir, md_path = out_p / "results", out_p / "results.md"
+    res_dir, md_path = out_p / RESULTS_DIR, out_p / RESULTS_MD
     check_old_results(res_dir)
     check_file_targets([md_path])
     with atomic_path(md_path) as md_tmp, atomic_path(res_dir) as tmp:
-        (tmp / "runs").mkdir(parents=True)
+        (tmp / PUBLISHED_DIR).mkdir(parents=True)
         try:
             order, md, files = _compose(work_p, out_p, tmp, rec, runs, missing)
         except DiskFullError as e:  # name the file meant, not its place in the temporary folder
@@ -484,7 +491,7 @@ def _compose(work_p: Path, out_p: Path, res_dir: Path, rec: dict, runs: dict, mi
             continue
         result = result_for(groups, runs, names)
         texts.append(render[table](result))
-        png = res_dir / f"table{table}.png"
+        png = res_dir / table_png(table)
         plot_for(table, result["groups"], rec["plan_data"], png)
         files.append(png)
         md += [f"## {TABLE_TITLES[table]}", ""]
@@ -495,20 +502,21 @@ def _compose(work_p: Path, out_p: Path, res_dir: Path, rec: dict, runs: dict, mi
                    "(they train 1/F times the epochs), the pretraining's steps not counted.", "",
                    *pretraining_notes(names, runs), ""]
         md += [markdown_table(table, result["groups"], rec["plan_data"], lead), "",
-               f"![{TABLE_TITLES[table]}](results/{png.name})", ""]
+               f"![{TABLE_TITLES[table]}]({RESULTS_DIR}/{png.name})", ""]
     dense = [n for n in order if plan_rows[n].get("dense") and runs[n][0]["result"].get("dense")]
     if dense:
         result = result_for(groups, runs, dense)
         texts += [table_dense(result)] + ([table_rule(result)] if result.get("dense_labels") == "rule" else [])
-        plot_dense(result, res_dir / "dense.png")
-        files.append(res_dir / "dense.png")
+        plot_dense(result, res_dir / DENSE_PNG)
+        files.append(res_dir / DENSE_PNG)
         md += [f"## Dense sweep: {dense_title(result)}", "", dense_note(result), "",
-               "![dense sweep](results/dense.png)", ""]
+               f"![dense sweep]({RESULTS_DIR}/{DENSE_PNG})", ""]
     curves = trained_curves(runs, [n for n in order if metrics_row(plan_rows, n) == n])  # a GeoRule row: its source's
     if curves:
-        plot_curves(curves, res_dir / "curves.png")
-        files.append(res_dir / "curves.png")
-        md += ["## Training curves", "", *curves_markdown(curves), "", "![training curves](results/curves.png)", ""]
+        plot_curves(curves, res_dir / CURVES)
+        files.append(res_dir / CURVES)
+        md += ["## Training curves", "", *curves_markdown(curves), "",
+               f"![training curves]({RESULTS_DIR}/{CURVES})", ""]
     planned = rec["plan_data"].get("rows", {})  # its labels are text; with_retrained_sources' own are markdown
     labels = {n: md_text(plan_rows[n].get("label", n)) if plan_rows[n] is planned.get(n) else plan_rows[n]["label"]
               for n in order}
@@ -517,15 +525,15 @@ def _compose(work_p: Path, out_p: Path, res_dir: Path, rec: dict, runs: dict, mi
         md += ["", f"Not finished yet (not in the tables): {', '.join(missing)}."]
     if (out_p / READING).is_file():  # written by hand, kept across reports; linked, so its text lives in one file
         md += ["", "## Reading", "", f"What these numbers say, written by hand: [{READING}]({READING})."]
-    write_text(res_dir / "tables.txt", "\n\n".join(texts) + "\n")
-    write_text(res_dir / "summary.json",
+    write_text(res_dir / TABLES_TXT, "\n\n".join(texts) + "\n")
+    write_text(res_dir / SUMMARY_JSON,
                json.dumps(summary(rec["scale"], groups, runs, rec), indent=1, allow_nan=False))
     for name in (n for n in order if not n.endswith(AS_TRAINED)):  # those are in their row's files
         for m in runs[name]:
             src = metrics_path(work_p, metrics_row(plan_rows, name), m["seed"])
-            dst = res_dir / "runs" / f"{src.parent.name}-{src.stem}.json"
+            dst = res_dir / PUBLISHED_DIR / published_run(src.parent.name, src.stem)
             write_text(dst, src.read_text(encoding="utf-8"))
-    write_text(res_dir / "experiment.json", json.dumps(published_record(rec), indent=1, allow_nan=False))
-    files += [res_dir / "tables.txt", res_dir / "summary.json", res_dir / "experiment.json"]
+    write_text(res_dir / RECORD_FILE, json.dumps(published_record(rec), indent=1, allow_nan=False))
+    files += [res_dir / TABLES_TXT, res_dir / SUMMARY_JSON, res_dir / RECORD_FILE]
     return order, md, files
 

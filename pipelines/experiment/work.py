@@ -22,6 +22,8 @@ from oar_data.layout import (
     RUNS_DIR,
     SHARDS_DIR,
     SSG_DIR,
+    metrics_file,
+    run_folder_name,
 )
 from pipelines.experiment.estimates import announce
 from pipelines.experiment.plan import ExperimentPlan, Scale, check_row_name
@@ -138,11 +140,11 @@ def split_counts(manifest: dict) -> dict:
 
 
 def metrics_path(work: Path, row: str, seed: int) -> Path:
-    return work / METRICS_DIR / _component(work / METRICS_DIR, row) / f"seed{seed}.json"
+    return work / METRICS_DIR / _component(work / METRICS_DIR, row) / metrics_file(seed)
 
 
 def run_dir(work: Path, spec: RunSpec) -> Path:
-    return work / RUNS_DIR / _component(work / RUNS_DIR, spec.row) / f"seed{spec.seed}-{spec.hash[:8]}"
+    return work / RUNS_DIR / _component(work / RUNS_DIR, spec.row) / run_folder_name(spec.seed, spec.hash)
 
 
 def _component(folder: Path, row: str) -> str:

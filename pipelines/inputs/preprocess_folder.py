@@ -19,7 +19,7 @@ from oar_data.errors import ShardError
 from oar_data.folders import LOCK, is_our_lock
 from oar_data.hashing import digest
 from oar_data.jsonio import load_json
-from oar_data.layout import MANIFEST, RECORDS_DIR, SHARD_STAMP
+from oar_data.layout import MANIFEST, OUR_RECORD, OUR_SHARD, RECORDS_DIR, SHARD_STAMP
 from oar_data.schema import ARRAYS
 
 
@@ -35,8 +35,7 @@ def finished_record(out: Path, rec_path: Path, inputs: str) -> dict | None:
 
 
 # What oar writes in --out. Names with `.tmp` are atomic_path's temporaries, left by a killed run.
-SHARD_DIR = re.compile(r"shard-([0-9]+)\.zarr(\.tmp)?")
-RECORD = re.compile(r"shard-([0-9]+)\.json(\.tmp)?")
+SHARD_DIR, RECORD = OUR_SHARD, OUR_RECORD
 OUR_TEMPS = (SHARD_STAMP + ".tmp", MANIFEST + ".tmp")
 ARRAY_NAMES = frozenset(spec.name for spec in ARRAYS)
 DIGITS = re.compile(r"[0-9]+")
@@ -182,7 +181,7 @@ def prepare_out(cfg) -> Path:
     removed."""
     out = Path(cfg.out)
     claim_folder(out)
-    stamp = out / "config.json"
+    stamp = out / SHARD_STAMP
     if stamp.exists():
         old = read_stamp(out)
         if old["fingerprint"] != cfg.fingerprint():

@@ -156,7 +156,7 @@ def check_compatible(ck: dict, ck_path: str | os.PathLike, manifest: dict, shard
     points = manifest.get("config", {}).get("points")
     if ck.get("model_cfg", {}).get("n_points") != points:
         raise CheckpointError(ck_path, f"{ck.get('model_cfg', {}).get('n_points')} points per object",
-                              f"the shards' {points} points per object ({Path(shards) / 'manifest.json'})")
+                              f"the shards' {points} points per object ({Path(shards) / MANIFEST})")
 
 
 def load_model(path: str | os.PathLike):

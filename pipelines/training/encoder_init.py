@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from oar_data.layout import ENCODER_FILE
 from pipelines.training.checkpoint import load
 from pipelines.training.run_folder import recorded
 
-ENCODER_FILE = "encoder.pt"
 ENCODER_KIND = "oar-pretrained-encoder"
 # The ModelConfig fields the encoder's weights depend on (what ENCODER_BUILDERS in oar_model/oar.py reads, and
 # the points per object, which the patch counts are checked against): an init must agree on all of them.
