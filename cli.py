@@ -252,7 +252,8 @@ def inspect_cmd(shards, as_json):
     click.echo(run(InspectConfig(shards=shards, as_json=as_json)))
 
 
-@main.command("train", cls=StageCommand, configs=("pipelines.train:TrainConfig", "oar_model.config:ModelConfig"))
+@main.command("train", cls=StageCommand,
+              configs=("pipelines.training.config:TrainConfig", "oar_model.config:ModelConfig"))
 @click.option("--shards", required=True, type=click.Path(exists=True, file_okay=False),
               help="Folder from `oar preprocess`.")
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Run folder: *.pt, log.jsonl, curves.png.")
@@ -323,20 +324,21 @@ def train(shards, out, epochs, seed, batch_size, lr, lr_scaling, warmup_epochs, 
 
     The baseline is --encoder pointnet --no-specialize --no-oage. Where the model differs from the paper:
     docs/model.md. Several processes: torchrun --standalone --nproc_per_node=2 cli.py train ... (gloo)."""
-    from pipelines.train import TrainConfig, model_config, run
+    from pipelines.train import run
+    from pipelines.training.config import TrainConfig
     from pipelines.training.lr_schedule import schedule_options
 
     schedule = dict(epochs=epochs, batch_size=batch_size, lr=lr, lr_scaling=lr_scaling, warmup_epochs=warmup_epochs,
                     warmup_steps=warmup_steps, precision=precision)
     given = {n for n in schedule if click.get_current_context().get_parameter_source(n).name != "DEFAULT"}
     schedule = schedule_options(schedule, given, paper_schedule)
-    model_cfg = model_config(shards, encoder=encoder, specialize=specialize, oage=oage, lambda_orth=lambda_orth,
-                             lambda_aux=lambda_aux, shared_relation_gnn=shared_relation_gnn,
-                             bce_reduction=bce_reduction, dep_head=dep_head, pair_prior=pair_prior)
+    switches = dict(encoder=encoder, specialize=specialize, oage=oage, lambda_orth=lambda_orth, lambda_aux=lambda_aux,
+                    shared_relation_gnn=shared_relation_gnn, bce_reduction=bce_reduction, dep_head=dep_head,
+                    pair_prior=pair_prior)  # the model config is built from the manifest the trainer reads
     cfg = TrainConfig(shards=shards, out=out, seed=seed, augment=augment, artefacts=artefacts, val_every=val_every,
                       resume=resume, threads=threads, device=device, max_steps_per_epoch=max_steps_per_epoch,
                       init=init, train_fraction=train_fraction, **schedule)
-    res = run(cfg, model_cfg)
+    res = run(cfg, switches)
     if res["rank"] == 0:
         click.echo(f"best validation SGCls mR@50 {res['best_sgcls_mR@50']:.2f}; checkpoints, log.jsonl and "
                    f"curves.png in {res['out']}")
@@ -365,7 +367,7 @@ def pretrain(shards, out, epochs, mask_ratio, objective, seed, resume, threads, 
     """Pretrain the yaw-invariant encoder without labels (latent prediction, EMA teacher); a linear probe on
     validation objects reports each epoch. Then `oar train --init OUT/encoder.pt`."""
     from pipelines.pretrain import PretrainConfig, run
-    from pipelines.train import model_config
+    from pipelines.training.config import model_config
 
     res = run(PretrainConfig(shards=shards, out=out, epochs=epochs, mask_ratio=mask_ratio, objective=objective,
                              seed=seed,

@@ -122,8 +122,8 @@ def untrained_checkpoint(path: Path, shards: Path, encoder: str, seed: int = 0) 
 
     from oar_data.manifest import read_manifest
     from oar_model import ModelConfig, build_model
-    from pipelines.train import TrainConfig
     from pipelines.training.checkpoint import save
+    from pipelines.training.config import TrainConfig
 
     torch.manual_seed(seed)
     m = read_manifest(shards)

@@ -31,12 +31,13 @@ SUBSET_STREAM = 0x5CA7
 class ShardSet:
     """The sub-graphs of one split in a shard folder. Shards load lazily, are checksum-verified on every load,
     and only the most recent one stays in memory (memory flat in the dataset size). ``directional``: one of
-    DIRECTIONAL_SOURCES; "rule" needs shards that hold rule labels (``has_rule``)."""
+    DIRECTIONAL_SOURCES; "rule" needs shards that hold rule labels (``has_rule``). ``manifest``: the folder's
+    manifest as read_manifest returned it to another set of the same folder (it is then not read again)."""
 
     def __init__(self, root: str | os.PathLike, split: str = "train", verify: bool = True,
-                 directional: str = "permuted"):
+                 directional: str = "permuted", manifest: dict | None = None):
         self.root, self.split, self.verify = Path(root), split, verify
-        self.manifest = read_manifest(root)
+        self.manifest = read_manifest(root) if manifest is None else manifest
         if split not in SPLITS:
             raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
         if directional not in DIRECTIONAL_SOURCES:

@@ -19,9 +19,10 @@ from oar_data.atomic import append_line, dumps
 from oar_data.errors import NonFiniteError
 from oar_data.folders import owned_folder
 from oar_data.layout import BEST, CURVES, LAST, LOG
-from oar_data.registry import AUGMENTS, AUTO_PRECISION, DEVICES, LR_SCALINGS, PRECISIONS
+from oar_data.registry import AUTO_PRECISION
 from pipelines.training.checkpoint import check_finite_weights, load, load_weights, plot_curves, save
-from pipelines.training.lr_schedule import DEFAULT_CHANGES, PAPER_SCHEDULE, lr_factor, scaled_lr, warmup_note
+from pipelines.training.config import TrainConfig
+from pipelines.training.lr_schedule import lr_factor, scaled_lr, warmup_note
 from pipelines.training.run_folder import (
     check_run_folder,
     keep_log_before,
@@ -34,73 +35,6 @@ from pipelines.training.run_folder import (
 # the last epoch: a drawing costs a sizeable share of a short epoch (the demo's).
 CURVES_EVERY_S = 10.0
 DIVERGED = "finite values: the run diverged (try a lower --lr); last.pt, if any, holds the last finished epoch"
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    shards: str
-    out: str
-    epochs: int = PAPER_SCHEDULE["epochs"]
-    seed: int = 0
-    batch_size: int = PAPER_SCHEDULE["batch_size"]
-    lr: float = DEFAULT_CHANGES["lr"]
-    weight_decay: float = 1e-4
-    warmup_epochs: float = DEFAULT_CHANGES["warmup_epochs"]
-    augment: str = "none"          # a name of AUGMENTS (its stream frame option: stream.augment_frame)
-    val_every: int = 1
-    resume: bool = False
-    threads: int = 0               # 0: all cores of this process's share
-    max_steps_per_epoch: int = 0   # 0: the whole epoch (a cap is for smoke runs and benchmarks)
-    device: str = "auto"           # auto: CUDA when torch sees a GPU, else the CPU
-    progress: bool = True
-    precision: str = AUTO_PRECISION  # bf16: the forward under bfloat16 autocast; auto: pipelines.training.precision
-    init: str = ""                 # encoder.pt of `oar pretrain` to start the encoder from ("": random weights)
-    train_fraction: float = 1.0    # train on this share of the train scans (oar_data.stream.scan_subset)
-    lr_scaling: str = PAPER_SCHEDULE["lr_scaling"]  # a name of LR_SCALINGS: as given, or scaled (scaled_lr)
-    warmup_steps: int = 0          # > 0: the warm-up in optimiser steps, instead of warmup_epochs (then 0)
-    artefacts: bool = True         # redraw training objects as a scanner leaves them (oar_data.artefacts)
-
-    def __post_init__(self) -> None:
-        for name, low in (("epochs", 1), ("batch_size", 1), ("val_every", 1), ("seed", 0), ("threads", 0),
-                          ("max_steps_per_epoch", 0), ("warmup_steps", 0)):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < low:
-                raise ValueError(f"train: {name} = {value!r}; expected an integer >= {low}")
-        for name, positive in (("lr", True), ("weight_decay", False), ("warmup_epochs", False)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
-                    or value < 0 or (positive and value == 0):
-                raise ValueError(f"train: {name} = {value!r}; expected a finite number {'>' if positive else '>='} 0")
-        for name, names in (("augment", AUGMENTS), ("device", DEVICES), ("precision", (AUTO_PRECISION, *PRECISIONS)),
-                            ("lr_scaling", LR_SCALINGS)):
-            if getattr(self, name) not in names:
-                raise ValueError(f"train: {name} = {getattr(self, name)!r}; expected one of {names}")
-        if self.warmup_steps and self.warmup_epochs:
-            raise ValueError(f"train: warmup_steps = {self.warmup_steps} and warmup_epochs = {self.warmup_epochs!r}; "
-                             "expected one of them 0 (the warm-up is given in steps or in epochs)")
-        f = self.train_fraction
-        if isinstance(f, bool) or not isinstance(f, (int, float)) or not 0 < f <= 1:
-            raise ValueError(f"train: train_fraction = {f!r}; expected a number in (0, 1]")
-
-
-def model_config(shards: str | os.PathLike, **switches):
-    """The model config for a shard folder, derived in this one place from its manifest: the vocabulary's class and
-    predicate counts and observer-dependent columns, the points per object, plus ``switches``."""
-    from oar_data.manifest import read_manifest
-    from oar_model import ModelConfig
-
-    return ModelConfig.from_manifest(read_manifest(shards), **switches)
-
-
-def fill_pair_prior(model, train_set, model_cfg) -> None:
-    """ModelConfig.pair_prior: the class-pair prior of the sub-graphs the model trains on (``train_set``, their
-    reference-frame labels) into the model's table, on the observer-independent columns."""
-    import torch
-
-    from oar_eval.pair_prior import fit, log_odds, shard_arrays
-
-    prior = fit(shard_arrays(train_set), model_cfg.n_classes, model_cfg.n_predicates)
-    model.pair_log_odds.copy_(torch.from_numpy(log_odds(prior, model_cfg.ind_columns)))
 
 
 def _dist():
@@ -141,14 +75,15 @@ class Run:
 
 def setup(cfg: TrainConfig, model_cfg) -> Run:
     """Check everything (shards against the model, the run folder), then build the model, optimiser and schedule,
-    restoring them from last.pt when resuming. Nothing is written before the checks pass."""
+    restoring them from last.pt when resuming. Nothing is written before the checks pass. ``model_cfg``: see ``run``."""
     import torch
 
     from oar_data.stream import ShardSet, StreamConfig, SubgraphStream, augment_frame, scan_subset
-    from oar_model import build_model
+    from oar_model import ModelConfig, build_model
     from pipelines.common.device import resolve_device
     from pipelines.common.threads import set_threads
     from pipelines.training.encoder_init import init_record
+    from pipelines.training.pair_prior import fill_pair_prior
     from pipelines.training.precision import check_precision
 
     dist, rank, world = _dist()
@@ -162,8 +97,11 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
         stream.set.keep_scans(scan_subset(stream.set, cfg.train_fraction, cfg.seed))
     if len(stream.set) == 0:
         raise ValueError(f"{cfg.shards}: no train sub-graphs; expected shards made with --split train or all")
-    manifest = stream.set.manifest
-    model_cfg.check_vocabulary(manifest, cfg.shards)
+    manifest = stream.set.manifest  # read once: the model config, the checks and the validation set use it
+    if isinstance(model_cfg, ModelConfig):
+        model_cfg.check_vocabulary(manifest, cfg.shards)
+    else:
+        model_cfg = ModelConfig.from_manifest(manifest, **model_cfg)
     init_state, init = init_record(cfg.init, model_cfg) if cfg.init else (None, None)
     resumed = check_run_folder(cfg, model_cfg, manifest, init)
     cfg = replace(cfg, precision=run_precision(cfg, device, resumed, dist))  # as recorded: never "auto"
@@ -183,9 +121,10 @@ def setup(cfg: TrainConfig, model_cfg) -> Run:
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=cfg.weight_decay, fused=True)
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: lr_factor(s, steps_per_epoch, cfg.epochs, cfg.warmup_epochs, cfg.warmup_steps))
+    val_set = ShardSet(cfg.shards, "validation", manifest=manifest) if rank == 0 else None
     run = Run(cfg, model_cfg, dist, rank, stream, manifest, model,
               torch.nn.parallel.DistributedDataParallel(model) if dist else model, opt, sched,
-              ShardSet(cfg.shards, "validation") if rank == 0 else None, steps_per_epoch, out, out / LOG,
+              val_set, steps_per_epoch, out, out / LOG,
               init=init)
     if resumed is not None:
         run.start_epoch, run.best, run.history = restore(resumed, model, opt, sched, out / LAST)
@@ -304,8 +243,10 @@ def end_epoch(run: Run, epoch: int, rec: dict) -> None:
 
 
 def run(cfg: TrainConfig, model_cfg) -> dict:
-    """Train ``model_cfg`` (see ``model_config``) as ``cfg`` says; returns the run folder and the best score. Rank 0
-    holds the run folder throughout (one writer per folder, no write through a link in it)."""
+    """Train ``model_cfg`` as ``cfg`` says; returns the run folder and the best score. ``model_cfg``: a ModelConfig
+    (checked against the shards' vocabulary), or the switches (ModelConfig fields) of one built for the shards from
+    the manifest the stream read (what `oar train` passes). Rank 0 holds the run folder throughout (one writer per
+    folder, no write through a link in it)."""
     _, rank, _ = _dist()
     with owned_folder(cfg.out, "oar train") if rank == 0 else nullcontext():
         r = setup(cfg, model_cfg)

@@ -26,8 +26,8 @@ def attach(checkpoint: Path, shards: Path, out: Path) -> dict:
     from oar_data.manifest import data_digest, read_manifest
     from oar_data.stream import ShardSet
     from oar_model import ModelConfig, build_model
-    from pipelines.train import fill_pair_prior
     from pipelines.training.checkpoint import load, load_weights, save
+    from pipelines.training.pair_prior import fill_pair_prior
     from pipelines.training.run_folder import migrated, recorded
 
     ck = load(checkpoint)

@@ -136,7 +136,7 @@ def _int_list(path: Path, table: dict, key: str, where: str, default=dataclasses
 def _parse_row(path: Path, name: str, t: dict) -> Row:
     from oar_model import ModelConfig
     from pipelines.pretrain import PretrainConfig
-    from pipelines.train import TrainConfig
+    from pipelines.training.config import TrainConfig
 
     where = f"rows.{name}"
     if not isinstance(t, dict):

@@ -103,7 +103,7 @@ def _spec(plan: ExperimentPlan, scale: Scale, row: Row, seed: int, vocab, points
 
     from oar_data.stream import augment_views
     from oar_model import ModelConfig
-    from pipelines.train import TrainConfig
+    from pipelines.training.config import TrainConfig
     from pipelines.training.run_folder import identity_configs
 
     model = ModelConfig.from_vocabulary(vocab, n_points=points, **row.model)

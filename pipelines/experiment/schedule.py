@@ -40,9 +40,9 @@ def _training(work: Path, spec: RunSpec, threads: int, progress: bool) -> tuple[
     leaves out the later fields at the values runs had before them (their hashes stay), so those come back first:
     an fp32 run is told fp32, not TrainConfig's machine-dependent default (auto)."""
     from oar_model import ModelConfig
-    from pipelines.train import TrainConfig
     from pipelines.train import run as train
     from pipelines.training.checkpoint import load
+    from pipelines.training.config import TrainConfig
     from pipelines.training.run_folder import migrated, prepare_run_folder
 
     t0 = time.perf_counter()

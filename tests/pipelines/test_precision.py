@@ -181,12 +181,12 @@ def test_paper_schedule_pins_the_papers_setting_and_refuses_an_option_of_it_give
 
     import pipelines.train as train
     from cli import main
+    from pipelines.training.lr_schedule import DEFAULT_CHANGES, PAPER_SCHEDULE
 
     # the defaults are the paper's, but for the precision and the changes the sim-to-real runs measured
-    assert {k: getattr(TrainConfig(shards="s", out="o"), k) for k in train.PAPER_SCHEDULE} == \
-        train.PAPER_SCHEDULE | {"precision": "auto"} | train.DEFAULT_CHANGES
+    assert {k: getattr(TrainConfig(shards="s", out="o"), k) for k in PAPER_SCHEDULE} == \
+        PAPER_SCHEDULE | {"precision": "auto"} | DEFAULT_CHANGES
     seen = []
-    monkeypatch.setattr(train, "model_config", lambda shards, **kw: SMALL)
     monkeypatch.setattr(train, "run", lambda cfg, model_cfg: seen.append(cfg) or
                         {"rank": 1, "out": cfg.out, "best_sgcls_mR@50": 0.0})
     shards = tmp_path / "shards"
@@ -195,7 +195,7 @@ def test_paper_schedule_pins_the_papers_setting_and_refuses_an_option_of_it_give
     for extra in ([], ["--lr", "0.0001", "--precision", "fp32"]):  # the paper's own values may be given too
         result = CliRunner().invoke(main, args + ["--paper-schedule", *extra])
         assert result.exit_code == 0, result.output
-        assert {k: getattr(seen[-1], k) for k in train.PAPER_SCHEDULE} == train.PAPER_SCHEDULE
+        assert {k: getattr(seen[-1], k) for k in PAPER_SCHEDULE} == PAPER_SCHEDULE
     for flag, value in (("--lr", "0.001"), ("--precision", "bf16"), ("--warmup-steps", "10"), ("--epochs", "4")):
         result = CliRunner().invoke(main, args + ["--paper-schedule", flag, value])
         assert result.exit_code != 0 and f"--paper-schedule sets {flag} " in result.output, result.output

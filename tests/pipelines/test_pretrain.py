@@ -12,8 +12,8 @@ import pipelines.pretrain as pt
 from oar_data.frames import rotate_points
 from oar_model.fsoe import FSOEncoder
 from pipelines.common.errors import CheckpointError
-from pipelines.train import model_config
 from pipelines.training.checkpoint import load
+from pipelines.training.config import model_config
 from pipelines.training.encoder_init import ENCODER_KIND
 
 

@@ -13,8 +13,9 @@ import pipelines.pretrain as pt
 from oar_data.stream import scan_subset
 from pipelines.common.errors import CheckpointError
 from pipelines.evaluate import model_label
-from pipelines.train import TrainConfig, model_config, run, setup
+from pipelines.train import TrainConfig, run, setup
 from pipelines.training.checkpoint import load, save
+from pipelines.training.config import model_config
 from pipelines.training.run_folder import identity_key, recorded
 
 
