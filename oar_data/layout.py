@@ -53,6 +53,7 @@ ENCODER_FILE = "encoder.pt"
 # --pictures one folder of drawings per frame, pictures/<frame tag>/.
 EXPORT_H5, PICTURES_DIR = "graphs.h5", "pictures"
 EXPORT_JSON = re.compile(r"graphs_(.+)\.json")   # the group: the frame tag
+PICTURE_SUFFIX = ".png"   # pictures/<frame tag>/<sub-graph name>.png
 
 # The predict folder (`oar predict --out`): graph.json, graph.h5 and with --pictures view.png (view_<frame tag>.png
 # per frame with several yaws); `oar predict` of many scans writes one such folder per scan and PREDICT_RECORD.
@@ -83,6 +84,25 @@ SUMMARY_JSON = "summary.json"   # and TABLES_TXT, DENSE_PNG, CURVES, table_png(n
 REPORT_FILE = re.compile(r"(?:(?:table[1-5]|dense|curves)\.png|tables\.txt|summary\.json|experiment\.json)(?:\.tmp)?")
 PUBLISHED_RUNS = "*-seed*.json"   # the glob of PUBLISHED_DIR's files
 
+# The turned datasets (`oar turn-dataset --out`): the stamp of the inputs, and per frame θ the dataset folder
+# frame-<θ>/ (RSCAN_DIR, SSG_DIR), its log of the scans turned, frame-<θ>.log, and its record, frame-<θ>.json,
+# written last; each at a `.tmp` temporary while written.
+TURN_STAMP = "oar_turn.json"
+TURN_FRAME = re.compile(r"frame-([0-9]+)(\.json|\.log)?(\.tmp)?")
+
+
+def turn_frame(theta) -> str:
+    """Frame θ's dataset folder in a turned-datasets folder."""
+    return f"frame-{theta}"
+
+
+def turn_record(theta) -> str:
+    return f"frame-{theta}.json"
+
+
+def turn_log(theta) -> str:
+    return f"frame-{theta}.log"
+
 
 def metrics_file(seed) -> str:
     """A run's metrics file in METRICS_DIR/<row>/ (``seed`` its number, or its digits)."""
@@ -97,6 +117,11 @@ def run_folder_name(seed: int, config_hash: str) -> str:
 def export_json(tag: str) -> str:
     """The JSON file of frame ``tag`` (frame_tag; "*" gives the glob of them all)."""
     return f"graphs_{tag}.json"
+
+
+def picture_file(name: str) -> str:
+    """The drawing of sub-graph ``name`` in an export's PICTURES_DIR/<frame tag>/."""
+    return name + PICTURE_SUFFIX
 
 
 def view_png(tag: str) -> str:

@@ -23,7 +23,15 @@ from oar_data.errors import FolderError, ShardError
 from oar_data.folders import owned_folder
 from oar_data.frames import CARDINAL
 from oar_data.ids import check_scan_id
-from oar_data.layout import EXPORT_H5, EXPORT_JSON, MANIFEST, PICTURES_DIR, export_json
+from oar_data.layout import (
+    EXPORT_H5,
+    EXPORT_JSON,
+    MANIFEST,
+    PICTURE_SUFFIX,
+    PICTURES_DIR,
+    export_json,
+    picture_file,
+)
 from oar_data.schema import SPLITS
 from pipelines.graphs.graph_format import (
     file_attrs,
@@ -146,7 +154,7 @@ def output_paths(cfg: ExportConfig, names: list[str]) -> dict:
     paths = {"json": {t: out / export_json(t) for t in tags} if "json" in cfg.formats else {},
              "h5": out / EXPORT_H5 if "h5" in cfg.formats else None,
              "pictures": {t: out / PICTURES_DIR / t for t in tags} if cfg.pictures else {}}
-    paths["files"] = [folder / f"{n}.png" for folder in paths["pictures"].values() for n in names]
+    paths["files"] = [folder / picture_file(n) for folder in paths["pictures"].values() for n in names]
     root = out.resolve()
     for p in [*paths["json"].values(), *([paths["h5"]] if paths["h5"] else []), *paths["pictures"].values(),
               *paths["files"]]:
@@ -204,7 +212,7 @@ def _export_items(model, shardset, names: list[str], cfg: ExportConfig, ck: dict
                         write_h5_item(groups[tag], item, index, name)
                 entries[tag].append(json_entry(item, classes, rels, cfg.threshold))
                 if tag in picture_dirs:
-                    draw_subgraph(item, classes, rels[1:], cfg.threshold, picture_dirs[tag] / f"{name}.png",
+                    draw_subgraph(item, classes, rels[1:], cfg.threshold, picture_dirs[tag] / picture_file(name),
                                   cfg.max_arrows)
                 bar.update(1)
     return entries
@@ -237,7 +245,7 @@ def stale_outputs(out: Path, paths: dict) -> list[Path]:
             if folder in paths["pictures"].values():
                 continue
             if not folder.is_dir() or folder.is_symlink() or any(
-                    f.is_symlink() or not f.is_file() or f.suffix != ".png" for f in folder.iterdir()):
+                    f.is_symlink() or not f.is_file() or f.suffix != PICTURE_SUFFIX for f in folder.iterdir()):
                 raise FolderError(folder, "not the pictures of an export", "only <frame>/<sub-graph>.png under "
                                   "pictures/, which oar export-graphs writes and replaces: move it away, then rerun")
             stale.append(folder)
@@ -276,7 +284,7 @@ def run(cfg: ExportConfig) -> dict:
                 for tag, final in (paths["pictures"].items() if cfg.pictures else ()):
                     picture_dirs[tag] = stack.enter_context(atomic_path(final))
                     picture_dirs[tag].mkdir()
-                    written["pictures"] += [str(final / f"{name}.png") for name in names]
+                    written["pictures"] += [str(final / picture_file(name)) for name in names]
                 entries = _export_items(model, shardset, names, cfg, ck, h5, paths["h5"], picture_dirs, bar)
                 for tag, path in paths["json"].items():
                     _write_json(path, stack.enter_context(atomic_path(path)), entries[tag])

@@ -49,11 +49,16 @@ from oar_data.layout import (
     RSCAN_JSON,
     SEGS,
     SEMSEG,
+    TURN_FRAME,
+    TURN_STAMP,
     UNALIGNED,
     decode_transform,
     encode_transform,
     relationships_file,
     scans_file,
+    turn_frame,
+    turn_log,
+    turn_record,
 )
 from oar_data.ply import VERTEX_DTYPE, read_ply
 from oar_data.rscan import read_3rscan_json, read_semseg, transforms_by_scan
@@ -63,9 +68,9 @@ from oar_data.ssg import read_relationships, read_split_list
 from oar_data.types import DIRECTIONAL
 from oar_data.vocab import read_vocabulary
 
-STAMP = "oar_turn.json"
+STAMP = TURN_STAMP
 STAMP_FORMAT = "oar-turn-dataset/1"
-FRAME = re.compile(r"frame-([0-9]+)(\.json|\.log)?(\.tmp)?")
+FRAME = TURN_FRAME
 SCAN_FILES = (ALIGNED, UNALIGNED, SEMSEG, SEGS)  # what a reader of a scan folder uses; the rest is not carried
 DIRECTIONAL_SOURCES = ("permuted", "rule")
 
@@ -473,11 +478,11 @@ def write_frames(cfg, out, scans, meta, rels, rule_path, vocab, rule, sources) -
     bar = tqdm(total=len(scans) * len(sources), unit="scan", desc="turn-dataset", disable=not cfg.progress)
     with Parallel(n_jobs=cfg.jobs, return_as="generator") as parallel:
         for theta, source in sources.items():
-            frame = out / f"frame-{theta}"
-            (out / f"frame-{theta}.json").unlink(missing_ok=True)  # a record means a finished frame: written last
+            frame = out / turn_frame(theta)
+            (out / turn_record(theta)).unlink(missing_ok=True)  # a record means a finished frame: written last
             dst = frame / layout.RSCAN_DIR
             make_dirs([frame, dst])  # never through a link
-            log = out / f"frame-{theta}.log"
+            log = out / turn_log(theta)
             done, signature = read_log(log), {s.name: scan_signature(s) for s in scans}
             todo = [s for s in scans if not ((dst / s.name).is_dir() and done.get(s.name) == signature[s.name])]
             for p in [dst / s.name for s in todo] + [p for p in dst.iterdir() if is_scan_id(p.name)
@@ -497,7 +502,7 @@ def write_frames(cfg, out, scans, meta, rels, rule_path, vocab, rule, sources) -
             rec = {"theta": theta, "labels": source, "rule_file": rule_note, "scans": len(scans),
                    "turned": len(results) - len(failed), "kept": len(scans) - len(todo), "failed": failed,
                    "not_carried": sorted({n for r in results for n in r["not_carried"]})}
-            write_json(out / f"frame-{theta}.json", rec, indent=1)
+            write_json(out / turn_record(theta), rec, indent=1)
             records[theta] = rec
     bar.close()
     return records
