@@ -42,7 +42,7 @@ import numpy as np
 from _common import seconds
 
 from oar_data.convert import ScanResult, subgraph_arrays
-from oar_data.layout import ALIGNED, MANIFEST, RSCAN_DIR
+from oar_data.layout import ALIGNED, MANIFEST, RSCAN_DIR, SEMSEG, UNALIGNED
 from oar_data.registry import CONTEXTS, ENCODERS
 from oar_data.types import SubGraph
 from oar_data.vocab import N_CLASSES, N_PREDICATES, bundled_vocabulary
@@ -281,7 +281,7 @@ def largest_generated_scan(root: Path) -> Path:
 
     run(SampleConfig(out=str(root), scans=8, seed=11, density=1.0, progress=False))
     folders = [p for p in (root / RSCAN_DIR).iterdir() if p.is_dir()]
-    return max(folders, key=lambda p: len(read_semseg(p / "semseg.v2.json")))
+    return max(folders, key=lambda p: len(read_semseg(p / SEMSEG)))
 
 
 def untrained_predict_checkpoint(path: Path) -> Path:
@@ -309,8 +309,7 @@ def run_predict(args) -> None:
         tmp = Path(tmp)
         scan = Path(args.scan) if args.scan else largest_generated_scan(tmp / "samples")
         ck = args.checkpoint or str(untrained_predict_checkpoint(tmp / "untrained.pt"))
-        ply = next(p for p in (scan / ALIGNED,
-                               scan / "labels.instances.annotated.v2.ply") if p.is_file())
+        ply = next(p for p in (scan / ALIGNED, scan / UNALIGNED) if p.is_file())
         mesh = read_ply(ply)
         n_obj = len([i for i in np.unique(mesh.object_ids) if i >= 1])
         print(f"scan {scan.name}: {n_obj} objects, {len(mesh.vertices)} vertices, {len(mesh.faces)} faces, "

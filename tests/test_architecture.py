@@ -88,3 +88,21 @@ def test_the_top_of_pipelines_lists_stages_only():
                    for node in ast.parse(p.read_text(encoding="utf-8")).body), p
     folders = {p.name for p in (ROOT / "pipelines").iterdir() if p.is_dir() and p.name != "__pycache__"}
     assert folders == {"experiment", "view_js", "training", "graphs", "inputs", "reports", "common"}, folders
+
+
+def test_folder_file_names_are_spelled_in_the_layout_module_only():
+    """Every file name of a folder oar reads or writes (oar_data/layout.py) is a name imported from there: no other
+    module of the product spells one as a string of its own (messages and docstrings aside)."""
+    import oar_data.layout as layout
+
+    names = {v for k, v in vars(layout).items() if k.isupper() and isinstance(v, str) and "." in v.strip(".")}
+    spelled = []
+    for p in [*(p for pkg in ("pipelines", "oar_data", "oar_model", "oar_eval") for p in modules(pkg)),
+              ROOT / "cli.py"]:
+        if p == ROOT / "oar_data" / "layout.py":
+            continue
+        for node in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Constant) and node.value in names:
+                spelled.append(f"{p.relative_to(ROOT)}:{node.lineno}: {node.value!r}")
+    assert names >= {"manifest.json", "last.pt", "graphs.h5", "graph.json", "metrics.json", "experiment.json"}
+    assert not spelled, spelled

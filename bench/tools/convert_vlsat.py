@@ -40,12 +40,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
+from oar_data.layout import ALIGNED  # noqa: E402
 from oar_data.ply import read_ply  # noqa: E402
 from oar_data.ssg import read_split_list  # noqa: E402
 from pipelines.inputs.predictions_input import json_subgraph, write_json  # noqa: E402
 
 SKIPPED_WITH_V2 = "fa79392f-7766-2d5c-869a-f5d6cfb62fc6"  # VL-SAT leaves it out: its v2 PLY and segments disagree
-V2_LABELS = "labels.instances.align.annotated.v2.ply"
+V2_LABELS = ALIGNED
 
 
 def subgraphs(ssg: Path, rscan: Path, label_file: str) -> list[dict]:
