@@ -367,12 +367,11 @@ def pretrain(shards, out, epochs, mask_ratio, objective, seed, resume, threads, 
     """Pretrain the yaw-invariant encoder without labels (latent prediction, EMA teacher); a linear probe on
     validation objects reports each epoch. Then `oar train --init OUT/encoder.pt`."""
     from pipelines.pretrain import PretrainConfig, run
-    from pipelines.training.config import model_config
 
     res = run(PretrainConfig(shards=shards, out=out, epochs=epochs, mask_ratio=mask_ratio, objective=objective,
                              seed=seed,
                              resume=resume, threads=threads, device=device, precision=precision),
-              model_config(shards))
+              {})  # the model config: the defaults for the shards, from the manifest pretrain reads
     click.echo(f"{res['objects']} train objects; encoder.pt, last.pt, log.jsonl and curves.png in {res['out']}")
 
 

@@ -76,12 +76,13 @@ class PretrainConfig:
             raise ValueError(f"pretrain: precision = {self.precision!r}; expected one of {PRECISIONS}")
 
 
-def split_objects(shards: str | Path, split: str, field: str = "obj_points") -> np.ndarray:
+def split_objects(shards: str | Path, split: str, field: str = "obj_points",
+                  manifest: dict | None = None) -> np.ndarray:
     """``field`` (a per-object shard array) of every unique object (scan, instance) of the split's sub-graphs, in
-    the shards' order (first occurrence): (N, P, 3) points by default."""
+    the shards' order (first occurrence): (N, P, 3) points by default. ``manifest``: the shards' one, if read."""
     from oar_data.stream import ShardSet
 
-    set_ = ShardSet(shards, split)
+    set_ = ShardSet(shards, split, manifest=manifest)
     seen, rows = set(), []
     for s, j in set_.index:
         a = set_.arrays(s)
@@ -96,9 +97,9 @@ def split_objects(shards: str | Path, split: str, field: str = "obj_points") -> 
     return np.stack(rows)
 
 
-def object_labels(shards: str | Path, split: str) -> np.ndarray:
+def object_labels(shards: str | Path, split: str, manifest: dict | None = None) -> np.ndarray:
     """Class ids of ``split_objects(shards, split)``, in its order: the probe's labels, read nowhere else."""
-    return split_objects(shards, split, "obj_class").astype(np.int64)
+    return split_objects(shards, split, "obj_class", manifest).astype(np.int64)
 
 
 def encode(encoder, points: np.ndarray, batch_size: int):
@@ -152,7 +153,7 @@ def _setup(cfg: PretrainConfig, model_cfg):
     import torch
 
     from oar_data.manifest import read_manifest
-    from oar_model import build_model
+    from oar_model import ModelConfig, build_model
     from oar_model.pretrain import LatentPretrainer, visible_count
     from pipelines.common.device import resolve_device
     from pipelines.common.threads import set_threads
@@ -161,11 +162,13 @@ def _setup(cfg: PretrainConfig, model_cfg):
     set_threads(cfg.threads)
     device = resolve_device(cfg.device)
     check_precision(cfg.precision, device)
+    manifest = read_manifest(cfg.shards)  # read once: the model config and every split's objects use it
+    if not isinstance(model_cfg, ModelConfig):
+        model_cfg = ModelConfig.from_manifest(manifest, **model_cfg)
     if model_cfg.encoder != "fsoe":
         raise ValueError(f"pretrain: encoder {model_cfg.encoder!r}; expected 'fsoe' (the yaw-invariant encoder)")
     visible_count(model_cfg.fsoe_patches, cfg.mask_ratio)
-    manifest = read_manifest(cfg.shards)
-    points = split_objects(cfg.shards, "train")
+    points = split_objects(cfg.shards, "train", manifest=manifest)
     if len(points) == 0:
         raise ValueError(f"{cfg.shards}: no train objects; expected shards made with --split train or all")
     resumed = check_run_folder(cfg, model_cfg, manifest)
@@ -185,15 +188,16 @@ def _setup(cfg: PretrainConfig, model_cfg):
     if resumed is not None:
         start, best, history = restore(resumed, pre, opt, sched, out / LAST)
         state = {"start_epoch": start, "best": best, "history": history}
-    probe = {"train_points": points, "train_labels": object_labels(cfg.shards, "train"),
-             "val_points": split_objects(cfg.shards, "validation")}
-    probe["val_labels"] = object_labels(cfg.shards, "validation") if len(probe["val_points"]) else np.zeros(0)
+    probe = {"train_points": points, "train_labels": object_labels(cfg.shards, "train", manifest),
+             "val_points": split_objects(cfg.shards, "validation", manifest=manifest)}
+    probe["val_labels"] = object_labels(cfg.shards, "validation", manifest) if len(probe["val_points"]) \
+        else np.zeros(0)
     keep_log_before(out / LOG, state["start_epoch"])
     if state["start_epoch"] == 0:  # the probe of the random encoder: what pretraining is measured against
         acc = linear_probe(pre.encoder, probe, cfg.batch_size)
         append_line(out / LOG, dumps({"kind": "val", "epoch": -1, "probe_acc": acc}))
         print(f"linear probe before pretraining: {acc:.1f} % object accuracy on validation", flush=True)
-    return pre, opt, sched, points, probe, steps, manifest, state
+    return model_cfg, pre, opt, sched, points, probe, steps, manifest, state
 
 
 def _epoch(cfg: PretrainConfig, pre, opt, sched, points: np.ndarray, steps: int, epoch: int, log: Path) -> dict:
@@ -232,8 +236,9 @@ def _epoch(cfg: PretrainConfig, pre, opt, sched, points: np.ndarray, steps: int,
 
 
 def run(cfg: PretrainConfig, model_cfg) -> dict:
-    """Pretrain ``model_cfg``'s encoder (see ``oar_model.ModelConfig.from_manifest``) as ``cfg`` says; returns the run
-    folder, the probe accuracy of each epoch and the history. The run folder is held throughout (one writer, no
+    """Pretrain ``model_cfg``'s encoder as ``cfg`` says (a ModelConfig, or the switches of one built from the shards'
+    manifest: ``oar_model.ModelConfig.from_manifest``); returns the run folder, the probe accuracy of each epoch
+    and the history. The run folder is held throughout (one writer, no
     write through a link in it: oar_data.folders)."""
     from oar_data.folders import owned_folder
 
@@ -242,7 +247,7 @@ def run(cfg: PretrainConfig, model_cfg) -> dict:
 
 
 def _run(cfg: PretrainConfig, model_cfg) -> dict:
-    pre, opt, sched, points, probe, steps, manifest, state = _setup(cfg, model_cfg)
+    model_cfg, pre, opt, sched, points, probe, steps, manifest, state = _setup(cfg, model_cfg)
     out, history = Path(cfg.out), state["history"]
     for epoch in range(state["start_epoch"], cfg.epochs):
         rec = _epoch(cfg, pre, opt, sched, points, steps, epoch, out / LOG)

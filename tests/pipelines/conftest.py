@@ -7,6 +7,20 @@ import pytest
 from tiny_dataset import REF, VIEW_YAWS, write_tiny_dataset
 
 
+@pytest.fixture
+def manifest_reads(monkeypatch):
+    """The shard folders whose manifest.json is read (oar_data.manifest.read_manifest, as the stream calls it too)."""
+    import oar_data.manifest
+    import oar_data.stream
+
+    reads = []
+    real = oar_data.manifest.read_manifest
+    counted = lambda root, *a, **kw: reads.append(root) or real(root, *a, **kw)  # noqa: E731
+    monkeypatch.setattr(oar_data.manifest, "read_manifest", counted)
+    monkeypatch.setattr(oar_data.stream, "read_manifest", counted)
+    return reads
+
+
 @pytest.fixture(scope="session")
 def tiny_shards(tmp_path_factory):
     from pipelines.preprocess import PreprocessConfig, run

@@ -51,9 +51,9 @@ def test_labels_never_reach_the_loss(tiny_shards, tmp_path, monkeypatch, pretrai
     """Other labels (the probe's only input from them) leave every loss and weight as they were."""
     real, calls = pt.object_labels, []
 
-    def other_labels(shards, split):
+    def other_labels(shards, split, manifest=None):
         calls.append(split)
-        return (real(shards, split) * 7 + 3) % 160
+        return (real(shards, split, manifest) * 7 + 3) % 160
 
     monkeypatch.setattr(pt, "object_labels", other_labels)
     pt.run(_cfg(tiny_shards, tmp_path / "other"), model_config(tiny_shards, **SMALL_MODEL))
@@ -121,3 +121,14 @@ def test_probe_is_a_fitted_logistic_regression():
     assert pt.probe_accuracy(x[:40], y[:40].numpy(), x[40:], y[40:].numpy()) == 100.0
     assert pt.probe_accuracy(x[:40], y[:40].numpy(), x[40:], (y[40:] + 1).numpy() % 3) == 0.0
     assert math.isnan(pt.probe_accuracy(x[:40], y[:40].numpy(), x[:0], np.zeros(0)))
+
+
+def test_oar_pretrain_reads_the_manifest_once(tiny_shards, tmp_path, manifest_reads):
+    from click.testing import CliRunner
+
+    from cli import main
+
+    result = CliRunner().invoke(main, ["pretrain", "--shards", str(tiny_shards), "--out", str(tmp_path / "pre"),
+                                       "--epochs", "1", "--threads", "1"])
+    assert result.exit_code == 0, result.output
+    assert len(manifest_reads) == 1, manifest_reads

@@ -138,23 +138,17 @@ def test_model_config_is_derived_from_the_shards_manifest(tiny_shards):
     assert cfg.encoder == "pointnet" and cfg.shared_relation_gnn
 
 
-def test_oar_train_reads_the_manifest_once_and_builds_the_model_config_from_it(tiny_shards, tmp_path, monkeypatch):
+def test_oar_train_reads_the_manifest_once_and_builds_the_model_config_from_it(tiny_shards, tmp_path,
+                                                                                manifest_reads):
     from click.testing import CliRunner
 
-    import oar_data.manifest
-    import oar_data.stream
     from cli import main
 
-    reads = []
-    real = oar_data.manifest.read_manifest
-    counted = lambda root, *a, **kw: reads.append(root) or real(root, *a, **kw)  # noqa: E731
-    monkeypatch.setattr(oar_data.manifest, "read_manifest", counted)
-    monkeypatch.setattr(oar_data.stream, "read_manifest", counted)
     out = tmp_path / "run"
     result = CliRunner().invoke(main, ["train", "--shards", str(tiny_shards), "--out", str(out), "--epochs", "1",
                                        "--max-steps-per-epoch", "1", "--encoder", "pointnet"])
     assert result.exit_code == 0, result.output
-    assert len(reads) == 1, reads
+    assert len(manifest_reads) == 1, manifest_reads
     cfg = ModelConfig.from_dict(load(out / "last.pt")["model_cfg"])
     assert (cfg.n_classes, cfg.n_predicates, cfg.n_points, cfg.encoder) == (160, 26, 128, "pointnet")
 
