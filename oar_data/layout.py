@@ -84,6 +84,10 @@ SUMMARY_JSON = "summary.json"   # and TABLES_TXT, DENSE_PNG, CURVES, table_png(n
 REPORT_FILE = re.compile(r"(?:(?:table[1-5]|dense|curves)\.png|tables\.txt|summary\.json|experiment\.json)(?:\.tmp)?")
 PUBLISHED_RUNS = "*-seed*.json"   # the glob of PUBLISHED_DIR's files
 
+# The demo folder (`oar demo --out`): each stage's folder, named by what it holds, and the page of `oar view`.
+DEMO_SHARDS, DEMO_RUN, DEMO_EVAL, DEMO_GRAPHS, DEMO_OBSERVER = "shards", "run", "eval", "graphs", "observer"
+DEMO_VIEW = "view.html"
+
 # The turned datasets (`oar turn-dataset --out`): the stamp of the inputs, and per frame θ the dataset folder
 # frame-<θ>/ (RSCAN_DIR, SSG_DIR), its log of the scans turned, frame-<θ>.log, and its record, frame-<θ>.json,
 # written last; each at a `.tmp` temporary while written.

@@ -45,7 +45,19 @@ def observer_view(ckpt: Path, samples: Path, out: Path, progress: bool) -> dict:
 
 def run(cfg: DemoConfig) -> dict:
     from oar_data.errors import MissingFileError
-    from oar_data.layout import BEST, CURVES, LOG, METRICS_JSON, TABLES_TXT
+    from oar_data.layout import (
+        BEST,
+        CURVES,
+        DEMO_EVAL,
+        DEMO_GRAPHS,
+        DEMO_OBSERVER,
+        DEMO_RUN,
+        DEMO_SHARDS,
+        DEMO_VIEW,
+        LOG,
+        METRICS_JSON,
+        TABLES_TXT,
+    )
     from pipelines import evaluate, export_graphs, preprocess, train
     from pipelines.training.run_folder import prepare_run_folder
 
@@ -54,39 +66,39 @@ def run(cfg: DemoConfig) -> dict:
         raise MissingFileError(samples / RSCAN_DIR / RSCAN_JSON, "samples",
                                "the sample scans shipped in the repository's samples/ (or pass --samples DIR)")
     t0 = time.perf_counter()
-    shards = out / "shards"
+    shards = out / DEMO_SHARDS
     preprocess.run(preprocess.PreprocessConfig(rscan=str(samples / RSCAN_DIR), ssg=str(samples / SSG_DIR),
                                                out=str(shards), jobs=cfg.jobs, seed=cfg.seed, progress=cfg.progress))
     _step("preprocess", t0)
-    run_dir = out / "run"
+    run_dir = out / DEMO_RUN
     # A second demo into the same folder continues (or, when finished, reuses) the first one's training; a run
     # killed before its first epoch ended is started over.
     resume = prepare_run_folder(run_dir)
     train.run(train.TrainConfig(shards=str(shards), out=str(run_dir), epochs=cfg.epochs, seed=cfg.seed, resume=resume,
-                                lr=cfg.lr, warmup_epochs=1, progress=cfg.progress), train.model_config(shards))
+                                lr=cfg.lr, warmup_epochs=1, progress=cfg.progress), {})  # its config: the manifest's
     _step("train", t0)
     ckpt = run_dir / BEST
     from pipelines.reports.evaluate_report import render_tables
 
-    res = evaluate.run(evaluate.EvaluateConfig(checkpoints=(str(ckpt),), shards=str(shards), out=str(out / "eval"),
+    res = evaluate.run(evaluate.EvaluateConfig(checkpoints=(str(ckpt),), shards=str(shards), out=str(out / DEMO_EVAL),
                                                progress=cfg.progress))
     print(render_tables(res))
     _step("evaluate", t0)
-    export_graphs.run(export_graphs.ExportConfig(checkpoint=str(ckpt), shards=str(shards), out=str(out / "graphs"),
+    export_graphs.run(export_graphs.ExportConfig(checkpoint=str(ckpt), shards=str(shards), out=str(out / DEMO_GRAPHS),
                                                  pictures=True, progress=cfg.progress))
     _step("export", t0)
-    view = observer_view(ckpt, samples, out / "observer", cfg.progress)
+    view = observer_view(ckpt, samples, out / DEMO_OBSERVER, cfg.progress)
     yaws = ", ".join(f"{f['yaw']:g}°" for f in view["frames"])
     _step(f"predict (one whole validation scan, {view['n_objects']} objects, seen at yaws {yaws})", t0)
     from pipelines.view import ViewConfig
     from pipelines.view import run as write_view
 
-    page = write_view(ViewConfig(input=str(out / "observer"), out=str(out / "view.html")))["html"]
+    page = write_view(ViewConfig(input=str(out / DEMO_OBSERVER), out=str(out / DEMO_VIEW)))["html"]
     _step("view", t0)
     where = {"shards": shards, "inspect": f"oar inspect {shards}", "checkpoint": ckpt,
              "training log": run_dir / LOG, "training curves": run_dir / CURVES,
-             "metrics": out / "eval" / METRICS_JSON, "tables": out / "eval" / TABLES_TXT,
-             "graphs": out / "graphs", "observer view": view["picture"], "observer graph": view["json"],
+             "metrics": out / DEMO_EVAL / METRICS_JSON, "tables": out / DEMO_EVAL / TABLES_TXT,
+             "graphs": out / DEMO_GRAPHS, "observer view": view["picture"], "observer graph": view["json"],
              "view page": page}
     print(f"[demo] finished in {time.perf_counter() - t0:.0f} s. Results:")
     for k, v in where.items():
