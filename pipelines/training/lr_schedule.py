@@ -20,7 +20,7 @@ def schedule_options(options: dict, given: set[str], paper: bool) -> dict:
     """`oar train`'s PAPER_SCHEDULE options as the command line sets them (``given``: the names it was given).
     With --paper-schedule (``paper``): PAPER_SCHEDULE, refusing any of them given with another value. Else
     ``options``, where a warm-up given in steps alone sets warmup_epochs to 0 (both given is refused by
-    pipelines.train.TrainConfig)."""
+    pipelines.training.config.TrainConfig)."""
     if not paper:
         return options | ({"warmup_epochs": 0.0} if options["warmup_steps"] and "warmup_epochs" not in given else {})
     for name in sorted(given & set(PAPER_SCHEDULE)):
