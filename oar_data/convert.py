@@ -11,7 +11,8 @@ import numpy as np
 from oar_data.descriptors import all_pairs, pair_descriptors
 from oar_data.errors import NonFiniteError
 from oar_data.frames import CARDINAL, rotate_points
-from oar_data.rule_labels import RULE_FILE, RulePairs, edge_rule_labels
+from oar_data.layout import RULE_FILE
+from oar_data.rule_labels import RulePairs, edge_rule_labels
 from oar_data.sampling import faces_by_object, object_rng, sample_object
 from oar_data.scan import load_scan
 from oar_data.schema import ARRAYS

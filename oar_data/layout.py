@@ -19,6 +19,7 @@ SSG_DIR = "3DSSG_subset"
 # 3DSSG_subset: the vocabularies, and per split the relationships and the scan list.
 CLASSES_TXT = "classes.txt"
 RELATIONSHIPS_TXT = "relationships.txt"
+RULE_FILE = "oar_directional_rule.json"   # a generated benchmark's rule labels (oar_data.rule_labels)
 
 
 # oar's own shard folder (`oar preprocess --out`): the manifest, written last (a folder that has one is complete),
@@ -41,6 +42,14 @@ def shard_name(index: int) -> str:
 def record_name(shard: str) -> str:
     """The record file of shard ``shard`` (a SHARD_NAME), inside RECORDS_DIR."""
     return shard.removesuffix(".zarr") + ".json"
+
+
+RECORDS_GLOB = "*.json"   # every record in RECORDS_DIR (and any other JSON file there)
+
+
+def record_shard(record: str) -> str:
+    """The shard folder a record file names by its own name (the inverse of ``record_name``)."""
+    return record.replace(".json", ".zarr")
 
 
 # The run folder (`oar train --out`, `oar pretrain --out`): the checkpoint of the last finished epoch (what --resume
@@ -84,9 +93,12 @@ SUMMARY_JSON = "summary.json"   # and TABLES_TXT, DENSE_PNG, CURVES, table_png(n
 REPORT_FILE = re.compile(r"(?:(?:table[1-5]|dense|curves)\.png|tables\.txt|summary\.json|experiment\.json)(?:\.tmp)?")
 PUBLISHED_RUNS = "*-seed*.json"   # the glob of PUBLISHED_DIR's files
 
+# The page `oar view` writes where --out names none.
+VIEW_HTML = "view.html"
+
 # The demo folder (`oar demo --out`): each stage's folder, named by what it holds, and the page of `oar view`.
 DEMO_SHARDS, DEMO_RUN, DEMO_EVAL, DEMO_GRAPHS, DEMO_OBSERVER = "shards", "run", "eval", "graphs", "observer"
-DEMO_VIEW = "view.html"
+DEMO_VIEW = VIEW_HTML
 
 # The turned datasets (`oar turn-dataset --out`): the stamp of the inputs, and per frame θ the dataset folder
 # frame-<θ>/ (RSCAN_DIR, SSG_DIR), its log of the scans turned, frame-<θ>.log, and its record, frame-<θ>.json,

@@ -10,8 +10,8 @@ from oar_data.errors import MissingFileError, ShardError
 from oar_data.hashing import digest
 from oar_data.ids import SCAN_ID_FORM, is_scan_id
 from oar_data.jsonio import load_json
-from oar_data.layout import MANIFEST, RECORDS_DIR, SHARD_NAME, record_name
-from oar_data.rule_labels import RULE_ANGLES, RULE_FILE
+from oar_data.layout import MANIFEST, RECORDS_DIR, RECORDS_GLOB, RULE_FILE, SHARD_NAME, record_name, record_shard
+from oar_data.rule_labels import RULE_ANGLES
 from oar_data.schema import RULE_ARRAY, SCHEMA_VERSION, SPLITS, present
 from oar_data.types import DIRECTIONAL
 
@@ -157,8 +157,8 @@ def check_all_listed(root: Path, m: dict) -> None:
     the whole folder, and train and evaluate would quietly use a part of the data."""
     listed = {sh["name"] for sh in m["shards"]}
     unlisted = {p.name for p in root.iterdir() if SHARD_NAME.fullmatch(p.name)} - listed
-    for record in (root / RECORDS_DIR).glob("*.json"):
-        name = record.name.replace(".json", ".zarr")
+    for record in (root / RECORDS_DIR).glob(RECORDS_GLOB):
+        name = record_shard(record.name)
         if name in listed or name in unlisted or not SHARD_NAME.fullmatch(name):
             continue
         rec = load_json(record, ShardError)

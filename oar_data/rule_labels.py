@@ -23,9 +23,9 @@ import numpy as np
 from oar_data.atomic import write_text
 from oar_data.errors import JSONFormatError
 from oar_data.ids import is_scan_id
+from oar_data.layout import RULE_FILE  # noqa: F401  (its name, for the readers of this module)
 from oar_data.types import DIRECTIONAL
 
-RULE_FILE = "oar_directional_rule.json"
 RULE_FORMAT = "oar-directional-rule/1"
 RULE_STEP = 15
 RULE_ANGLES = tuple(range(0, 360, RULE_STEP))

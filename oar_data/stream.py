@@ -12,10 +12,10 @@ import numpy as np
 from oar_data.descriptors import pair_descriptors
 from oar_data.errors import OARDataError, ShardError
 from oar_data.frames import CARDINAL, column_permutation, is_cardinal, rotate_points
-from oar_data.layout import MANIFEST
+from oar_data.layout import MANIFEST, RULE_FILE
 from oar_data.manifest import optional_arrays, read_manifest
 from oar_data.registry import AUGMENTS
-from oar_data.rule_labels import RULE_ANGLES, RULE_FILE, rule_index
+from oar_data.rule_labels import RULE_ANGLES, rule_index
 from oar_data.schema import RULE_ARRAY, SPLITS
 from oar_data.types import split_columns
 

@@ -47,6 +47,7 @@ from oar_data.jsonio import load_json
 from oar_data.layout import (
     ALIGNED,
     RSCAN_JSON,
+    RULE_FILE,
     SEGS,
     SEMSEG,
     TURN_FRAME,
@@ -62,7 +63,7 @@ from oar_data.layout import (
 )
 from oar_data.ply import VERTEX_DTYPE, read_ply
 from oar_data.rscan import read_3rscan_json, read_semseg, transforms_by_scan
-from oar_data.rule_labels import RULE_ANGLES, RULE_FILE, read_rule_file, rule_index
+from oar_data.rule_labels import RULE_ANGLES, read_rule_file, rule_index
 from oar_data.schema import SPLITS
 from oar_data.ssg import read_relationships, read_split_list
 from oar_data.types import DIRECTIONAL

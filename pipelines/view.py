@@ -25,7 +25,7 @@ import numpy as np
 from oar_data.atomic import make_dirs, remove_empty, write_text
 from oar_data.errors import MissingFileError
 from oar_data.frames import rotate_points
-from oar_data.layout import EXPORT_H5, GRAPH_H5, GRAPH_JSON
+from oar_data.layout import EXPORT_H5, GRAPH_H5, GRAPH_JSON, VIEW_HTML
 from oar_data.vocab import DIRECTIONAL
 from pipelines.common.errors import ExportFileError
 
@@ -41,7 +41,7 @@ class ViewConfig:
     export's shard folder when it moved (default: the one graphs.h5 names)."""
 
     input: str
-    out: str = "view.html"
+    out: str = VIEW_HTML
     scan: str | None = None
     shards: str | None = None
 

@@ -18,8 +18,8 @@ import numpy as np
 
 from oar_data.convert import ScanJob
 from oar_data.errors import JSONFormatError
-from oar_data.layout import relationships_file
-from oar_data.rule_labels import RULE_FILE, read_rule_file
+from oar_data.layout import RULE_FILE, relationships_file
+from oar_data.rule_labels import read_rule_file
 from oar_data.schema import REQUIRED, SPLITS
 from oar_data.ssg import filter_to_classes, read_relationships
 
