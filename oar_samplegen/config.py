@@ -37,7 +37,7 @@ class SampleConfig:
     rule_labels: bool = True
     overwrite: bool = False
     progress: bool = True
-    generator: int = 2
+    generator: int = GENERATORS[-1]
 
     def __post_init__(self):
         if self.scans < 1:

@@ -192,7 +192,8 @@ def _wall_extents(out: Path) -> list[tuple[float, float]]:
 
 
 def test_axis_aligned_option_aligns_walls(sample, tmp_path):
-    make_samples(SampleConfig(out=str(tmp_path), scans=3, seed=5, density=0.03, axis_aligned=True))
+    # generator 2: walls as exact planes, whose alignment a few centimetres of generator 3's thickness would blur
+    make_samples(SampleConfig(out=str(tmp_path), scans=3, seed=5, density=0.03, axis_aligned=True, generator=2))
     assert all(min(e) < 0.03 for e in _wall_extents(tmp_path))
     assert any(min(e) > 0.3 for e in _wall_extents(sample)), "by default walls are not along x or y"
 
