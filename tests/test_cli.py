@@ -59,7 +59,7 @@ def test_make_samples_refuses_bad_numbers(tmp_path, option, value):
 
 
 def test_good_frames_reach_the_config_as_numbers():
-    from cli import AngleList
+    from pipelines.common.commands import AngleList
 
     assert AngleList(integers=True).convert("0, 90,270", None, None) == (0, 90, 270)
     assert AngleList(integers=False).convert("22.5,-90", None, None) == (22.5, -90.0)
@@ -69,7 +69,7 @@ def test_options_take_their_defaults_from_the_configs_and_the_help_shows_them():
     import dataclasses
     import importlib
 
-    from cli import ConfigOption
+    from pipelines.common.commands import ConfigOption
 
     for name, command in main.commands.items():
         res = _run([name, "--help"])  # parsing resolves the defaults
