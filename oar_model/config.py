@@ -135,7 +135,8 @@ class ModelConfig:
                 (self.n_classes, self.n_predicates, self.dep_columns):
             raise ValueError(f"{where}: shards have {vocab.n_classes} classes, {vocab.n_predicates} predicates and "
                              f"directional columns {vocab.dep_columns}; expected the model's {self.n_classes}, "
-                             f"{self.n_predicates} and {self.dep_columns} (build it with pipelines.training.config.model_config)")
+                             f"{self.n_predicates} and {self.dep_columns} (build it with "
+                             "pipelines.training.config.model_config)")
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any], source: str = "<dict>") -> ModelConfig:
