@@ -101,7 +101,7 @@ class ShardSet:
         write by a reader (a lock could not be taken in a read-only or shared shard folder, and would stop a
         rerun of preprocess for as long as any run reads) and no change to the folder layout (a new folder per
         rewrite). It is cheap: read_shard decodes the bytes it hashed, one read of the files as before, plus
-        sha256 over them in memory (docs/trust.md gives the measured cost)."""
+        sha256 over them in memory (docs/performance.md gives the measured cost)."""
         from oar_data.shard_io import ShardChangedError, read_shard
 
         if self._cache is None or self._cache[0] != s:
