@@ -67,7 +67,7 @@ class ShardError(OARDataError):
 
 class ResourceError(OARDataError, OSError):
     """A write, an open or an allocation failed for want of a resource of the machine, not because of a file: the
-    path is where it ran out, and what was half-written there was removed (oar_data.atomic.resource_error)."""
+    path is where it ran out, and what was half-written there was removed (``resource_error`` below)."""
 
 
 class DiskFullError(ResourceError):

@@ -137,6 +137,8 @@ def log_odds(prior: PairPrior, columns) -> np.ndarray:
 
 def fused(rel_probs: np.ndarray, table: np.ndarray, subj_classes: np.ndarray, obj_classes: np.ndarray) -> np.ndarray:
     """(E, R) float64: a model's predicate probabilities (E, R) combined with the prior's ``log_odds`` ``table`` at
-    each edge's subject and object classes (E,) (the given classes in PredCls, the model's own elsewhere)."""
+    each edge's subject and object classes (E,) (the given classes in PredCls, the model's own elsewhere). Where the
+    table holds 0 (a directional column) the model's probability is kept exactly, unclipped."""
+    rel = np.asarray(rel_probs, np.float64)
     bias = np.asarray(table, np.float64)[np.asarray(subj_classes, np.int64), np.asarray(obj_classes, np.int64)]
-    return 1.0 / (1.0 + np.exp(-(_logit(rel_probs) + bias)))
+    return np.where(bias == 0, rel, 1.0 / (1.0 + np.exp(-(_logit(rel) + bias))))

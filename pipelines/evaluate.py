@@ -21,6 +21,7 @@ from oar_data.frames import CARDINAL
 from oar_data.schema import SPLITS
 from oar_data.types import split_columns  # C_dep, C_ind of the predicates
 from oar_eval.georule import DEFAULT_MARGIN
+from oar_eval.items import GIVEN
 from oar_eval.metrics import SCENE_KEYS
 from pipelines.training.run_folder import identity_key, migrated, recorded
 
@@ -92,7 +93,7 @@ def _num(v) -> float | None:
 
 # An item's predicate probabilities: the model's, and those at the given classes of a model with a class-pair
 # prior (oar_eval.items); a change to the columns applies to both.
-PROBS = ("rel_probs", "predcls_rel_probs")
+PROBS = ("rel_probs", GIVEN)
 
 
 def frame_metrics(items: list[dict], predicates: tuple[str, ...]) -> dict:
@@ -249,15 +250,16 @@ def angle_results(items: dict[int, list[dict]], preds: tuple[str, ...], cfg: Eva
 
 
 def model_label(model_cfg: dict, train_cfg: dict, init: dict | None = None) -> str:
-    """"OAR" for the full model; ablations name their switches; "(aug)" for cardinal-augmented training, "(yaw aug)"
-    for --augment yaw; "bf16" when trained with --precision bf16; "pretrained" when the encoder started from
-    ``init`` (the checkpoint's, see pipelines.training.encoder_init.init_record); "10% scans" when trained with
-    --train-fraction 0.1."""
+    """"OAR" for the paper's full model; ablations and --pair-prior name their switches; "(aug)" for cardinal-augmented
+    training, "(yaw aug)" for --augment yaw; "bf16" when trained with --precision bf16; "pretrained" when the encoder
+    started from ``init`` (the checkpoint's, see pipelines.training.encoder_init.init_record); "10% scans" when
+    trained with --train-fraction 0.1."""
     model_cfg, train_cfg = migrated("model", model_cfg), migrated("train", train_cfg)  # records of any version
     parts = ([] if model_cfg.get("encoder", "fsoe") == "fsoe" else [model_cfg["encoder"]]) \
         + ([] if model_cfg.get("specialize", True) else ["no-spec"]) \
         + ([] if model_cfg.get("oage", True) else ["no-oage"]) \
-        + ([] if model_cfg["dep_head"] == "plain" else [model_cfg["dep_head"]])
+        + ([] if model_cfg["dep_head"] == "plain" else [model_cfg["dep_head"]]) \
+        + (["pair prior"] if model_cfg["pair_prior"] else [])
     label = "OAR" if not parts else f"OAR[{', '.join(parts)}]"
     precision, augment, fraction = train_cfg["precision"], train_cfg.get("augment", "none"), train_cfg["train_fraction"]
     return label + ("" if augment == "none" else " (yaw aug)" if augment == "yaw" else " (aug)") \
@@ -274,6 +276,7 @@ def checkpoint_entries(path: str, ck: dict, res: dict, frame_average: bool = Fal
              "augment": tc.get("augment", "none")}
     # Keys of later options only where they are recorded: earlier metrics.json files keep their layout.
     model |= ({"dep_head": mc["dep_head"]} if "dep_head" in recorded("model", mc) else {}) \
+        | ({"pair_prior": True} if mc.get("pair_prior") else {}) \
         | ({"frame_average": True} if frame_average else {})
     base = {"label": model_label(mc, tc, ck.get("init")) + suffix, "model": model, "seed": tc.get("seed"),
             "georule": False}

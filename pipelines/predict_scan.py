@@ -1,16 +1,12 @@
 """`oar predict`: the observer-centric scene graph of one scan (a 3RScan folder or any mesh with instances), as an
 observer at any pose sees it.
 
-The observer's pose becomes the frame θ = 90° − ψ (pipelines/inputs/observer.py, docs/observer.md). The scan is read by
-pipelines/inputs/scan_input.py: every object (or those of ``objects``) sampled exactly as `oar preprocess` samples it.
-Here its points are rotated into frame θ, and the model predicts every ordered pair: on the whole graph at once
-(``context="whole"``, the default, chosen by the measurement in docs/observer.md) or on overlapping neighbourhoods of
-the training size merged per pair (``"subgraphs"``).
-
-Writes into ``out``: graph.json (the 3DSSG layout of `oar export-graphs`, with scores, given classes and the
-observer), graph.h5 (the export's dense layout), view.png with ``pictures``; with several yaws one graph per yaw in
-each file (and view_<θ>.png), the objects sampled once. Nothing is written before every input
-has been checked; the files are written under temporary names and renamed together at the end.
+The pose becomes the frame θ = 90° − ψ (pipelines/inputs/observer.py, docs/observer.md); the scan is read and
+sampled as `oar preprocess` samples it (pipelines/inputs/scan_input.py), rotated into frame θ, and every ordered pair
+predicted: on the whole graph (``context="whole"``, the default, docs/observer.md) or on overlapping neighbourhoods
+of the training size merged per pair (``"subgraphs"``). Writes into ``out`` graph.json (export-graphs' layout, with
+scores, given classes and the observer), graph.h5 and view.png with ``pictures``, one graph per yaw; nothing before
+every input is checked, every file under a temporary name, all renamed together at the end.
 """
 from __future__ import annotations
 
@@ -51,11 +47,9 @@ from pipelines.training.checkpoint import check_finite_outputs
 DEFAULT_YAW = 90.0  # no pose given: the reference frame's implied observer (θ = 0)
 SUBGRAPH_SIZE = 9   # objects per neighbourhood with context "subgraphs": the 3DSSG sub-graphs' maximum
 SUBGRAPH_BATCH = 64
-# The most ordered pairs one scan may make oar predict: the model holds about 12 KB per pair in one forward (measured
-# with the default model: 136 MB at 9,900 pairs, 455 MB at 39,800), so 4,000 objects (16 M pairs) would need ~190 GB
-# and end in a MemoryError. 250,000 pairs (about 500 objects, ~3 GB) is far above a 3RScan or ScanNet room's. With
-# --context subgraphs one forward is bounded (CONTEXT_OBJECTS), yet every pair is still predicted, held and written
-# (graph.json, graph.h5), so the bound is the same.
+# The most ordered pairs one scan may make oar predict: about 12 KB per pair in one forward of the default model, so
+# 4,000 objects (16 M pairs) would need ~190 GB; 250,000 pairs (about 500 objects, ~3 GB) is far above a real room's.
+# With --context subgraphs one forward is bounded (CONTEXT_OBJECTS), yet every pair is still held and written.
 MAX_PAIRS = 250_000
 # --context subgraphs: the most objects in one forward for the pairs in no neighbourhood, so that its memory stays
 # bounded whatever the scan (200 objects: 39,800 pairs, 455 MB measured, against ~3 GB for MAX_PAIRS at once). A
@@ -219,16 +213,15 @@ def frame_item(points0: np.ndarray, theta: float) -> dict:
 
 def forward_items(model, items: list[dict]) -> list[tuple[np.ndarray, np.ndarray]]:
     """[(obj_probs (K_i, C) softmax, rel_probs (E_i, R) sigmoid)] for items predicted together in one batch: the
-    one place `oar predict` runs the model."""
+    one place `oar predict` runs the model (the network alone: ``predict_frame`` adds a class-pair prior)."""
     import torch
 
     from oar_data.stream import collate
-    from pipelines.graphs.predict_shards import _items, pair_table
+    from pipelines.graphs.predict_shards import _items
 
     with torch.no_grad():
         out = model(collate(items))
-    return [(it["obj_probs"], it["rel_probs"])
-            for it in _items(items, out, None, keep_points=False, table=pair_table(model), given=False)]
+    return [(it["obj_probs"], it["rel_probs"]) for it in _items(items, out, None, keep_points=False)]
 
 
 def predict_whole(model, points0: np.ndarray, theta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -349,11 +342,24 @@ def predict_frame(model, points0: np.ndarray, theta: float, context: str,
                   frame_average: tuple[str, ...] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
     """The scan's objects in frame θ with ``context``: (obj_probs, rel_probs, edges, what graph.json adds).
     ``frame_average``: the predicates (the checkpoint's): the average over the four cardinal turns of θ, each
-    mapped back by Π (``predict_shards.average_turns``)."""
+    mapped back by Π (``predict_shards.average_turns``). A model's class-pair prior (ModelConfig.pair_prior) is
+    applied once, to the merged and averaged predictions, at the predicted classes, as for shards."""
+    from pipelines.graphs.predict_shards import pair_table, with_prior
+
+    obj, rel, edges, extra = _network_frame(model, points0, theta, context, frame_average)
+    table = pair_table(model)
+    if table is not None:
+        rel = with_prior(obj, rel, edges, None, table, given=False)["rel_probs"]
+    return obj, rel, edges, extra
+
+
+def _network_frame(model, points0: np.ndarray, theta: float, context: str,
+                   frame_average: tuple[str, ...] | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """``predict_frame`` of the network alone."""
     if frame_average is not None:
         from pipelines.graphs.predict_shards import average_turns, turns_of
 
-        turns = [predict_frame(model, points0, t, context) for t in turns_of(theta)]
+        turns = [_network_frame(model, points0, t, context, None) for t in turns_of(theta)]
         # Which objects and pairs a turn predicts does not depend on the heading (all pairs; neighbourhoods by
         # distances), so their edges are the same rows.
         if any(not np.array_equal(t[2], turns[0][2]) for t in turns):

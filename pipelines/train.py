@@ -200,7 +200,7 @@ def validate(model, val_set, batch_size: int) -> dict:
     from pipelines.graphs.predict_shards import predict_items
     from pipelines.training.checkpoint import check_finite_outputs
 
-    items = predict_items(model, val_set, 0, batch_size)
+    items = predict_items(model, val_set, 0, batch_size)  # with a class-pair prior: what the model will output
     for it in items:
         check_finite_outputs(it, "the model", f"validation sub-graph {it['scan']}_{it['sg_number']}")
     m = evaluate_all(items)

@@ -3,9 +3,9 @@
     python bench/analyses/descriptor_gap.py --set generated=SHARDS --set dev=REAL_SHARDS [--split all] [--min 3]
 
 Each SET is `oar preprocess` output; the first is the reference (the generated set a model trained on). For every
-labelled ordered pair (an edge with at least one predicate) in the reference frame it reads the stored descriptors
-d_ind (17 terms) and d_dep (7 terms, oar_data.descriptors: ρ, d3D, Δz, r^v, r^l, the two objects' η; Δx, Δy,
-cos φ, sin φ, Δz, r^v, r^l), grouped by predicate (an edge with several predicates counts in each).
+labelled ordered pair (an edge with at least one predicate) in the reference frame it reads the stored d_ind (17
+terms, oar_data.descriptors: ρ, d3D, Δz, r^v, r^l, the two objects' η), grouped by predicate (an edge with several
+predicates counts in each); d_dep's other terms (Δx, Δy, cos φ, sin φ) turn with the observer.
 
 For each predicate with at least ``--min`` pairs in every set and each term it prints the median per set and the
 shift of every other set against the reference, ``(median - reference median) / reference IQR``: how far, in

@@ -3,12 +3,13 @@
     python bench/tools/attach_pair_prior.py --checkpoint runs/NAME/best.pt --shards SHARDS --out NEW.pt
 
 The prior is a table the trainer fills from the training labels before the first step and the loss never reads
-(ModelConfig.pair_prior), so the weights of a run are the same with and without it
-(tests/pipelines/test_pair_prior_model.py). A run trained before the option therefore becomes, by this tool, the
-run the option would have made: its weights, and the table filled from the train split of ``--shards`` (which
-must be the shards it was trained on: their digest is checked) by the trainer's own ``fill_pair_prior``. Scored
-checkpoints of earlier runs need no retraining. Runs trained with ``--train-fraction`` are refused: the tool cannot
-know which scans they saw without the trainer's seed rule, and would guess.
+(ModelConfig.pair_prior), so every epoch's weights are the same with and without it
+(tests/pipelines/test_pair_prior_model.py). A checkpoint of a run trained before the option therefore becomes, by
+this tool, that epoch's checkpoint of the run the option would have made: its weights, and the table filled from
+the train split of ``--shards`` (which must be the shards it was trained on: their digest is checked) by the
+trainer's own ``fill_pair_prior``. One difference: a run with the prior validates the combined outputs, so its
+best.pt may be another epoch than the run without it kept. A run trained with ``--train-fraction`` counts the
+scans it saw, by the trainer's own rule (``oar_data.stream.scan_subset`` of its fraction and seed).
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 def attach(checkpoint: Path, shards: Path, out: Path) -> dict:
     """The checkpoint at ``checkpoint`` with pair_prior on and its table filled from ``shards``; written to ``out``."""
     from oar_data.manifest import data_digest, read_manifest
-    from oar_data.stream import ShardSet
+    from oar_data.stream import ShardSet, scan_subset
     from oar_model import ModelConfig, build_model
     from pipelines.training.checkpoint import load, load_weights, save
     from pipelines.training.pair_prior import fill_pair_prior
@@ -34,14 +35,15 @@ def attach(checkpoint: Path, shards: Path, out: Path) -> dict:
     cfg = ModelConfig.from_dict(ck["model_cfg"], source=str(checkpoint))
     if cfg.pair_prior:
         raise SystemExit(f"{checkpoint}: already has a class-pair prior")
-    if migrated("train", ck.get("train_cfg", {})).get("train_fraction", 1.0) < 1:
-        raise SystemExit(f"{checkpoint}: trained on a share of the train scans (--train-fraction); not supported")
     if ck.get("shards_digest") is not None and ck["shards_digest"] != data_digest(read_manifest(shards)):
         raise SystemExit(f"{shards}: not the shards {checkpoint} was trained on (their data digest differs)")
     cfg = dataclasses.replace(cfg, pair_prior=True)
     model = build_model(cfg)
     weights = dict(ck["model"])
-    fill_pair_prior(model, ShardSet(shards, "train"), cfg)
+    train_set, tc = ShardSet(shards, "train"), migrated("train", ck.get("train_cfg", {}))
+    if tc["train_fraction"] < 1:  # the scans the run saw, as pipelines.train.setup draws them
+        train_set.keep_scans(scan_subset(train_set, tc["train_fraction"], tc["seed"]))
+    fill_pair_prior(model, train_set, cfg)
     weights["pair_log_odds"] = model.pair_log_odds
     load_weights(model, weights, checkpoint)
     ck = ck | {"model": model.state_dict(), "model_cfg": recorded("model", cfg.to_dict())}

@@ -12,6 +12,7 @@ import numpy as np
 
 from oar_data.frames import CARDINAL, column_permutation
 from oar_data.stream import ShardSet, collate
+from oar_eval.items import GIVEN
 
 
 def probabilities(res: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -50,7 +51,7 @@ def _items(raw: list[dict], res: dict, theta, keep_points: bool, table: np.ndarr
     return _split(raw, *probabilities(res), theta, keep_points, table, given)
 
 
-def _with_prior(obj: np.ndarray, rel: np.ndarray, edges: np.ndarray, gt_obj: np.ndarray, table: np.ndarray,
+def with_prior(obj: np.ndarray, rel: np.ndarray, edges: np.ndarray, gt_obj: np.ndarray, table: np.ndarray,
                 given: bool) -> dict:
     """A sub-graph's predicate probabilities combined with the prior ``table``: at its predicted classes, and at its
     given ones unless there are none (``given`` False: a scan of a user's, its classes unknown)."""
@@ -62,7 +63,7 @@ def _with_prior(obj: np.ndarray, rel: np.ndarray, edges: np.ndarray, gt_obj: np.
     out = {"rel_probs": fused(rel, table, predicted[s], predicted[o]).astype(rel.dtype)}
     if given:
         gt = np.asarray(gt_obj, np.int64)
-        out["predcls_rel_probs"] = fused(rel, table, gt[s], gt[o]).astype(rel.dtype)
+        out[GIVEN] = fused(rel, table, gt[s], gt[o]).astype(rel.dtype)
     return out
 
 
@@ -76,7 +77,7 @@ def _split(raw: list[dict], obj: np.ndarray, rel: np.ndarray, theta, keep_points
                 "object_ids": it["object_ids"], "scan": it["scan"], "sg_number": it["sg_number"],
                 "split": it["split"], "theta": theta, "cardinal": it["cardinal"]}
         if table is not None:
-            item |= _with_prior(item["obj_probs"], item["rel_probs"], it["edges"], it["obj_labels"], table, given)
+            item |= with_prior(item["obj_probs"], item["rel_probs"], it["edges"], it["obj_labels"], table, given)
         if "rule_labels" in it:  # a generated benchmark's rule labels at θ (oar_data.stream.ShardSet.item)
             item["gt_rel_rule"] = it["rule_labels"].astype(np.int64)
         if keep_points:
@@ -94,6 +95,7 @@ def predict_batches(model, shardset: ShardSet, thetas, batch_size: int = 8, keep
     model's switches make frame-invariant (object encoding, node GNN, the observer-independent pathway) is
     computed once per batch instead of once per frame. ``frame_average``: each θ's predictions are the
     ``average_turns`` of the four turns of θ (for cardinal θ those are the cardinal frames: no extra pass).
+    A model's class-pair prior is applied after the average (the module docstring).
     """
     import torch
 
@@ -119,7 +121,8 @@ def predict_batches(model, shardset: ShardSet, thetas, batch_size: int = 8, keep
 
 def predict_items(model, shardset: ShardSet, theta: float = 0, batch_size: int = 8,
                   keep_points: bool = False, frame_average: bool = False) -> list[dict]:
-    """One dict per sub-graph, in shard order: obj_probs (K, 160) softmax, rel_probs (E, 26) sigmoid, edges (E, 2)
+    """One dict per sub-graph, in shard order: obj_probs (K, 160) softmax, rel_probs (E, 26) sigmoid (with a
+    class-pair prior: combined with it, and predcls_rel_probs beside them; see the module docstring), edges (E, 2)
     local, gt_obj (K,), gt_rel (E, 26) re-indexed for θ, object_ids, scan, sg_number, split, theta, cardinal
     (and points (K, P, 3) in frame θ with ``keep_points``; frame-averaged predictions with ``frame_average``)."""
     return [it for b in predict_batches(model, shardset, (theta,), batch_size, keep_points, frame_average)

@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from oar_data.errors import OARError
+from oar_eval.items import GIVEN  # what a file may hold besides PREDICTED
 from pipelines.graphs.graph_format import FORMAT_VERSION, ITEM_ARRAYS, frame_tag
 
 PREDICTED = ("object_ids", "obj_probs", "edges", "rel_probs")  # what a file must hold per sub-graph
-GIVEN = "predcls_rel_probs"  # what it may hold besides
 SPECS = {a.name: a for a in ITEM_ARRAYS}
 SWITCHES = ("encoder", "specialize", "oage", "augment")  # metrics.json's "model" keys (a checkpoint's switches)
 DOC = "docs/export-format.md"
@@ -284,12 +284,13 @@ def truth_items(shardset, angles, batch_size: int, keep_points: bool) -> dict:
 
 
 # ----------------------------------------------------------------------------------------------- writing JSON
-def json_subgraph(scan: str, split: int, object_ids, obj_probs, edges, rel_probs) -> dict:
+def json_subgraph(scan: str, split: int, object_ids, obj_probs, edges, rel_probs, predcls_rel_probs=None) -> dict:
     """One sub-graph of the JSON form (for converters): arrays as nested lists, floats as JSON numbers (a float32
-    value written this way reads back as the same number)."""
+    value written this way reads back as the same number); predcls_rel_probs only for a model that has them."""
     return {"scan": str(scan), "split": int(split), "object_ids": np.asarray(object_ids).astype(int).tolist(),
             "obj_probs": np.asarray(obj_probs, np.float64).tolist(), "edges": np.asarray(edges).astype(int).tolist(),
-            "rel_probs": np.asarray(rel_probs, np.float64).tolist()}
+            "rel_probs": np.asarray(rel_probs, np.float64).tolist(),
+            **({} if predcls_rel_probs is None else {GIVEN: np.asarray(predcls_rel_probs, np.float64).tolist()})}
 
 
 def write_json(path: str | os.PathLike, frames: dict, model: str | None = None, seed: int | None = None,

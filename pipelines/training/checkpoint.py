@@ -267,8 +267,9 @@ def check_finite_outputs(item: dict, source: str | os.PathLike, where: str) -> N
     import numpy as np
 
     from oar_data.errors import NonFiniteError
+    from oar_eval.items import GIVEN
 
-    for key in ("obj_probs", "rel_probs", "predcls_rel_probs"):
+    for key in ("obj_probs", "rel_probs", GIVEN):
         if key not in item:  # predcls_rel_probs: only a model with a class-pair prior (oar_eval.items)
             continue
         values = np.asarray(item[key])

@@ -244,8 +244,11 @@ def check_run_folder(cfg, model_cfg, manifest: dict, init: dict | None = None) -
     now, then = model_cfg.to_dict(), migrated("model", ck["model_cfg"])
     diff = _differences(then, now, sorted(set(now) | set(then)))
     if diff:
+        # --pair-prior became oar train's default after runs without it were made: say how to resume those.
+        hint = "; a run from before --pair-prior resumes with --no-pair-prior" if then["pair_prior"] != now[
+            "pair_prior"] else ""
         raise CheckpointError(last, "model_cfg differs: " + "; ".join(diff),
-                              "the model switches and sizes of the run being resumed (or another --out)")
+                              f"the model switches and sizes of the run being resumed (or another --out){hint}")
     if ck.get("shards_config_hash") != manifest["config_hash"]:
         raise CheckpointError(last, f"shards config hash {ck.get('shards_config_hash')!r} in the checkpoint",
                               f"{manifest['config_hash']!r} of {Path(cfg.shards) / MANIFEST}: the run was "

@@ -119,7 +119,8 @@ def test_a_model_at_the_rate_gets_the_prior_and_a_zero_table_leaves_the_model():
     at_rate = np.tile(prior.rate, (4, 1))
     np.testing.assert_allclose(fused(at_rate, table, s, o), prior.probs[s, o], rtol=1e-6)
     model = np.array([[0.9, 0.1], [0.2, 0.7], [0.5, 0.5], [0.0, 1.0]])
-    np.testing.assert_allclose(fused(model, np.zeros_like(table), s, o), np.clip(model, 1e-6, 1 - 1e-6), rtol=1e-9)
+    np.testing.assert_array_equal(fused(model, np.zeros_like(table), s, o), model)  # exactly, 0 and 1 included
     more = fused(model, table, s, o)
-    assert np.isfinite(more).all() and ((more > 0) & (more < 1)).all()
+    assert np.isfinite(more).all() and ((more[:3] > 0) & (more[:3] < 1)).all()
+    np.testing.assert_array_equal(more[3], model[3])  # class pair (2, 2) never seen: its prior is the rate, bias 0
     assert more[1, 1] > model[1, 1] and more[2, 1] < model[2, 1]  # moved towards what the classes say

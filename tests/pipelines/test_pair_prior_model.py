@@ -117,3 +117,18 @@ def test_attaching_the_prior_to_an_earlier_run_gives_the_run_with_it(runs, sampl
     twice = subprocess.run([sys.executable, str(tool), "--checkpoint", str(out), "--shards", str(sample_shards),
                             "--out", str(tmp_path / "b.pt")], capture_output=True, text=True)
     assert twice.returncode != 0 and "already has a class-pair prior" in twice.stderr
+
+
+def test_resuming_a_run_from_before_the_option_names_the_switch(runs, tmp_path):
+    import shutil
+    from dataclasses import replace
+
+    from pipelines.common.errors import CheckpointError
+
+    folder = tmp_path / "old"
+    shutil.copytree(runs["plain"].parent, folder)
+    cfg = load(folder / "last.pt")["train_cfg"]
+    resumed = replace(TrainConfig(**{k: v for k, v in cfg.items() if k in TrainConfig.__dataclass_fields__}),
+                      out=str(folder), resume=True, progress=False)
+    with pytest.raises(CheckpointError, match="model_cfg differs: pair_prior.*resumes with --no-pair-prior"):
+        train(resumed, small_model(pair_prior=True))
