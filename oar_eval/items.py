@@ -89,15 +89,17 @@ def stack_items(items: Sequence[Mapping[str, np.ndarray]]) -> ItemBatch:
     obj_offsets = np.concatenate([[0], np.cumsum(n_obj)])
     edges = np.concatenate([np.asarray(it["edges"], np.int64).reshape(-1, 2) for it in items])
     edges = edges + np.repeat(obj_offsets[:-1], n_edge)[:, None]
+    rel = np.concatenate([np.asarray(it["rel_probs"], np.float64) for it in items]).reshape(-1, n_pred)
+    given = rel if not any(GIVEN in it for it in items) else np.concatenate(  # no copy when there is nothing else
+        [np.asarray(it.get(GIVEN, it["rel_probs"]), np.float64) for it in items]).reshape(-1, n_pred)
     return ItemBatch(
         obj_probs=np.concatenate([np.asarray(it["obj_probs"], np.float64) for it in items]).reshape(-1, n_cls),
         gt_obj=np.concatenate([np.asarray(it["gt_obj"], np.int64) for it in items]),
-        rel_probs=np.concatenate([np.asarray(it["rel_probs"], np.float64) for it in items]).reshape(-1, n_pred),
+        rel_probs=rel,
         gt_rel=np.concatenate([np.asarray(it["gt_rel"]) for it in items]).reshape(-1, n_pred).astype(bool),
         subj=edges[:, 0].copy(),
         obj=edges[:, 1].copy(),
         edge_item=np.repeat(np.arange(len(items), dtype=np.int64), n_edge),
         edge_offsets=np.concatenate([[0], np.cumsum(n_edge)]),
-        predcls_rel_probs=np.concatenate([np.asarray(it.get(GIVEN, it["rel_probs"]), np.float64)
-                                          for it in items]).reshape(-1, n_pred),
+        predcls_rel_probs=given,
     )

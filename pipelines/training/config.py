@@ -59,8 +59,9 @@ class TrainConfig:
 
 
 def model_config(shards: str | os.PathLike, **switches):
-    """The model config for a shard folder, derived in this one place from its manifest: the vocabulary's class and
-    predicate counts and observer-dependent columns, the points per object, plus ``switches``."""
+    """The model config for a shard folder, read from its manifest: the vocabulary's class and predicate counts and
+    observer-dependent columns, the points per object, plus ``switches`` (for a caller without the manifest in
+    hand; the trainer builds it with ``ModelConfig.from_manifest`` from the manifest its stream read)."""
     from oar_data.manifest import read_manifest
     from oar_model import ModelConfig
 
