@@ -9,6 +9,12 @@ finds the folder as the last finished write left it, so it gives what an uninter
 Only the first signal raises: a second Ctrl-C while the first unwinds is noted and ignored, so that it cannot cut
 the cleanup short and leave a temporary or a lock behind (kill -9 still stops it; a rerun recovers from that too).
 
+A signal can land while Python runs a finalizer (``__del__``, a weakref callback during garbage collection),
+where an exception is printed as "ignored" and dropped: the command would then run to its end. The unraisable
+hook catches that ``Stopped`` before it is printed and has a helper thread send the signal again, a moment later
+and to the main thread (so that a blocking call there is interrupted as by the first): it raises once the
+finalizer and the hook have returned.
+
 SIGXFSZ is ignored, as Python does at startup, so that a write past the file size limit (``ulimit -f``) fails with
 EFBIG, which oar names (oar_data.errors.FileSizeLimitError), instead of killing the process with its temporaries.
 
@@ -20,10 +26,14 @@ a handler) and leave stopping to the main process, which ends them.
 from __future__ import annotations
 
 import signal
+import sys
+import threading
+import time
 from contextlib import contextmanager
 
 _NAMES = {signal.SIGINT: "SIGINT (Ctrl-C)", signal.SIGTERM: "SIGTERM"}
-_received: list[int] = []  # the signals this process received, in order (only the first raised)
+_received: list[int] = []  # the signals this process received, in order
+_raising: list[int] = []  # the signal whose Stopped is unwinding the command (empty: none raised yet, or dropped)
 
 
 class Stopped(KeyboardInterrupt):
@@ -37,13 +47,36 @@ class Stopped(KeyboardInterrupt):
 
 def _stop(signum, frame) -> None:
     _received.append(signum)
-    if len(_received) == 1:
+    if not _raising:
+        _raising.append(signum)
         raise Stopped(signum)
+
+
+def _redeliver_dropped(unraisable) -> None:
+    """sys.unraisablehook: a Stopped raised inside a finalizer was dropped; raise it again after the finalizer.
+    Anything else goes to the hook that was there before."""
+    if isinstance(unraisable.exc_value, Stopped):
+        _raising.clear()
+        threading.Thread(target=_deliver_again, args=(unraisable.exc_value.signum,), daemon=True).start()
+        return
+    _previous_hook[0](unraisable)
+
+
+_previous_hook = [sys.unraisablehook]
+
+
+def _deliver_again(signum: int) -> None:
+    time.sleep(0.01)  # the hook returns first: a raise inside the hook itself would be printed and dropped
+    signal.pthread_kill(threading.main_thread().ident, signum)
 
 
 def install() -> None:
     """In the main thread, before the command: SIGINT and SIGTERM raise ``Stopped``; SIGXFSZ is ignored."""
     _received.clear()
+    _raising.clear()
+    if sys.unraisablehook is not _redeliver_dropped:
+        _previous_hook[0] = sys.unraisablehook
+        sys.unraisablehook = _redeliver_dropped
     for sig in (signal.SIGINT, signal.SIGTERM):
         if signal.getsignal(sig) is not signal.SIG_IGN:  # ignored by whoever started us (nohup, a `&` job): kept
             signal.signal(sig, _stop)
@@ -71,8 +104,6 @@ def workers_ignore_sigint():
     for the block, which starts processes and returns (they inherit the disposition at their start): a Ctrl-C in
     those few milliseconds is lost, and the user presses it again. Outside the main thread, signals cannot be
     changed, and workers started there inherit nothing: a no-op."""
-    import threading
-
     if threading.current_thread() is not threading.main_thread():
         yield
         return

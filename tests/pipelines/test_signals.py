@@ -140,6 +140,34 @@ def test_a_signal_inside_a_write_removes_its_temporary_and_a_second_one_does_not
             signal.signal(s, h)
 
 
+def test_a_signal_landing_in_a_finalizer_still_stops_the_command_once_the_finalizer_returns():
+    """Python drops an exception raised in __del__ or a weakref callback ("Exception ignored in ..."): the stop
+    must not be lost with it, nor printed as a traceback."""
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    hook = sys.unraisablehook
+    caught = []
+
+    class SignalledWhileCollected:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(10 ** 6):  # the handler raises here, inside the finalizer, and Python drops it
+                pass
+            caught.append("finalizer ran to its end")
+
+    signals.install()
+    try:
+        with pytest.raises(signals.Stopped) as e:
+            obj = SignalledWhileCollected()
+            del obj
+            time.sleep(1)
+        assert e.value.exit_code == 130 and signals.received() == signal.SIGINT
+        assert caught == []  # the handler did raise inside the finalizer (and the raise was dropped there)
+    finally:
+        sys.unraisablehook = hook
+        for s, h in before.items():
+            signal.signal(s, h)
+
+
 def test_workers_started_in_the_shield_ignore_sigint_and_the_main_process_does_not():
     code = ("import signal, subprocess, sys\nfrom oar_data.signals import workers_ignore_sigint\n"
             "with workers_ignore_sigint():\n"
