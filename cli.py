@@ -71,9 +71,9 @@ def main() -> None:
         help="Also write the rule's directional labels at every 15 degrees (3DSSG_subset/"
              "oar_directional_rule.json, an OAR extension: docs/formats.md), for `oar evaluate --dense`.")
 @option("--overwrite", is_flag=True, help="Replace an existing sample set in OUT.")
-@option("--generator", type=click.IntRange(1, 3),
-        help="3: what a scanner sees, floors and walls as thick as real ones; 2: what a scanner sees; 1: every "
-             "face (published benchmarks).")
+@option("--generator", type=click.IntRange(1, 4),
+        help="4: as 3, walls in the pieces of a real segmentation; 3: what a scanner sees, floors and walls as "
+             "thick as real ones; 2: what a scanner sees; 1: every face (published benchmarks).")
 def make_samples(out, scans, seed, density, axis_aligned, heading, val_fraction, rule_labels, overwrite, generator):
     """Write synthetic scans in the real 3RScan v2 + 3DSSG layout (for demos, tests and benchmarks).
 

@@ -9,8 +9,10 @@ from oar_data.registry import HEADINGS
 BASE_VERTICES_PER_M2 = 650.0
 # Generator versions: 1 writes every face of every object (the benchmarks published before 2); 2 writes only what
 # a scanner carried through the room sees (oar_samplegen.visibility); 3 also gives floors, walls and ceilings the
-# thickness of real reconstructed surfaces (oar_samplegen.surfaces). A version's output never changes.
-GENERATORS = (1, 2, 3)
+# thickness of real reconstructed surfaces (oar_samplegen.surfaces); 4 also cuts walls into the pieces of a real
+# segmentation (oar_samplegen.wall_fragments). A version's output never changes.
+GENERATORS = (1, 2, 3, 4)
+DEFAULT_GENERATOR = 3
 
 
 @dataclass(frozen=True)
@@ -37,7 +39,7 @@ class SampleConfig:
     rule_labels: bool = True
     overwrite: bool = False
     progress: bool = True
-    generator: int = GENERATORS[-1]
+    generator: int = DEFAULT_GENERATOR
 
     def __post_init__(self):
         if self.scans < 1:

@@ -27,6 +27,7 @@ from oar_samplegen.rooms import Obj, Scene
 from oar_samplegen.subgraphs import sample_subgraphs, subgraph_rows
 from oar_samplegen.surfaces import SURFACE_STREAM
 from oar_samplegen.visibility import scanned
+from oar_samplegen.wall_fragments import WALL_STREAM
 
 # What made a sample set (the generator version and the options that shape its scans), an OAR extension beside
 # the 3DSSG files: a benchmark names its generator.
@@ -97,7 +98,7 @@ def _environment(cfg: SampleConfig, env: EnvPlan, rscan: Path, rel_index: dict, 
     """All scans of one environment; returns its 3RScan.json entry, sub-graph entries, vertex counts; puts each
     scan's rule rows into ``rule``."""
     rng = env_rng(cfg.seed, env.index, 0)
-    scene = furnish(rng)
+    scene = furnish(rng, wall_rng=env_rng(cfg.seed, env.index, WALL_STREAM) if cfg.generator >= 4 else None)
     ref_yaw = scan_yaw(rng, scene, cfg)
     room_to_ref = env_frame(rng, scene, ref_yaw)
     lumps = fragments(rng, scene)

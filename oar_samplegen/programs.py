@@ -134,11 +134,13 @@ def office(scene: Scene) -> None:
         scene.on_wall(scene.make(pick(scene.rng, ("board", "whiteboard", "screen"))))
 
 
-def furnish(rng: np.random.Generator, room_type: str | None = None) -> Scene:
-    """A furnished room of a random (or the given) type."""
+def furnish(rng: np.random.Generator, room_type: str | None = None,
+            wall_rng: np.random.Generator | None = None) -> Scene:
+    """A furnished room of a random (or the given) type; wall_rng: its walls in pieces (rooms.Scene)."""
     room_type = room_type or ROOM_TYPES[int(rng.choice(len(ROOM_TYPES), p=ROOM_WEIGHTS))]
     (w0, w1), (d0, d1) = ROOM_SIZES[room_type]
-    scene = Scene(rng, rng.uniform(w0, w1), rng.uniform(d0, d1), rng.uniform(2.4, 2.9), ceiling=rng.random() < 0.85)
+    scene = Scene(rng, rng.uniform(w0, w1), rng.uniform(d0, d1), rng.uniform(2.4, 2.9), ceiling=rng.random() < 0.85,
+                  wall_rng=wall_rng)
     scene.room_type = room_type
     # How cluttered the room is: real scans range from a bare bathroom (~14 objects) to a full living room (~50).
     scene.richness = float(rng.choice([0.3, 0.8, 1.4], p=[0.35, 0.4, 0.25]))

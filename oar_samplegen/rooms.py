@@ -15,6 +15,7 @@ from oar_data.frames import rotation_z
 from oar_samplegen import recipes
 from oar_samplegen.catalog import info, support_predicate
 from oar_samplegen.shapes import parts_bounds
+from oar_samplegen.wall_fragments import cut, cut_rate
 
 WALL_PREDS = ("attached to", "leaning against", "connected to", "build in", "hanging on")
 CLEARANCE = 0.03  # metres kept free between footprints on the floor, along walls and on surfaces
@@ -83,8 +84,13 @@ def rects_overlap(a: np.ndarray, b: np.ndarray) -> bool:
 class Scene:
     """Builder of one room: structure first, then objects placed one by one without collisions."""
 
-    def __init__(self, rng: np.random.Generator, width: float, depth: float, height: float, ceiling: bool):
+    def __init__(self, rng: np.random.Generator, width: float, depth: float, height: float, ceiling: bool,
+                 wall_rng: np.random.Generator | None = None):
+        """wall_rng: walls cut into the pieces of a real segmentation from it (generator 4,
+        oar_samplegen.wall_fragments); None: one or two pieces per side."""
         self.rng, self.W, self.D, self.H = rng, width, depth, height
+        self.wall_rng = wall_rng
+        self.wall_cut_rate = cut_rate(wall_rng) if wall_rng is not None else 0.0
         self.objects: list[Obj] = []
         self.floor_blocked: list[np.ndarray] = []  # xy rects (4,) nothing else may stand on
         self.wall_blocked: dict[int, list[tuple]] = {k: [] for k in range(4)}  # (u0, u1, z0, z1)
@@ -116,10 +122,12 @@ class Scene:
         return obj
 
     def _walls(self, k: int, side: Side) -> None:
-        """One or two wall instances per side (real scans often split a long wall)."""
+        """One or two wall instances per side (real scans often split a long wall); more with wall_rng."""
         cuts = [0.0, side.length]
         if side.length > 3.0 and self.rng.random() < 0.5:
             cuts.insert(1, float(self.rng.uniform(0.35, 0.65) * side.length))
+        if self.wall_rng is not None:
+            cuts = cut(cuts, self.wall_cut_rate, self.wall_rng)
         self.segments[k] = []
         for u0, u1 in zip(cuts[:-1], cuts[1:]):
             o = np.append(side.origin + side.direction * u0, 0.0)

@@ -12,6 +12,7 @@ from oar_samplegen.meshing import mesh_scene
 from oar_samplegen.rooms import Obj
 from oar_samplegen.surfaces import STRUCTURE
 from oar_samplegen.visibility import EYE_Z, WALL_CLEAR, keep_vertices, viewpoints, visible_vertices
+from oar_samplegen.wall_fragments import MIN_PIECE, cut
 
 SPACING = 0.05
 
@@ -85,7 +86,7 @@ def test_viewpoints_stand_clear_of_walls_and_tall_objects():
 @pytest.fixture(scope="module")
 def both_generators(tmp_path_factory):
     out = {}
-    for g in (1, 2, 3):
+    for g in (1, 2, 3, 4):
         root = tmp_path_factory.mktemp(f"gen{g}")
         make_samples(SampleConfig(out=str(root), scans=3, seed=4, density=0.2, generator=g, progress=False))
         out[g] = root
@@ -129,6 +130,43 @@ def test_generator_3_moves_only_floors_walls_and_ceilings(both_generators):
     assert kept > 1000 and moved <= 0.05 * kept  # occlusion by a moved wall may show or hide a few others
 
 
+def test_generator_4_cuts_the_walls_of_generator_3s_rooms_into_pieces(both_generators):
+    """The same rooms and objects (each scan's labels but the walls are generator 3's), their walls in more
+    pieces, none shorter than MIN_PIECE, and every wall piece stands on the floor of the room."""
+    g3, g4 = both_generators[3], both_generators[4]
+    walls3 = walls4 = 0
+    for scan in sorted(p.name for p in (g3 / "3RScan").iterdir() if p.is_dir()):
+        labels = [{o["objectId"]: o["label"] for o in json.loads((g / "3RScan" / scan / "semseg.v2.json")
+                                                                  .read_text())["segGroups"]} for g in (g3, g4)]
+        assert sorted(v for v in labels[0].values() if v != "wall") == \
+            sorted(v for v in labels[1].values() if v != "wall")
+        walls3 += sum(v == "wall" for v in labels[0].values())
+        ply = read_ply(g4 / "3RScan" / scan / ALIGNED)
+        for oid in (i for i, v in labels[1].items() if v == "wall"):
+            walls4 += 1
+            pts = ply.vertices[ply.object_ids == oid].astype(np.float64)
+            c = pts[:, :2] - pts[:, :2].mean(0)
+            along = c @ np.linalg.eigh(c.T @ c)[1][:, -1]
+            assert np.ptp(along) >= MIN_PIECE - 0.05, (scan, oid)  # vertices keep a margin from the cut
+    assert walls4 > walls3
+    rows = [s for split in ("train", "validation")
+            for s in json.loads((g4 / "3DSSG_subset" / f"relationships_{split}.json").read_text())["scans"]]
+    floor_rows = [(s["objects"][str(a)], s["objects"][str(b)], p) for s in rows for a, b, _, p in s["relationships"]
+                  if s["objects"][str(a)] == "wall" and s["objects"][str(b)] == "floor"]
+    assert floor_rows and all(p == "attached to" for *_, p in floor_rows)
+
+
+def test_wall_cuts_keep_the_given_cuts_and_no_piece_shorter_than_min_piece():
+    rng = np.random.default_rng(0)
+    assert cut([0.0, 4.0], 0.0, rng) == [0.0, 4.0]
+    for rate in (0.5, 3.0, 20.0):
+        cuts = cut([0.0, 2.5, 4.0], rate, rng)
+        assert cuts[0] == 0.0 and cuts[-1] == 4.0 and 2.5 in cuts
+        assert min(np.diff(cuts)) >= MIN_PIECE
+    assert len(cut([0.0, 4.0], 20.0, rng)) > 10
+    assert cut([0.0, 0.25], 50.0, rng) == [0.0, 0.25]  # too short to cut twice
+
+
 def test_roughen_moves_structure_along_its_normal_by_the_thickness():
     from oar_samplegen.surfaces import THICKNESS, roughen
 
@@ -148,7 +186,7 @@ def test_roughen_moves_structure_along_its_normal_by_the_thickness():
 
 def test_an_unknown_generator_is_refused():
     with pytest.raises(ValueError, match="generator"):
-        SampleConfig(out="x", generator=4)
+        SampleConfig(out="x", generator=5)
 
 
 def test_generator_1_still_writes_the_shipped_samples_byte_for_byte(tmp_path):
