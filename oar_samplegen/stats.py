@@ -26,6 +26,7 @@ class RelStats:
     cooccur: dict  # named co-occurrences -> labelled pairs
     structure: dict  # floor / wall / ceiling -> occurrences in sub-graphs
     reverse_ok: float  # share of symmetric-predicate rows whose reverse row is there
+    walls_hist: dict  # distinct wall instances a scan's sub-graphs hold -> scans (how broken real walls are)
 
     @property
     def labelled(self) -> int:
@@ -34,6 +35,10 @@ class RelStats:
     @property
     def none_share(self) -> float:
         return 1.0 - self.labelled / max(self.pairs, 1)
+
+    @property
+    def walls_mean(self) -> float:
+        return sum(k * v for k, v in self.walls_hist.items()) / max(self.scans, 1)
 
     @property
     def objects_mean(self) -> float:
@@ -45,7 +50,9 @@ def relationship_stats(data: dict) -> RelStats:
     sgs = data["scans"]
     objects_hist, predicates, labels_hist, cooccur, structure = Counter(), Counter(), Counter(), Counter(), Counter()
     pairs = rows = rev_total = rev_ok = 0
+    walls = defaultdict(set)
     for sg in sgs:
+        walls[sg["scan"]].update(i for i, label in sg["objects"].items() if label == "wall")
         n = len(sg["objects"])
         objects_hist[n] += 1
         pairs += n * (n - 1)
@@ -65,7 +72,8 @@ def relationship_stats(data: dict) -> RelStats:
                 rev_ok += REVERSE[name] in per_pair.get((o, s), ())
     return RelStats(len(sgs), len({sg["scan"] for sg in sgs}), dict(sorted(objects_hist.items())), rows,
                     dict(predicates.most_common()), pairs, dict(sorted(labels_hist.items())), dict(cooccur),
-                    dict(structure), rev_ok / max(rev_total, 1))
+                    dict(structure), rev_ok / max(rev_total, 1),
+                    dict(sorted(Counter(len(w) for w in walls.values()).items())))
 
 
 def _cooccurrences(names: set, out: Counter) -> None:

@@ -42,6 +42,9 @@ def _rows(r: RelStats, g: RelStats) -> list[tuple[str, str, str]]:
     for s in ("floor", "wall", "ceiling"):
         per = [f"{x.structure.get(s, 0) / x.subgraphs:.2f}" for x in (r, g)]
         out.append((f"{s} per sub-graph", *per))
+    out.append(("walls per scan (distinct, in its sub-graphs)", f"{r.walls_mean:.2f}", f"{g.walls_mean:.2f}"))
+    out.append(("scans with 7 or more walls", *[pct(sum(v for k, v in x.walls_hist.items() if k >= 7), x.scans)
+                                                for x in (r, g)]))
     for k in (1, 2, 3, 4, 5):
         out.append((f"labelled pairs with {k} label(s)", *[pct(x.labels_hist.get(k, 0), x.labelled) for x in (r, g)]))
     for name in r.cooccur:

@@ -292,3 +292,11 @@ def test_stats_of_a_literal_file():
     assert st.labels_hist == {1: 2, 2: 2} and st.none_share == pytest.approx(1 / 3)
     assert st.cooccur["directional + close by"] == 2 and st.reverse_ok == 1.0
     assert st.structure == {"floor": 1} and st.objects_hist == {3: 1}
+    assert st.walls_hist == {0: 1} and st.walls_mean == 0.0
+
+
+def test_walls_per_scan_count_each_wall_once_over_the_scans_sub_graphs():
+    sg = lambda scan, objects: {"split": 1, "scan": scan, "objects": objects, "relationships": []}  # noqa: E731
+    st = relationship_stats({"scans": [sg("a", {"1": "wall", "2": "wall", "3": "floor"}),
+                                       sg("a", {"2": "wall", "4": "wall"}), sg("b", {"1": "wall", "5": "chair"})]})
+    assert st.walls_hist == {1: 1, 3: 1} and st.walls_mean == 2.0
