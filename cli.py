@@ -38,6 +38,7 @@ from pipelines.common.commands import (
     FloatRange,
     StageCommand,
     option,
+    take,
 )
 from pipelines.common.memory import keep_freed_memory
 from pipelines.common.threads import passive_wait_env
@@ -74,7 +75,7 @@ def main() -> None:
 @option("--generator", type=click.IntRange(1, 4),
         help="4: as 3, walls in the pieces of a real segmentation; 3: what a scanner sees, floors and walls as "
              "thick as real ones; 2: what a scanner sees; 1: every face (published benchmarks).")
-def make_samples(out, scans, seed, density, axis_aligned, heading, val_fraction, rule_labels, overwrite, generator):
+def make_samples(**options):
     """Write synthetic scans in the real 3RScan v2 + 3DSSG layout (for demos, tests and benchmarks).
 
     Environments with rescans in their own frame, multi-part meshes of the 160 classes, relationships derived from
@@ -84,8 +85,7 @@ def make_samples(out, scans, seed, density, axis_aligned, heading, val_fraction,
     from oar_samplegen import SampleConfig
     from pipelines.make_samples import run
 
-    run(SampleConfig(out=out, scans=scans, seed=seed, density=density, axis_aligned=axis_aligned, heading=heading,
-                     val_fraction=val_fraction, rule_labels=rule_labels, overwrite=overwrite, generator=generator))
+    run(SampleConfig(**options))
 
 
 @main.command("preprocess", cls=StageCommand, configs=("pipelines.preprocess:PreprocessConfig",))
@@ -102,7 +102,7 @@ def make_samples(out, scans, seed, density, axis_aligned, heading, val_fraction,
              "The writing process holds one shard, so its memory is a few times this, whatever the scan count.")
 @option("--compressor", type=click.Choice(list(COMPRESSORS)))
 @option("--tolerate-failures", is_flag=True, help="Exit 0 even if some scans failed (they are still recorded).")
-def preprocess(rscan, ssg, out, split, points, jobs, seed, shard_size_mb, compressor, tolerate_failures):
+def preprocess(**options):
     """Convert 3RScan + 3DSSG into zarr shards (points, OAGE descriptors for 0/90/180/270°, labels).
 
     Reads the folders as downloaded (docs/formats.md); the shard schema is oar_data/schema.py, the descriptors
@@ -120,12 +120,11 @@ def preprocess(rscan, ssg, out, split, points, jobs, seed, shard_size_mb, compre
     from pipelines.inspect_shards import render, summary
     from pipelines.preprocess import PreprocessConfig, run
 
-    cfg = PreprocessConfig(rscan=rscan, ssg=ssg, out=out, split=split, points=points, jobs=jobs, seed=seed,
-                           shard_size_mb=shard_size_mb, compressor=compressor, tolerate_failures=tolerate_failures)
+    cfg = PreprocessConfig(**options)
     m = run(cfg)
     click.echo(render(summary(m)))
-    click.echo(f"shards written to {out} (manifest.json)")
-    if m["failed"] and not tolerate_failures:
+    click.echo(f"shards written to {cfg.out} (manifest.json)")
+    if m["failed"] and not cfg.tolerate_failures:
         click.echo(f"{len(m['failed'])} scan(s) failed (see above). Fix them and rerun the same command "
                    f"(only the shards "
                    f"holding failed scans are redone), or rerun with --tolerate-failures to accept them", err=True)
@@ -135,11 +134,11 @@ def preprocess(rscan, ssg, out, split, points, jobs, seed, shard_size_mb, compre
 @main.command("inspect", cls=StageCommand, configs=("pipelines.inspect_shards:InspectConfig",))
 @click.argument("shards", type=click.Path(exists=True, file_okay=False))
 @option("--json", "as_json", is_flag=True, help="One JSON object instead of tables.")
-def inspect_cmd(shards, as_json):
+def inspect_cmd(**options):
     """Counts, predicate histogram, label consistency per frame, Π_θ, size, failed scans."""
     from pipelines.inspect_shards import InspectConfig, run
 
-    click.echo(run(InspectConfig(shards=shards, as_json=as_json)))
+    click.echo(run(InspectConfig(**options)))
 
 
 @main.command("train", cls=StageCommand,
@@ -202,9 +201,7 @@ def inspect_cmd(shards, as_json):
         help="Start the encoder from P/encoder.pt of `oar pretrain` (same encoder sizes and points).")
 @option("--train-fraction", type=FloatRange(0, 1, min_open=True),
         help="Train on this seeded share of the train scans (label scarcity; docs/model.md).")
-def train(shards, out, epochs, seed, batch_size, lr, lr_scaling, warmup_epochs, warmup_steps, augment, artefacts,
-          encoder, specialize, oage, lambda_orth, lambda_aux, bce_reduction, shared_relation_gnn, dep_head, pair_prior,
-          val_every, resume, threads, device, max_steps_per_epoch, precision, paper_schedule, init, train_fraction):
+def train(paper_schedule, **options):
     """Train OAR (or an ablation / baseline via the switches) on the CPU, streaming the shards.
 
     AdamW, a linear warm-up then cosine decay; the model config comes from the shards' vocabulary. RUN/best.pt is
@@ -216,19 +213,13 @@ def train(shards, out, epochs, seed, batch_size, lr, lr_scaling, warmup_epochs, 
     docs/model.md. Several processes: torchrun --standalone --nproc_per_node=2 cli.py train ... (gloo)."""
     from pipelines.train import run
     from pipelines.training.config import TrainConfig
-    from pipelines.training.lr_schedule import schedule_options
+    from pipelines.training.lr_schedule import PAPER_SCHEDULE, schedule_options
 
-    schedule = dict(epochs=epochs, batch_size=batch_size, lr=lr, lr_scaling=lr_scaling, warmup_epochs=warmup_epochs,
-                    warmup_steps=warmup_steps, precision=precision)
+    fields = take(TrainConfig, options)
+    switches = options  # the rest: the model's, whose config is built from the manifest the trainer reads
+    schedule = {n: fields[n] for n in PAPER_SCHEDULE}
     given = {n for n in schedule if click.get_current_context().get_parameter_source(n).name != "DEFAULT"}
-    schedule = schedule_options(schedule, given, paper_schedule)
-    switches = dict(encoder=encoder, specialize=specialize, oage=oage, lambda_orth=lambda_orth, lambda_aux=lambda_aux,
-                    shared_relation_gnn=shared_relation_gnn, bce_reduction=bce_reduction, dep_head=dep_head,
-                    pair_prior=pair_prior)  # the model config is built from the manifest the trainer reads
-    cfg = TrainConfig(shards=shards, out=out, seed=seed, augment=augment, artefacts=artefacts, val_every=val_every,
-                      resume=resume, threads=threads, device=device, max_steps_per_epoch=max_steps_per_epoch,
-                      init=init, train_fraction=train_fraction, **schedule)
-    res = run(cfg, switches)
+    res = run(TrainConfig(**fields | schedule_options(schedule, given, paper_schedule)), switches)
     if res["rank"] == 0:
         click.echo(f"best validation SGCls mR@50 {res['best_sgcls_mR@50']:.2f}; checkpoints, log.jsonl and "
                    f"curves.png in {res['out']}")
@@ -253,15 +244,13 @@ def train(shards, out, epochs, seed, batch_size, lr, lr_scaling, warmup_epochs, 
         help="auto: CUDA when torch sees a GPU, else the CPU.")
 @option("--precision", type=click.Choice(list(PRECISIONS)),
         help="bf16: the forward under bfloat16 autocast, where bf16 is fast (see oar train).")
-def pretrain(shards, out, epochs, mask_ratio, objective, seed, resume, threads, device, precision):
+def pretrain(**options):
     """Pretrain the yaw-invariant encoder without labels (latent prediction, EMA teacher); a linear probe on
     validation objects reports each epoch. Then `oar train --init OUT/encoder.pt`."""
     from pipelines.pretrain import PretrainConfig, run
 
-    res = run(PretrainConfig(shards=shards, out=out, epochs=epochs, mask_ratio=mask_ratio, objective=objective,
-                             seed=seed,
-                             resume=resume, threads=threads, device=device, precision=precision),
-              {})  # the model config: the defaults for the shards, from the manifest pretrain reads
+    # The model config: the defaults for the shards, from the manifest pretrain reads.
+    res = run(PretrainConfig(**options), {})
     click.echo(f"{res['objects']} train objects; encoder.pt, last.pt, log.jsonl and curves.png in {res['out']}")
 
 
@@ -283,8 +272,7 @@ def pretrain(shards, out, epochs, mask_ratio, objective, seed, resume, threads, 
 @click.option("--out", default=None, type=click.Path(file_okay=False), help="metrics.json, CSV, PNGs.")
 @option("--threads", type=THREADS, help=f"torch threads ({AUTO_THREADS}).")
 @option("--device", type=click.Choice(list(DEVICES)))
-def evaluate(checkpoints, predictions, shards, split, frames, dense, dense_step, georule, frame_average, out, threads,
-             device):
+def evaluate(**options):
     """The benchmark's metrics (Tables 1-3 of the paper) in each observer frame, of checkpoints and predictions.
 
     Prints the tables (checkpoints that differ only by seed aggregated as mean ± std) and writes metrics.json,
@@ -294,10 +282,10 @@ def evaluate(checkpoints, predictions, shards, split, frames, dense, dense_step,
     from pipelines.evaluate import EvaluateConfig, run
     from pipelines.reports.evaluate_report import render_tables
 
-    res = run(EvaluateConfig(checkpoints=checkpoints, predictions=predictions, shards=shards, split=split,
-                             frames=frames, dense=dense, dense_step=dense_step, georule=georule,
-                             frame_average=frame_average, out=out, threads=threads, device=device))
-    click.echo(render_tables(res) + (f"\nmetrics.json, metrics.csv, tables.txt and PNGs in {out}" if out else ""))
+    cfg = EvaluateConfig(**options)
+    res = run(cfg)
+    click.echo(render_tables(res) + (f"\nmetrics.json, metrics.csv, tables.txt and PNGs in {cfg.out}" if cfg.out
+                                     else ""))
 
 
 @main.command("export-graphs", cls=StageCommand, configs=("pipelines.export_graphs:ExportConfig",))
@@ -315,22 +303,19 @@ def evaluate(checkpoints, predictions, shards, split, frames, dense, dense_step,
 @option("--threads", type=THREADS,
         help=f"torch threads ({AUTO_THREADS}).")
 @option("--device", type=click.Choice(list(DEVICES)))
-def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pictures, frame_average, threads,
-                  device):
+def export_graphs(**options):
     """Write predicted scene graphs: 3DSSG-layout JSON per frame, dense HDF5, optional pictures.
 
     The formats: docs/export-format.md. All outputs appear together when the export is complete."""
     from pipelines.export_graphs import ExportConfig, run
 
-    res = run(ExportConfig(checkpoint=checkpoint, shards=shards, out=out, split=split, frames=frames,
-                           threshold=threshold, formats=formats, pictures=pictures,
-                           frame_average=frame_average, threads=threads, device=device))
+    res = run(ExportConfig(**options))
     for tag, path in res["json"].items():
         click.echo(f"JSON frame {tag}: {path}")
     if res["h5"]:
         click.echo(f"HDF5: {res['h5']}")
     if res["pictures"]:
-        click.echo(f"{len(res['pictures'])} pictures under {out}/pictures")
+        click.echo(f"{len(res['pictures'])} pictures under {options['out']}/pictures")
 
 
 @main.command("predict", cls=StageCommand, configs=("pipelines.predict_scan:PredictConfig",))
@@ -357,27 +342,23 @@ def export_graphs(checkpoint, shards, out, split, frames, threshold, formats, pi
 @option("--frame-average", is_flag=True, help=FRAME_AVERAGE_HELP)
 @option("--device", type=click.Choice(list(DEVICES)))
 @option("--threads", type=THREADS, help=f"torch threads ({AUTO_THREADS}).")
-def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_json, instances, labels, objects,
-            threshold, points, seed, context, pictures, frame_average, device, threads):
+def predict(**options):
     """The scene graph of a scan as an observer at a given pose sees it (every object, every pair).
 
     Several scans: OUT/<scan id>/ each, OUT/predict.json (reruns skip done ones). docs/observer.md, formats.md."""
     from pipelines.predict_batch import run
     from pipelines.predict_scan import PredictConfig
 
-    res = run(PredictConfig(checkpoint=checkpoint, scan=scan, out=out, yaw=yaw, heading=heading,
-                            observer=observer, look_at=look_at, pose=pose, rscan_json=rscan_json,
-                            instances=instances, labels=labels, objects=objects, threshold=threshold,
-                            points=points, seed=seed, context=context, pictures=pictures, device=device,
-                            threads=threads, frame_average=frame_average))
+    cfg = PredictConfig(**options)
+    res = run(cfg)
     if "record" in res:  # several scans
         click.echo(f"{len(res['done'])} scan(s) predicted, {len(res['skipped'])} already done, {len(res['failed'])} "
                    f"failed of {res['n_scans']} in {res['timing']['total']:.2f} s: {res['record']}"
                    + "".join(f"\n  failed {key}: {why}" for key, why in res["failed"].items()))
         sys.exit(1 if res["failed"] else 0)
     for f in res["frames"]:
-        click.echo(f"{res['n_objects']} objects, {f['n_relationships']} relationships above {threshold} seen at yaw "
-                   f"{f['yaw']:g}° (frame θ = {f['theta']:g}°)")
+        click.echo(f"{res['n_objects']} objects, {f['n_relationships']} relationships above {cfg.threshold} seen "
+                   f"at yaw {f['yaw']:g}° (frame θ = {f['theta']:g}°)")
     if res["unmapped_labels"]:
         click.echo(f"{len(res['unmapped_labels'])} label(s) not in the class map, class predicted: "
                    + ", ".join(f"{i} {n!r}" for i, n in res["unmapped_labels"].items()))
@@ -386,17 +367,17 @@ def predict(checkpoint, scan, out, yaw, heading, observer, look_at, pose, rscan_
 
 
 @main.command("view", cls=StageCommand, configs=("pipelines.view:ViewConfig",))
-@click.argument("input_dir", metavar="INPUT", type=click.Path(exists=True, file_okay=False))
+@click.argument("input", metavar="INPUT", type=click.Path(exists=True, file_okay=False))
 @option("--out", type=click.Path(dir_okay=False),
         help="The HTML file to write (opens from disk, no network).")
 @click.option("--scan", default=None, help="With an `oar export-graphs` folder: the scan to show.")
 @click.option("--shards", default=None, type=click.Path(exists=True, file_okay=False),
               help="With an export: its shards, if they moved (default: the folder graphs.h5 names).")
-def view(input_dir, out, scan, shards):
+def view(**options):
     """One scene graph as an offline HTML page: the scan in 3D, the relations, an observer to turn."""
     from pipelines.view import ViewConfig, run
 
-    res = run(ViewConfig(input=input_dir, out=out, scan=scan, shards=shards))
+    res = run(ViewConfig(**options))
     click.echo(f"{res['scan']}: {res['n_objects']} objects, {res['n_frames']} frame(s), "
                f"{res['bytes'] / 1e6:.2f} MB: {res['html']}")
 
@@ -410,16 +391,15 @@ def view(input_dir, out, scan, shards):
         help="permuted: Π_θ at cardinal frames, a benchmark's rule labels at others; rule: the rule labels at all.")
 @option("--jobs", type=click.IntRange(min=-1), help="Parallel processes (joblib; -1 = one per core).")
 @option("--overwrite", is_flag=True, help="Replace the turned copies of another dataset in OUT.")
-def turn_dataset(rscan, ssg, out, frames, directional, jobs, overwrite):
+def turn_dataset(**options):
     """Copy the dataset, in its own formats, turned by each frame θ about +z, for other code bases
     (docs/observer.md). Resumable; a scan that fails is recorded (OUT/frame-<θ>.json), exit status 1."""
     from pipelines.turn_dataset import TurnConfig, run
 
-    records = run(TurnConfig(rscan=rscan, ssg=ssg, out=out, frames=frames, directional=directional, jobs=jobs,
-                             overwrite=overwrite))
+    records = run(TurnConfig(**options))
     for theta, r in records.items():
         click.echo(f"frame {theta}: {r['turned']} turned, {r['kept']} kept, {len(r['failed'])} failed; labels "
-                   f"{r['labels']}, rule file {r['rule_file']} -> {out}/frame-{theta}")
+                   f"{r['labels']}, rule file {r['rule_file']} -> {options['out']}/frame-{theta}")
     if any(r["failed"] for r in records.values()):
         click.echo("some scans failed (named in OUT/frame-<θ>.json): fix them and rerun the same command", err=True)
         sys.exit(1)
@@ -455,8 +435,7 @@ def turn_dataset(rscan, ssg, out, frames, directional, jobs, overwrite):
              "--scheduler; pip install 'oar[cluster]'; every worker must see --work at the same path).")
 @option("--scheduler", metavar="ADDRESS",
         help="With --backend dask: the `dask scheduler` address, e.g. tcp://HOST:8786 (docs/experiments.md).")
-def experiment(work, report_work, out, restore_from, project, rscan, ssg, plan, scale, benchmark_seed, seeds, only,
-               parallel, threads, precision, backend, scheduler):
+def experiment(work, report_work, out, restore_from, project, **options):
     """The paper's protocol (Tables 1-4, several seeds) as one resumable command; --report publishes the tables.
 
     The plan (experiments/paper.toml) holds the rows, their switches and seeds, and the scales. A second
@@ -478,16 +457,14 @@ def experiment(work, report_work, out, restore_from, project, rscan, ssg, plan, 
         keys = restore(restore_from, work)
         click.echo(f"restored {len(keys)} finished runs into {work}; continue with: oar experiment --work {work}")
         return keys
-    cfg = ExperimentConfig(work=work or "-", rscan=rscan, ssg=ssg, plan=plan, scale=scale, seeds=seeds, only=only,
-                           parallel=parallel, threads=threads, precision=precision, benchmark_seed=benchmark_seed,
-                           backend=backend, scheduler=scheduler)
+    cfg = ExperimentConfig(work=work or "-", **options)
     if project:
         p = projected(cfg)
-        click.echo(f"{scale}: {p['runs']} runs on {p['subgraphs']['train']} train / "
+        click.echo(f"{cfg.scale}: {p['runs']} runs on {p['subgraphs']['train']} train / "
                    f"{p['subgraphs']['validation']} validation sub-graphs: about {fmt_duration(p['seconds'])} "
                    f"({fmt_duration(p['prepare_s'])} to prepare the data, "
                    + (f"{fmt_duration(p['pretrain_s'])} of pretraining, " if p["pretrain_s"] else "")
-                   + f"{fmt_duration(p['runs_s'])} of runs, {parallel} at a time)")
+                   + f"{fmt_duration(p['runs_s'])} of runs, {cfg.parallel} at a time)")
         return p
     if not work:
         raise click.UsageError("--work is required (or --report WORK --out DIR, or --project)")
@@ -503,14 +480,13 @@ def experiment(work, report_work, out, restore_from, project, rscan, ssg, plan, 
 @option("--lr", type=FloatRange(min=0, min_open=True),
         help="Higher than the paper's 1e-4: the demo run is short.")
 @option("--jobs", type=click.IntRange(min=-1))
-def demo(out, samples, epochs, lr, jobs):
+def demo(samples, **options):
     """End to end on the shipped samples: preprocess -> train -> evaluate 4 frames -> export.
 
     Run it again into the same folder and it reuses what is finished."""
     from pipelines.demo import DemoConfig, run
 
-    kw = {"samples": samples} if samples else {}
-    run(DemoConfig(out=out, epochs=epochs, lr=lr, jobs=jobs, **kw))
+    run(DemoConfig(**options, **({"samples": samples} if samples else {})))
 
 
 if __name__ == "__main__":

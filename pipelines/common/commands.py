@@ -1,6 +1,6 @@
 """The machinery of the `oar` commands in cli.py: ``StageCommand`` (its options' defaults are the stage config's
-fields; the commands' errors and stops by a signal reported in one line), ``option``, the checked parameter types
-and ``_fail``.
+fields; the commands' errors and stops by a signal reported in one line), ``option``, ``take`` (a command's
+options to its config, by name), the checked parameter types and ``_fail``.
 
 Light on purpose: click only at import; the stages and oar_data's signals and errors inside the methods, so
 ``oar --help`` imports none of them.
@@ -131,3 +131,12 @@ class AngleList(click.ParamType):
         if not nums or len(set(nums)) != len(nums) or not all(abs(n) < float("inf") for n in nums):
             self.fail(f"{value!r}: expected one or more distinct finite angles", param, ctx)
         return tuple(nums)
+
+
+def take(config_class, options: dict) -> dict:
+    """Remove from a command's ``options`` those that are fields of the dataclass ``config_class``, and return
+    them: options reach their config by name, so each is named once, in its decorator."""
+    import dataclasses
+
+    names = {f.name for f in dataclasses.fields(config_class)}
+    return {k: options.pop(k) for k in list(options) if k in names}

@@ -123,8 +123,8 @@ def test_the_published_benchmarks_are_generator_1s_and_a_scale_may_name_another(
     scale = _parse_scale(plan.path, "tiny", data["scales"]["tiny"], plan.rows)
     spec = benchmark_spec(plan, scale, ex.ExperimentConfig(work="-", scale="tiny"))
     assert spec["generator"] == 2 and " --generator 2" in make_command(plan, spec)
-    with pytest.raises(PlanError, match="generator = 4"):
-        _parse_scale(plan.path, "tiny", data["scales"]["tiny"] | {"generator": 4}, plan.rows)
+    with pytest.raises(PlanError, match="generator = 5"):
+        _parse_scale(plan.path, "tiny", data["scales"]["tiny"] | {"generator": 5}, plan.rows)
 
 
 def test_make_samples_leaves_the_rule_file_out_when_asked(tmp_path):
