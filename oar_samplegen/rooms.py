@@ -15,7 +15,7 @@ from oar_data.frames import rotation_z
 from oar_samplegen import recipes
 from oar_samplegen.catalog import info, support_predicate
 from oar_samplegen.shapes import parts_bounds
-from oar_samplegen.wall_fragments import cut, cut_rate
+from oar_samplegen.wall_fragments import MIN_PIECE, cut, cut_rate
 
 WALL_PREDS = ("attached to", "leaning against", "connected to", "build in", "hanging on")
 CLEARANCE = 0.03  # metres kept free between footprints on the floor, along walls and on surfaces
@@ -81,6 +81,20 @@ def rects_overlap(a: np.ndarray, b: np.ndarray) -> bool:
     return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
 
 
+def subtract(face: tuple, hole: tuple) -> list[tuple]:
+    """(u0, u1, z0, z1) rectangle minus another -> the rectangles left (beside it, then below and above it)."""
+    u0, u1, z0, z1 = face
+    a, b, c, d = max(hole[0], u0), min(hole[1], u1), max(hole[2], z0), min(hole[3], z1)
+    if a >= b or c >= d:
+        return [face]
+    out = [(u0, a, z0, z1), (b, u1, z0, z1), (a, b, z0, c), (a, b, d, z1)]
+    return [r for r in out if r[1] - r[0] > 1e-6 and r[3] - r[2] > 1e-6]
+
+
+def area(faces: list[tuple]) -> float:
+    return sum((r[1] - r[0]) * (r[3] - r[2]) for r in faces)
+
+
 class Scene:
     """Builder of one room: structure first, then objects placed one by one without collisions."""
 
@@ -97,6 +111,8 @@ class Scene:
         self.surface_used: dict[tuple[int, int], list[np.ndarray]] = {}
         self.sides = self._sides()
         self.segments: dict[int, list[tuple[float, float, int]]] = {}
+        self.low_pieces: dict[int, list[tuple[float, float, float, int]]] = {}  # (u0, u1, top, oid) below openings
+        self.wall_faces: dict[int, list[tuple]] = {}  # oid -> (u0, u1, z0, z1) rectangles, once a piece was cut out
         self.floor = self._structure("floor", [("plane", (0, 0, 0), (width, 0, 0), (0, depth, 0))])
         for k, side in enumerate(self.sides):
             self._walls(k, side)
@@ -136,12 +152,38 @@ class Scene:
             wall.parent, wall.pred, wall.side = self.floor.oid, "attached to", k
             self.segments[k].append((u0, u1, wall.oid))
 
-    def wall_at(self, k: int, u: float) -> int:
-        """oid of the wall instance of side k at position u along it."""
+    def wall_at(self, k: int, u: float, z: float | None = None) -> int:
+        """oid of the wall instance of side k at position u along it (and height z: a piece below a window)."""
+        if z is not None:
+            for u0, u1, top, oid in self.low_pieces.get(k, ()):
+                if u0 <= u <= u1 and z < top:
+                    return oid
         for u0, u1, oid in self.segments[k]:
             if u0 <= u <= u1:
                 return oid
         return self.segments[k][-1][2]
+
+    def cut_below(self, k: int, a: float, b: float, top: float) -> None:
+        """The wall of side k below an opening, [a, b] along it and up to ``top``, becomes a wall instance of its
+        own (generator 4, oar_samplegen.wall_fragments); each piece it overlaps keeps the rest of its face."""
+        side = self.sides[k]
+        point = lambda u, z: np.append(side.origin + side.direction * u, z)  # noqa: E731
+        for u0, u1, oid in self.segments[k]:
+            lo, hi = max(a, u0), min(b, u1)
+            if hi - lo < MIN_PIECE:
+                continue
+            wall = self.objects[oid - 1]
+            rects = self.wall_faces.get(oid, [(u0, u1, 0.0, self.H)])
+            left = [r for face in rects for r in subtract(face, (lo, hi, 0.0, top))]
+            if area(left) > area(rects) - 1e-9:  # already cut out (by an opening beside it)
+                continue
+            self.wall_faces[oid] = left
+            wall.parts = [("plane", point(r[0], r[2]), (0, 0, r[3] - r[2]), point(r[1], 0) - point(r[0], 0))
+                          for r in self.wall_faces[oid]]
+            wall.lo, wall.hi = parts_bounds(wall.parts)
+            piece = self._structure("wall", [("plane", point(lo, 0), (0, 0, top), point(hi, 0) - point(lo, 0))])
+            piece.parent, piece.pred, piece.side = self.floor.oid, "attached to", k
+            self.low_pieces.setdefault(k, []).append((lo, hi, top, piece.oid))
 
     # ------------------------------------------------------------ objects
 
@@ -203,7 +245,7 @@ class Scene:
                 if front > 0:
                     self.reserve_front(obj, front)
                 p = pred or support_predicate(obj.label, "wallfloor", self.rng.random())
-                parent = self.wall_at(k, uu) if p in WALL_PREDS else self.floor.oid
+                parent = self.wall_at(k, uu, 0.0) if p in WALL_PREDS else self.floor.oid
                 self._add(obj, "wallfloor", parent, p, movable=False)
                 return True
         return False
@@ -271,7 +313,7 @@ class Scene:
             obj.side = k
             p = pred or support_predicate(obj.label, "wall", self.rng.random())
             on_floor = p == "standing on" and z0 < 0.2  # a heater on its feet stands on the floor
-            self._add(obj, "wall", self.floor.oid if on_floor else self.wall_at(k, uu), p, movable=False)
+            self._add(obj, "wall", self.floor.oid if on_floor else self.wall_at(k, uu, z0), p, movable=False)
             return True
         return False
 

@@ -1,13 +1,16 @@
 """Generator 4: walls in the pieces a real scan's segmentation leaves, not one or two instances per side.
 
-A real 3RScan wall is often several instances: the reconstruction's segments break at corners, doorways,
-furniture in front of it and the scan's edge, so many are short. Models trained on whole generated walls call a
-short piece of wall something else (a curtain, a door, a lamp), and real short walls are common
-(docs/sample-statistics.md). Each room draws how broken its walls are (rooms differ: a few real scans hold a
+A real 3RScan wall is often several instances: the reconstruction's segments break at corners, openings,
+furniture in front of it and the scan's edge, so many are short, and the wall below a window is a low piece of
+its own. Models trained on whole generated walls call a short or low piece of wall something else (a curtain, a
+door, a lamp; a window, a tv, a radiator), and real short and low walls are common (docs/sample-statistics.md).
+The wall below each window becomes its own instance (``rooms.Scene.cut_below``, called where the window is
+placed). Each room draws how broken its walls are (rooms differ: a few real scans hold a
 dozen wall instances in their sub-graphs, most four or five), then each wall piece of generator 3 is cut at the
 points of a Poisson process of that rate along it; a cut closer than MIN_PIECE to another is dropped. The cuts
 come from a random stream of their own, so the room and its objects (labels, places, sizes) are generator 3's; the
-objects on a wall hang on the piece behind them, and the vertex noise is drawn again.
+objects on a wall hang on the piece behind them (below a window: on the low piece), and the vertex noise is drawn
+again.
 """
 from __future__ import annotations
 

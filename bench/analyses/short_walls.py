@@ -1,18 +1,19 @@
-"""How long walls are, and what a model calls a short one: the measurement behind generator 4.
+"""How long and how tall walls are, and what a model calls a short or low one: the measurement behind generator 4.
 
     python bench/analyses/short_walls.py --set "generator 3=B3-shards" --set "real dev=DEV-shards" \
         [--crop-shards B3-shards --checkpoint runs/A/best.pt ...] [--out FILE.md]
 
-Lengths: for every distinct wall (scan, object id) of each SET (`oar preprocess` output, every split), the
-larger horizontal side of the box of its sampled points (``oar_data.descriptors``), as quantiles and the share
-shorter than SHORT_M. A real 3RScan wall often comes in pieces; a generated wall before generator 4 is one or
-two pieces per side.
+Sizes: for every distinct wall (scan, object id) of each SET (`oar preprocess` output, every split), the
+larger horizontal side (length) and the height of the box of its sampled points (``oar_data.descriptors``), as
+quantiles and the share below SHORT_M. A real 3RScan wall often comes in pieces; a generated wall before
+generator 4 is one or two pieces per side, of the room's height.
 
 Crops (with ``--checkpoint``): every wall of the validation split of ``--crop-shards`` is cut to a window of L
-metres along its length (its points redrawn from those inside, JITTER_M of noise, the pair descriptors
-recomputed), and each checkpoint's object prediction for it is counted: how often it still says "wall", and
-what it says instead. If the share falls at lengths that real walls often have, whole generated walls taught
-the model that a wall is long. Figures on generated shards are figures of the generator.
+metres along its length, or to a band of L metres of its height (its points redrawn from those inside, JITTER_M
+of noise, the pair descriptors recomputed), and each checkpoint's object prediction for it is counted: how often
+it still says "wall", and what it says instead. If the share falls at sizes that real walls often have, the
+generated walls taught the model that a wall is long or tall. Figures on generated shards are figures of the
+generator.
 """
 from __future__ import annotations
 
@@ -27,21 +28,22 @@ from oar_data.stream import ShardSet
 
 SHORT_M = 1.2
 QUANTILES = (0.1, 0.25, 0.5, 0.75, 0.9)
-CROPS_M = (None, 2.0, 1.0, 0.5, 0.2)  # None: the walls as they are
+# (axis, metres): "along" the wall's length or "up" its height; None: the walls as they are
+CROPS = ((None, None), ("along", 1.0), ("along", 0.5), ("along", 0.2), ("up", 1.2), ("up", 0.8), ("up", 0.5))
 JITTER_M = 0.005
 
 
-def wall_lengths(root: str) -> np.ndarray:
-    """(W,) metres: each distinct wall's larger horizontal box side, over the sub-graphs of every split."""
+def wall_sizes(root: str) -> np.ndarray:
+    """(W, 2) metres: each distinct wall's larger horizontal box side and its height, over every split."""
     seen, out = set(), []
     for split in SPLITS:
         shardset = ShardSet(root, split)
         wall = shardset.manifest["classes"].index("wall")
-        out += _lengths(shardset, wall, seen)
-    return np.asarray(out)
+        out += _sizes(shardset, wall, seen)
+    return np.asarray(out).reshape(-1, 2)
 
 
-def _lengths(shardset: ShardSet, wall: int, seen: set) -> list[float]:
+def _sizes(shardset: ShardSet, wall: int, seen: set) -> list[tuple[float, float]]:
     out = []
     for k in range(len(shardset)):
         item = shardset.item(k)
@@ -50,18 +52,24 @@ def _lengths(shardset: ShardSet, wall: int, seen: set) -> list[float]:
             if key not in seen:
                 seen.add(key)
                 eta = object_stats(np.asarray(item["points"][j:j + 1]))["eta"][0]
-                out.append(float(np.exp(max(eta[0], eta[1]))))
+                out.append((float(np.exp(max(eta[0], eta[1]))), float(np.exp(eta[4]))))
     return out
 
 
-def crop_walls(item: dict, wall: int, length: float | None, rng: np.random.Generator) -> dict:
-    """``item`` with each wall's points redrawn from a window of ``length`` metres along its main horizontal axis,
-    around one of its points (None or a wall no longer than that: unchanged), and the descriptors recomputed."""
+def crop_walls(item: dict, wall: int, axis: str | None, length: float | None, rng: np.random.Generator) -> dict:
+    """``item`` with each wall's points redrawn from a window of ``length`` metres along its main horizontal axis
+    (``axis`` "along") or its height ("up"), around one of its points (None or a wall no larger than that:
+    unchanged), and the descriptors recomputed."""
     points = np.array(item["points"], np.float64)
     for j in np.flatnonzero(np.asarray(item["obj_labels"]) == wall):
         p = points[j]
-        c = p[:, :2] - p[:, :2].mean(0)
-        t = c @ np.linalg.eigh(c.T @ c)[1][:, -1]
+        if axis is None:
+            continue
+        if axis == "up":
+            t = p[:, 2]
+        else:
+            c = p[:, :2] - p[:, :2].mean(0)
+            t = c @ np.linalg.eigh(c.T @ c)[1][:, -1]
         if length is None or np.ptp(t) <= length:
             continue
         # a window around one of its points: a partly seen wall's points may leave gaps longer than the window
@@ -77,8 +85,8 @@ class CroppedWalls:
     """A ShardSet's items with their walls cropped (``crop_walls``), for pipelines.graphs.predict_shards; each
     item's draw is seeded by its index, so every checkpoint sees the same crops."""
 
-    def __init__(self, shardset: ShardSet, length: float | None, seed: int = 0):
-        self.shardset, self.length, self.seed = shardset, length, seed
+    def __init__(self, shardset: ShardSet, axis: str | None, length: float | None, seed: int = 0):
+        self.shardset, self.axis, self.length, self.seed = shardset, axis, length, seed
         self.predicates = shardset.predicates
         self.wall = shardset.manifest["classes"].index("wall")
 
@@ -86,11 +94,11 @@ class CroppedWalls:
         return len(self.shardset)
 
     def items(self, idx, theta=0):
-        return [crop_walls(item, self.wall, self.length, np.random.default_rng([self.seed, k]))
+        return [crop_walls(item, self.wall, self.axis, self.length, np.random.default_rng([self.seed, k]))
                 for k, item in zip(idx, self.shardset.items(idx, theta))]
 
 
-def crop_recall(model, shardset: ShardSet, length: float | None) -> tuple[float, Counter]:
+def crop_recall(model, shardset: ShardSet, axis: str | None, length: float | None) -> tuple[float, Counter]:
     """(share of the cropped walls predicted "wall", Counter of the classes said instead)."""
     from pipelines.graphs.predict_shards import predict_items
 
@@ -98,7 +106,7 @@ def crop_recall(model, shardset: ShardSet, length: float | None) -> tuple[float,
     wall = classes.index("wall")
     hit = total = 0
     instead: Counter = Counter()
-    for item in predict_items(model, CroppedWalls(shardset, length)):
+    for item in predict_items(model, CroppedWalls(shardset, axis, length)):
         is_wall = np.asarray(item["gt_obj"]) == wall
         said = item["obj_probs"].argmax(1)[is_wall]
         hit += int((said == wall).sum())
@@ -107,12 +115,14 @@ def crop_recall(model, shardset: ShardSet, length: float | None) -> tuple[float,
     return hit / max(total, 1), instead
 
 
-def length_table(sets: dict[str, np.ndarray]) -> list[str]:
+def size_table(sets: dict[str, np.ndarray]) -> list[str]:
     head = " | ".join(f"{int(q * 100)} %" for q in QUANTILES)
-    lines = [f"| set | walls | {head} | shorter than {SHORT_M} m |", "|---|---|" + "---|" * len(QUANTILES) + "---|"]
-    for name, lengths in sets.items():
-        qs = " | ".join(f"{v:.2f}" for v in np.quantile(lengths, QUANTILES))
-        lines.append(f"| {name} | {len(lengths)} | {qs} | {100 * (lengths < SHORT_M).mean():.0f} % |")
+    lines = [f"| set | size | walls | {head} | below {SHORT_M} m |",
+             "|---|---|---|" + "---|" * len(QUANTILES) + "---|"]
+    for name, sizes in sets.items():
+        for k, what in enumerate(("length", "height")):
+            qs = " | ".join(f"{v:.2f}" for v in np.quantile(sizes[:, k], QUANTILES))
+            lines.append(f"| {name} | {what} | {len(sizes)} | {qs} | {100 * (sizes[:, k] < SHORT_M).mean():.0f} % |")
     return lines
 
 
@@ -145,20 +155,21 @@ def main(argv=None) -> str:
         sets = {}
         for spec in args.set:
             name, _, path = spec.partition("=")
-            sets[name] = wall_lengths(path)
-        lines += ["Wall lengths (metres: the larger horizontal side of each wall's point box)", "",
-                  *length_table(sets), ""]
+            sets[name] = wall_sizes(path)
+        lines += ["Wall sizes (metres: the larger horizontal side and the height of each wall's point box)", "",
+                  *size_table(sets), ""]
     if args.checkpoint:
         from pipelines.training.checkpoint import load, model_from
 
         shardset = ShardSet(args.crop_shards, "validation")
         models = {path: model_from(load(path), path) for path in args.checkpoint}
         rows = []
-        for length in CROPS_M:
+        for axis, length in CROPS:
             for path, model in models.items():
-                recall, instead = crop_recall(model, shardset, length)
-                rows.append(("as they are" if length is None else f"{length:g} m", path, recall, instead))
-        lines += [f"Walls of {args.crop_shards} (validation) cut to a window along their length", "",
+                recall, instead = crop_recall(model, shardset, axis, length)
+                what = "as they are" if axis is None else f"{length:g} m {'long' if axis == 'along' else 'high'}"
+                rows.append((what, path, recall, instead))
+        lines += [f"Walls of {args.crop_shards} (validation) cut to a window of their length or height", "",
                   *crop_table(rows), ""]
     text = "\n".join(lines)
     print(text)

@@ -36,7 +36,7 @@ def test_a_crop_shortens_the_walls_alone_and_keeps_the_descriptors_consistent(ru
     k = next(i for i in range(len(shards)) if (np.asarray(shards.item(i)["obj_labels"]) == wall).any())
     item = shards.item(k)
     walls = np.asarray(item["obj_labels"]) == wall
-    cut = sw.crop_walls(item, wall, 0.5, np.random.default_rng(0))
+    cut = sw.crop_walls(item, wall, "along", 0.5, np.random.default_rng(0))
     span = lambda p: np.linalg.norm(p[..., :2].max(-2) - p[..., :2].min(-2), axis=-1)  # noqa: E731
     long_before = walls & (span(np.asarray(item["points"])) > 1.0)
     assert long_before.any()
@@ -44,15 +44,17 @@ def test_a_crop_shortens_the_walls_alone_and_keeps_the_descriptors_consistent(ru
     assert np.array_equal(cut["points"][~walls], np.asarray(item["points"])[~walls])
     d = pair_descriptors(cut["points"], item["edges"])
     assert all(np.array_equal(cut[n], d[n]) for n in ("d_ind", "d_dep", "d_uni"))
-    same = sw.crop_walls(item, wall, None, np.random.default_rng(0))
+    same = sw.crop_walls(item, wall, None, None, np.random.default_rng(0))
     assert np.allclose(same["points"], item["points"])
+    low = sw.crop_walls(item, wall, "up", 0.5, np.random.default_rng(0))["points"][walls]
+    assert (np.ptp(low[..., 2], axis=-1) < 0.5 + 0.05).all()
 
 
 def test_a_model_that_needs_long_walls_loses_them_when_cut(rule_benchmark):
     shards = ShardSet(str(rule_benchmark[2]), "validation")
     model = LongIsWall(shards.manifest["classes"])
-    whole, _ = sw.crop_recall(model, shards, None)
-    short, instead = sw.crop_recall(model, shards, 0.3)
+    whole, _ = sw.crop_recall(model, shards, None, None)
+    short, instead = sw.crop_recall(model, shards, "along", 0.3)
     assert whole > 0.8 and short == 0.0 and set(instead) == {"curtain"}
 
 
@@ -60,4 +62,5 @@ def test_lengths_of_the_same_shards_twice_are_the_same_rows(rule_benchmark, caps
     shards = str(rule_benchmark[2])
     sw.main(["--set", f"a={shards}", "--set", f"b={shards}"])
     rows = [r for r in capsys.readouterr().out.splitlines() if r.startswith("| a |") or r.startswith("| b |")]
-    assert len(rows) == 2 and rows[0][4:] == rows[1][4:] and int(rows[0].split(" | ")[1]) > 0
+    assert len(rows) == 4 and rows[0][4:] == rows[2][4:] and rows[1][4:] == rows[3][4:]
+    assert int(rows[0].split(" | ")[2]) > 0

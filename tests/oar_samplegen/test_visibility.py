@@ -9,7 +9,7 @@ from oar_data.layout import ALIGNED
 from oar_data.ply import read_ply
 from oar_samplegen import SampleConfig, make_samples
 from oar_samplegen.meshing import mesh_scene
-from oar_samplegen.rooms import Obj
+from oar_samplegen.rooms import Obj, Scene, area, subtract
 from oar_samplegen.surfaces import STRUCTURE
 from oar_samplegen.visibility import EYE_Z, WALL_CLEAR, keep_vertices, viewpoints, visible_vertices
 from oar_samplegen.wall_fragments import MIN_PIECE, cut
@@ -165,6 +165,22 @@ def test_wall_cuts_keep_the_given_cuts_and_no_piece_shorter_than_min_piece():
         assert min(np.diff(cuts)) >= MIN_PIECE
     assert len(cut([0.0, 4.0], 20.0, rng)) > 10
     assert cut([0.0, 0.25], 50.0, rng) == [0.0, 0.25]  # too short to cut twice
+
+
+def test_the_wall_below_a_window_becomes_a_piece_and_the_faces_keep_the_walls_area():
+    scene = Scene(np.random.default_rng(0), 4.0, 3.0, 2.5, ceiling=False, wall_rng=np.random.default_rng(1))
+    k, (u0, u1, oid) = 0, scene.segments[0][0]
+    a, b = u0 + 0.2, min(u1 - 0.2, u0 + 1.2)
+    before = sum(o.label == "wall" for o in scene.objects)
+    scene.cut_below(k, a, b, 0.9)
+    scene.cut_below(k, a, b, 0.9)  # the same opening twice cuts nothing more out of the face
+    low = [p for p in scene.low_pieces[k] if p[0] == a]
+    assert area(scene.wall_faces[oid]) == pytest.approx((u1 - u0) * 2.5 - (b - a) * 0.9)
+    assert sum(o.label == "wall" for o in scene.objects) == before + 1 and len(low) == 1
+    assert scene.wall_at(k, (a + b) / 2, 0.3) == low[0][3] and scene.wall_at(k, (a + b) / 2, 1.5) == oid
+    assert scene.wall_at(k, (a + b) / 2) == oid
+    assert subtract((0, 2, 0, 2), (0.5, 1, 0, 1)) == [(0, 0.5, 0, 2), (1, 2, 0, 2), (0.5, 1, 1, 2)]
+    assert subtract((0, 2, 0, 2), (3, 4, 0, 1)) == [(0, 2, 0, 2)]
 
 
 def test_roughen_moves_structure_along_its_normal_by_the_thickness():
