@@ -134,11 +134,28 @@ def crop_table(rows: list[tuple[str, str, float, Counter]]) -> list[str]:
     return lines
 
 
+def crops(text: str) -> tuple:
+    """"along:0.5,up:0.8" -> (("along", 0.5), ("up", 0.8)); "none" is the walls as they are."""
+    out = []
+    for spec in text.split(","):
+        if spec.strip() == "none":
+            out.append((None, None))
+            continue
+        axis, _, metres = spec.partition(":")
+        if axis not in ("along", "up") or not metres:
+            raise argparse.ArgumentTypeError(f"{spec!r}: expected along:METRES, up:METRES or none")
+        out.append((axis, float(metres)))
+    return tuple(out)
+
+
 def parse(argv=None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--set", action="append", default=[], metavar="NAME=SHARDS", help="Shards whose walls to measure.")
     ap.add_argument("--crop-shards", help="Shards whose validation walls are cropped (generated, with --checkpoint).")
     ap.add_argument("--checkpoint", action="append", default=[], help="Checkpoints to ask (repeatable).")
+    ap.add_argument("--crops", type=crops, default=CROPS, metavar="AXIS:M,...",
+                    help="The crops to ask about, e.g. along:0.5,up:0.8 (default: as they are, and 1, 0.5, 0.2 m "
+                         "long, 1.2, 0.8, 0.5 m high).")
     ap.add_argument("--out", help="Also write the tables here (markdown).")
     args = ap.parse_args(argv)
     if not args.set and not args.checkpoint:
@@ -164,7 +181,7 @@ def main(argv=None) -> str:
         shardset = ShardSet(args.crop_shards, "validation")
         models = {path: model_from(load(path), path) for path in args.checkpoint}
         rows = []
-        for axis, length in CROPS:
+        for axis, length in args.crops:
             for path, model in models.items():
                 recall, instead = crop_recall(model, shardset, axis, length)
                 what = "as they are" if axis is None else f"{length:g} m {'long' if axis == 'along' else 'high'}"

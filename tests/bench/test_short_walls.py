@@ -1,9 +1,11 @@
 """bench/analyses/short_walls.py: wall lengths, crops that shorten only walls, and a model asked about them."""
+import argparse
 import importlib.util
 import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
 from oar_data.descriptors import pair_descriptors
@@ -64,3 +66,10 @@ def test_lengths_of_the_same_shards_twice_are_the_same_rows(rule_benchmark, caps
     rows = [r for r in capsys.readouterr().out.splitlines() if r.startswith("| a |") or r.startswith("| b |")]
     assert len(rows) == 4 and rows[0][4:] == rows[2][4:] and rows[1][4:] == rows[3][4:]
     assert int(rows[0].split(" | ")[2]) > 0
+
+
+def test_crops_are_read_from_the_command_line():
+    assert sw.crops("none,along:0.5,up:0.8") == ((None, None), ("along", 0.5), ("up", 0.8))
+    for bad in ("sideways:1", "up:"):
+        with pytest.raises(argparse.ArgumentTypeError, match="expected along:METRES"):
+            sw.crops(bad)
