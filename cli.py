@@ -21,6 +21,7 @@ from oar_data.registry import (
     DEP_HEADS,
     DEVICES,
     ENCODERS,
+    GENERATORS,
     HEADINGS,
     LR_SCALINGS,
     OBJECTIVES,
@@ -72,7 +73,7 @@ def main() -> None:
         help="Also write the rule's directional labels at every 15 degrees (3DSSG_subset/"
              "oar_directional_rule.json, an OAR extension: docs/formats.md), for `oar evaluate --dense`.")
 @option("--overwrite", is_flag=True, help="Replace an existing sample set in OUT.")
-@option("--generator", type=click.IntRange(1, 4),
+@option("--generator", type=click.IntRange(min(GENERATORS), max(GENERATORS)),
         help="4: as 3, walls in the pieces of a real segmentation; 3: what a scanner sees, floors and walls as "
              "thick as real ones; 2: what a scanner sees; 1: every face (published benchmarks).")
 def make_samples(**options):

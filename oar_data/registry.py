@@ -32,6 +32,7 @@ DEP_HEADS = ("plain", "lifted", "lifted-zind")
 SCALES = ("tiny", "small", "medium", "full")
 BACKENDS = ("local", "dask")
 SPLITS = ("train", "validation")
+GENERATORS = (1, 2, 3, 4)  # `oar make-samples --generator` versions (what each does: oar_samplegen.config)
 HEADINGS = ("entrance", "uniform")
 COMPRESSORS = ("zstd", "lz4", "none")
 # How the relation BCE terms (L_bce and both L_aux terms) reduce one edge's predicates: "mean" over them (the

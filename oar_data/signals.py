@@ -32,7 +32,7 @@ import time
 from contextlib import contextmanager
 
 _NAMES = {signal.SIGINT: "SIGINT (Ctrl-C)", signal.SIGTERM: "SIGTERM"}
-_received: list[int] = []  # the signals this process received, in order
+_received: list[int] = []  # the signals this process received, in order (a stop delivered again counts again)
 _raising: list[int] = []  # the signal whose Stopped is unwinding the command (empty: none raised yet, or dropped)
 
 
@@ -63,11 +63,17 @@ def _redeliver_dropped(unraisable) -> None:
 
 
 _previous_hook = [sys.unraisablehook]
+REDELIVERIES = 500  # tries 10 ms apart: a stop that cannot land in five seconds is left to a second Ctrl-C
 
 
 def _deliver_again(signum: int) -> None:
-    time.sleep(0.01)  # the hook returns first: a raise inside the hook itself would be printed and dropped
-    signal.pthread_kill(threading.main_thread().ident, signum)
+    """Send the signal to the main thread until its stop is raised: a delivery can land in another finalizer
+    (whose drop starts another helper) or in a block that ignores SIGINT (workers_ignore_sigint)."""
+    for _ in range(REDELIVERIES):
+        time.sleep(0.01)  # the hook returns first: a raise inside the hook itself would be printed and dropped
+        if _raising:
+            return
+        signal.pthread_kill(threading.main_thread().ident, signum)
 
 
 def install() -> None:

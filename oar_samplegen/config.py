@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from oar_data.registry import HEADINGS
+from oar_data.registry import GENERATORS, HEADINGS
 
 # Vertices per square metre of surface at density 1.0: puts a furnished room at the 50k-150k vertices of real scans.
 BASE_VERTICES_PER_M2 = 650.0
@@ -11,7 +11,6 @@ BASE_VERTICES_PER_M2 = 650.0
 # a scanner carried through the room sees (oar_samplegen.visibility); 3 also gives floors, walls and ceilings the
 # thickness of real reconstructed surfaces (oar_samplegen.surfaces); 4 also cuts walls into the pieces of a real
 # segmentation (oar_samplegen.wall_fragments). A version's output never changes.
-GENERATORS = (1, 2, 3, 4)
 DEFAULT_GENERATOR = 3
 
 

@@ -175,7 +175,7 @@ class Scene:
             wall = self.objects[oid - 1]
             rects = self.wall_faces.get(oid, [(u0, u1, 0.0, self.H)])
             left = [r for face in rects for r in subtract(face, (lo, hi, 0.0, top))]
-            if area(left) > area(rects) - 1e-9:  # already cut out (by an opening beside it)
+            if area(rects) - area(left) < (hi - lo) * top - 1e-9:  # not whole any more (the same opening again)
                 continue
             self.wall_faces[oid] = left
             wall.parts = [("plane", point(r[0], r[2]), (0, 0, r[3] - r[2]), point(r[1], 0) - point(r[0], 0))

@@ -3,9 +3,10 @@
     python bench/analyses/short_walls.py --set "generator 3=B3-shards" --set "real dev=DEV-shards" \
         [--crop-shards B3-shards --checkpoint runs/A/best.pt ...] [--out FILE.md]
 
-Sizes: for every distinct wall (scan, object id) of each SET (`oar preprocess` output, every split), the
-larger horizontal side (length) and the height of the box of its sampled points (``oar_data.descriptors``), as
-quantiles and the share below SHORT_M. A real 3RScan wall often comes in pieces; a generated wall before
+Sizes: for every distinct wall (scan, object id) of each SET (`oar preprocess` output, every split), its length
+and height as the descriptors measure them (``oar_data.descriptors.object_stats``: L1, the extent of a uniform
+segment with the standard deviation of its sampled points along its main horizontal axis, and Lz, their height
+range), as quantiles and the share below SHORT_M. A real 3RScan wall often comes in pieces; a generated wall before
 generator 4 is one or two pieces per side, of the room's height.
 
 Crops (with ``--checkpoint``): every wall of the validation split of ``--crop-shards`` is cut to a window of L
@@ -34,7 +35,7 @@ JITTER_M = 0.005
 
 
 def wall_sizes(root: str) -> np.ndarray:
-    """(W, 2) metres: each distinct wall's larger horizontal box side and its height, over every split."""
+    """(W, 2) metres: each distinct wall's length and height (object_stats' L1 and Lz), over every split."""
     seen, out = set(), []
     for split in SPLITS:
         shardset = ShardSet(root, split)
@@ -52,7 +53,7 @@ def _sizes(shardset: ShardSet, wall: int, seen: set) -> list[tuple[float, float]
             if key not in seen:
                 seen.add(key)
                 eta = object_stats(np.asarray(item["points"][j:j + 1]))["eta"][0]
-                out.append((float(np.exp(max(eta[0], eta[1]))), float(np.exp(eta[4]))))
+                out.append((float(np.exp(eta[0])), float(np.exp(eta[4]))))
     return out
 
 
@@ -173,7 +174,7 @@ def main(argv=None) -> str:
         for spec in args.set:
             name, _, path = spec.partition("=")
             sets[name] = wall_sizes(path)
-        lines += ["Wall sizes (metres: the larger horizontal side and the height of each wall's point box)", "",
+        lines += ["Wall sizes (metres: each wall's length L1 and height Lz, oar_data.descriptors.object_stats)", "",
                   *size_table(sets), ""]
     if args.checkpoint:
         from pipelines.training.checkpoint import load, model_from

@@ -132,7 +132,7 @@ def test_generator_3_moves_only_floors_walls_and_ceilings(both_generators):
 
 def test_generator_4_cuts_the_walls_of_generator_3s_rooms_into_pieces(both_generators):
     """The same rooms and objects (each scan's labels but the walls are generator 3's), their walls in more
-    pieces, none shorter than MIN_PIECE, and every wall piece stands on the floor of the room."""
+    pieces, none shorter than MIN_PIECE, and every wall-floor row of the sub-graphs is "attached to"."""
     g3, g4 = both_generators[3], both_generators[4]
     walls3 = walls4 = 0
     for scan in sorted(p.name for p in (g3 / "3RScan").iterdir() if p.is_dir()):
