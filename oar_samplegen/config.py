@@ -11,7 +11,7 @@ BASE_VERTICES_PER_M2 = 650.0
 # a scanner carried through the room sees (oar_samplegen.visibility); 3 also gives floors, walls and ceilings the
 # thickness of real reconstructed surfaces (oar_samplegen.surfaces); 4 also cuts walls into the pieces of a real
 # segmentation (oar_samplegen.wall_fragments). A version's output never changes.
-DEFAULT_GENERATOR = 3
+DEFAULT_GENERATOR = 4  # the measured best on real scans (docs/results/sim-to-real)
 
 
 @dataclass(frozen=True)

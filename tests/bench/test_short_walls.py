@@ -57,7 +57,7 @@ def test_a_model_that_needs_long_walls_loses_them_when_cut(rule_benchmark):
     model = LongIsWall(shards.manifest["classes"])
     whole, _ = sw.crop_recall(model, shards, None, None)
     short, instead = sw.crop_recall(model, shards, "along", 0.3)
-    assert whole > 0.8 and short == 0.0 and set(instead) == {"curtain"}
+    assert short == 0.0 < whole and set(instead) == {"curtain"}  # whole: the walls longer than a metre
 
 
 def test_lengths_of_the_same_shards_twice_are_the_same_rows(rule_benchmark, capsys):

@@ -23,7 +23,7 @@ def checkpoint(rule_benchmark, tmp_path_factory):
     from pipelines.train import TrainConfig, run
 
     out = tmp_path_factory.mktemp("s2r_run")
-    run(TrainConfig(shards=str(rule_benchmark[2]), out=str(out), epochs=2, lr=1e-2, warmup_epochs=0, val_every=2,
+    run(TrainConfig(shards=str(rule_benchmark[2]), out=str(out), epochs=2, lr=3e-3, warmup_epochs=0, val_every=2,
                     threads=1, progress=False, precision="fp32"), small_model())
     return out / "best.pt"
 
