@@ -67,7 +67,8 @@ def openings(scene: Scene) -> None:
             continue
         k, u, z0 = win.side, along(scene, win), win.z_range()[0]
         if scene.wall_rng is not None:  # generator 4: the wall below a window is a piece of its own
-            scene.cut_below(k, u - (win.hi[0] - win.lo[0]) / 2, u + (win.hi[0] - win.lo[0]) / 2, z0)
+            half = (win.hi[0] - win.lo[0]) / 2
+            scene.cut_below(k, u - half, u + half, z0)
         if rng.random() < 0.5:
             sill = scene.make("windowsill", size=(win.hi[0] - win.lo[0] + 0.1, rng.uniform(0.18, 0.28), 0.04))
             if scene.on_wall(sill, side=k, u=u, z=z0 - 0.045) and rng.random() < 0.5:

@@ -168,6 +168,7 @@ class Scene:
         own (generator 4, oar_samplegen.wall_fragments); each piece it overlaps keeps the rest of its face."""
         side = self.sides[k]
         point = lambda u, z: np.append(side.origin + side.direction * u, z)  # noqa: E731
+        plane = lambda u0, u1, z0, z1: ("plane", point(u0, z0), (0, 0, z1 - z0), point(u1, 0) - point(u0, 0))  # noqa: E731
         for u0, u1, oid in self.segments[k]:
             lo, hi = max(a, u0), min(b, u1)
             if hi - lo < MIN_PIECE:
@@ -178,10 +179,9 @@ class Scene:
             if area(rects) - area(left) < (hi - lo) * top - 1e-9:  # not whole any more (the same opening again)
                 continue
             self.wall_faces[oid] = left
-            wall.parts = [("plane", point(r[0], r[2]), (0, 0, r[3] - r[2]), point(r[1], 0) - point(r[0], 0))
-                          for r in self.wall_faces[oid]]
+            wall.parts = [plane(*r) for r in left]
             wall.lo, wall.hi = parts_bounds(wall.parts)
-            piece = self._structure("wall", [("plane", point(lo, 0), (0, 0, top), point(hi, 0) - point(lo, 0))])
+            piece = self._structure("wall", [plane(lo, hi, 0.0, top)])
             piece.parent, piece.pred, piece.side = self.floor.oid, "attached to", k
             self.low_pieces.setdefault(k, []).append((lo, hi, top, piece.oid))
 
